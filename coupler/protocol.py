@@ -164,7 +164,6 @@ def _array_to_wire(arr: np.ndarray) -> dict:
         )
     if arr.ndim > MAX_NDIM:
         raise ProtocolError(f"array has {arr.ndim} dimensions (max {MAX_NDIM})", "bad_array")
-    arr = np.ascontiguousarray(arr)
     return {
         _ND_KEY: True,
         "dtype": key,
