@@ -36,8 +36,11 @@ element in Battini (2002, PhD thesis KTH, ch. 2).  Equation labels below are our
     u_l      = l_n - L0 = (l_n^2 - L0^2) / (l_n + L0)                 (C1)
     theta_la = theta_a - (beta - beta0),  theta_lb = theta_b - (beta - beta0)
 
-(wrapped to (-pi, pi]: only the local rotations must be small, the rigid rotation may be
-arbitrary, e.g. a full circle).  Local forces of a linear Euler-Bernoulli element::
+where the chord rotation ``beta - beta0`` (known mod 2 pi) is taken on the branch nearest
+the mean nodal rotation ``(theta_a + theta_b)/2``: the rigid rotation may be arbitrary (a full
+circle, several turns), the local rotations must stay small, and a single node cannot slip
+by 2 pi against its neighbours at no cost (as it could if each local rotation were wrapped
+separately).  Local forces of a linear Euler-Bernoulli element::
 
     N  = EA/L0 u_l,     [M_a, M_b] = EI/L0 [[4, 2], [2, 4]] [theta_la, theta_lb]
 
@@ -141,10 +144,12 @@ def corot_element(dx0, dy0, L0, beta0, ue, EA, EI, mode):
     c = dx / ln
     s = dy / ln
     beta = math.atan2(dy, dx)
-    alpha = beta - beta0                       # rigid rotation of the chord
+    # rigid rotation of the chord, on the branch (mod 2 pi) nearest the mean nodal rotation
+    tm = 0.5 * (ue[2] + ue[5])
+    alpha = tm + _wrap(beta - beta0 - tm)
     ul = (ln * ln - L0 * L0) / (ln + L0)       # (C1), free of cancellation
-    tha = _wrap(ue[2] - alpha)
-    thb = _wrap(ue[5] - alpha)
+    tha = ue[2] - alpha
+    thb = ue[5] - alpha
     k_ax = EA / L0
     k_b = EI / L0
     N = k_ax * ul

@@ -293,7 +293,7 @@ class BeamSolver:
         JMC = cM * b.M_band + ((1 - af) * cC) * C
         free = np.ones(b.ndof, dtype=bool)
         free[b.fixed_dofs] = False
-        u = s.u + dt * s.v + 0.5 * dt * dt * s.a     # predictor: a_{n+1} = a_n
+        u = s.u + dt * s.v                           # predictor: constant velocity
         u[b.fixed_dofs] = 0.0
         xtol = 1e-13 * b.length
         res = ref = float("nan")
