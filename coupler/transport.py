@@ -427,9 +427,10 @@ class _Endpoint:
             except zmq.Again:
                 pass
             except zmq.ZMQError as exc:
-                if exc.errno == zmq.EHOSTUNREACH:
-                    return False
-                raise
+                if exc.errno != zmq.EHOSTUNREACH:
+                    raise
+                # no connection to that routing id right now (it may be
+                # reconnecting): retry like a full queue
             if deadline is None or _time.monotonic() >= deadline:
                 return False
             self._service(0.01)
@@ -569,7 +570,9 @@ class Hub(_Endpoint):
             seq = self._send_to(peer.rid, kind, body or {}, window, time,
                                 deadline=_time.monotonic() + self.timeout)
             if seq is None:
-                self._declare_lost(name, "unreachable (connection closed or send queue full)")
+                if name not in self._lost:
+                    self._declare_lost(name, f"unreachable for {self.timeout:g} s "
+                                             "(connection closed or send queue full)")
                 self._raise_if_lost(name)
             return seq
 
@@ -850,6 +853,9 @@ class PeerLink(_Endpoint):
         self.welcome: dict = {}
         try:
             self._sock = self._new_socket(zmq.DEALER)
+            # A fixed routing id keeps the hub's registration valid across
+            # reconnects of this link; the random part keeps links distinct.
+            self._sock.setsockopt(zmq.ROUTING_ID, f"{name}-{os.urandom(6).hex()}".encode())
             if curve is not None:
                 self._sock.curve_publickey = _check_z85_key(curve.public_key, "client public key")
                 self._sock.curve_secretkey = _check_z85_key(curve.secret_key, "client secret key")

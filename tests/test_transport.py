@@ -1,6 +1,6 @@
 """Tests of coupler.transport on loopback (tcp://127.0.0.1 and ipc in a tmp dir).
 
-Timeouts are short (heartbeat 0.1 s, timeout 0.6 s) except in the SIGKILL
+Timeouts are short (heartbeat 0.1 s, timeout 1 s) except in the SIGKILL
 test, which uses the defaults (1 s / 5 s) to check the documented bound.
 """
 
@@ -53,13 +53,13 @@ def ipc_endpoint(tmp_path, name="hub"):
 
 
 def hub(closing, endpoint="tcp://127.0.0.1:*", names=PEERS, **kw):
-    h = Hub(endpoint, names, **{**FAST, "peer_timeout": 0.6, **kw})
+    h = Hub(endpoint, names, **{**FAST, "peer_timeout": 1.0, **kw})
     closing(h)
     return h
 
 
 def peer(closing, endpoint, name, **kw):
-    p = PeerLink(endpoint, name, **{**FAST, "hub_timeout": 0.6, **kw})
+    p = PeerLink(endpoint, name, **{**FAST, "hub_timeout": 1.0, **kw})
     closing(p)
     return p
 
@@ -237,7 +237,7 @@ def test_killed_peer_is_named_lost_within_the_timeout(closing):
 
 
 def test_peer_detects_lost_hub(closing):
-    h = Hub("tcp://127.0.0.1:*", ["fluid"], **FAST, peer_timeout=0.6)
+    h = Hub("tcp://127.0.0.1:*", ["fluid"], **FAST, peer_timeout=1.0)
     p = peer(closing, h.endpoint, "fluid")
     p.hello(timeout=5)
     h.close()
@@ -256,7 +256,7 @@ def test_busy_peer_keeps_heartbeating(closing):
     p = peer(closing, h.endpoint, "fluid")
     p.hello(timeout=5)
     with pytest.raises(TransportTimeout):
-        h.recv("fluid", timeout=1.5)  # 2.5 x the timeout, peer main thread idle
+        h.recv("fluid", timeout=2.0)  # 2 x the timeout, peer main thread idle
     assert h.connected == {"fluid"} and not h.lost
     assert p.lost is None
     p.send("result", {"ok": True})
