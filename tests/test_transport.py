@@ -467,3 +467,32 @@ def test_curve_refuses_unauthorised_key(closing, tmp_path):
     h.wait_for_peers(timeout=5)
     serve(ok, 1)
     assert h.request("fluid", "advance", {"x": np.ones(3)}, timeout=5).kind == "result"
+
+
+# ------------------------------------------------------------------ the spec's example
+
+
+def _doc_python_blocks():
+    text = open(os.path.join(REPO, "docs", "protocol.md"), encoding="utf-8").read()
+    section = text[text.index("## 11."):]
+    blocks = section.split("```python\n")[1:]
+    return [b[: b.index("```")] for b in blocks]
+
+
+def test_example_peer_in_the_spec_talks_to_the_hub(closing, tmp_path, capsys):
+    """The stand-alone example of docs/protocol.md (pyzmq + msgpack + numpy
+    only) runs against the reference hub, driven by the doc's coupler snippet."""
+    peer_code, coupler_code = _doc_python_blocks()
+    assert "coupler" not in peer_code.replace('"coupler lost"', "")  # no package import
+    script = tmp_path / "example_peer.py"
+    script.write_text(peer_code)
+    ep = ipc_endpoint(tmp_path, "example")
+    proc = subprocess.Popen([sys.executable, str(script), ep], stderr=subprocess.PIPE, text=True)
+    try:
+        exec(coupler_code.replace("tcp://127.0.0.1:5555", ep), {})
+        assert proc.wait(timeout=10) == 0, proc.stderr.read()
+    finally:
+        proc.kill()
+        proc.wait()
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("0 [0.5 0.5 0.5 0.5]") and len(out) == 3
