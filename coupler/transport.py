@@ -42,6 +42,7 @@ import logging
 import os
 import pathlib
 import threading
+import weakref
 import time as _time
 from dataclasses import dataclass, field
 from typing import Callable, Iterable
@@ -295,6 +296,24 @@ class _KeyList:
 # ----------------------------------------------------------------------------
 
 
+def _background_loop(ref, stop: threading.Event, lock: threading.RLock, tick: float) -> None:
+    """Body of the background thread: service the socket (heartbeats,
+    liveness, incoming messages) whenever the owning thread is not doing so."""
+    while not stop.wait(tick):
+        if not lock.acquire(blocking=False):
+            continue  # the owning thread is servicing the socket itself
+        try:
+            endpoint = ref()
+            if endpoint is None or endpoint._closed:
+                return
+            endpoint._service(0.0)
+        except Exception:  # keep heartbeating whatever happens
+            log.exception("transport background thread error")
+        finally:
+            endpoint = None
+            lock.release()
+
+
 class _Endpoint:
     """Socket, lock, background heartbeat thread and the timed wait loop."""
 
@@ -329,23 +348,15 @@ class _Endpoint:
         return s
 
     def _start(self) -> None:
+        # The thread holds only a weak reference, so an endpoint that is
+        # dropped without close() can still be garbage-collected (and closed).
         self._thread = threading.Thread(
-            target=self._background, name=f"{self.name}-transport", daemon=True
+            target=_background_loop,
+            args=(weakref.ref(self), self._stop, self._lock, self._tick),
+            name=f"{self.name}-transport",
+            daemon=True,
         )
         self._thread.start()
-
-    def _background(self) -> None:
-        while not self._stop.wait(self._tick):
-            if not self._lock.acquire(blocking=False):
-                continue  # the owning thread is servicing the socket itself
-            try:
-                if self._closed:
-                    return
-                self._service(0.0)
-            except Exception:  # keep heartbeating whatever happens
-                log.exception("%s: transport background thread error", self.name)
-            finally:
-                self._lock.release()
 
     def close(self) -> None:
         """Close the socket (linger 0) and stop the background thread."""
