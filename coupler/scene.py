@@ -1,0 +1,432 @@
+"""Scene files: TOML in, a validated and fully defaulted scene dict out.
+
+Every key is declared once in :data:`SCHEMA` with its type, default, unit and
+meaning; ``docs/scenes.md`` is generated from it (``python -m coupler.scene``)
+so the documentation cannot drift from the code. A bad scene raises
+:class:`SceneError` naming the key and the reason; the command line turns it
+into one line on stderr and exit code 2.
+"""
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+import tomllib
+from typing import Any
+
+
+class SceneError(ValueError):
+    """A scene key is missing, unknown, mistyped or out of range."""
+
+    def __init__(self, key: str, reason: str):
+        self.key = key
+        self.reason = reason
+        super().__init__(f"{key}: {reason}" if key else reason)
+
+
+REQUIRED = object()
+
+
+@dataclass(frozen=True)
+class Key:
+    type: str  # float | int | bool | str | vector | box | float_or_auto
+    default: Any
+    unit: str
+    doc: str
+    choices: tuple = ()
+    minimum: float | None = None  # inclusive
+    positive: bool = False  # strictly > 0
+    maximum: float | None = None
+
+
+BOX_DOC = "[[x0, y0], [x1, y1]]: lower-left and upper-right corners"
+
+SCHEMA: dict[str, dict[str, Key]] = {
+    "scene": {
+        "name": Key("str", REQUIRED, "", "Scene name; also the default output folder runs/<name>."),
+        "description": Key("str", "", "", "One line shown by `mpsfem scenes`."),
+        "dim": Key("int", 2, "", "Number of space dimensions (2; the kernels are written for any D).", choices=(2,)),
+        "t_end": Key("float", REQUIRED, "s", "Simulated end time.", positive=True),
+        "output_interval": Key("float", 0.05, "s", "Simulated time between saved particle frames.", positive=True),
+    },
+    "fluid": {
+        "spacing": Key("float", REQUIRED, "m", "Initial particle spacing l0.", positive=True),
+        "dt": Key("float_or_auto", "auto", "s", "Fluid time step, or \"auto\": dt = courant l0 / max(|u|max, sqrt(2 g H)), capped by 0.2 l0^2/nu."),
+        "courant": Key("float", 0.2, "", "Courant number used when dt = \"auto\" (at most 0.5).", positive=True, maximum=0.5),
+        "density": Key("float", 1000.0, "kg/m^3", "Fluid density rho.", positive=True),
+        "viscosity": Key("float", 1.0e-6, "m^2/s", "Kinematic viscosity nu (0 skips the viscous term).", minimum=0.0),
+        "gravity": Key("vector", [0.0, -9.81], "m/s^2", "Gravity vector g."),
+        "re_ratio": Key("float", 2.1, "", "Influence radius re / l0 (the paper uses 2.1).", minimum=1.5, maximum=4.5),
+        "gamma": Key("float", 0.01, "", "Weight of the number-density term in the mixed-source PPE (eq. 8).", minimum=0.0, maximum=1.0),
+        "surface_threshold": Key("float", 0.9, "", "Free surface when |F| > surface_threshold |F|0 (eq. 10) and n < surface_beta n0.", positive=True),
+        "surface_beta": Key("float", 0.97, "", "Particles with n >= surface_beta n0 are never free-surface particles.", positive=True, maximum=1.0),
+        "surface_beta_low": Key("float", 0.8, "", "Particles with n < surface_beta_low n0 are always free-surface particles.", positive=True, maximum=1.0),
+        "gradient": Key("str", "sum", "", "Pressure gradient model: \"sum\" (eq. 3, (P_i + P_j)) or \"min\" (Koshizuka 1998, P_j - P_min).", choices=("sum", "min")),
+        "negative_pressure": Key("str", "clamp", "", "\"clamp\" sets negative PPE pressures to 0 (no tension in free-surface flow); \"keep\" keeps them.", choices=("clamp", "keep")),
+        "compressibility": Key("float", 0.0, "1/Pa", "Quasi-compressibility alpha of the PPE diagonal (Ikeda et al. 2001); 0 = off.", minimum=0.0),
+        "wall_neumann": Key("bool", False, "", "Dummy particles enter the PPE rows as P_i + rho g.dr (hydrostatic Neumann wall) instead of being left out."),
+        "collision": Key("bool", True, "", "Collision model of Lee et al. (2011) against particle clustering."),
+        "collision_distance": Key("float", 0.85, "l0", "Pairs closer than this (in spacings) that approach are corrected.", positive=True, maximum=1.0),
+        "restitution": Key("float", 0.2, "", "Restitution coefficient of the collision model.", minimum=0.0, maximum=1.0),
+        "ppe_method": Key("str", "amg", "", "PPE solver: \"amg\" (CG + reused smoothed-aggregation AMG), \"ic0\", \"jacobi\", \"direct\".", choices=("amg", "ic0", "jacobi", "direct")),
+        "ppe_tolerance": Key("float", 1.0e-8, "", "Relative residual at which the PPE iteration stops.", positive=True, maximum=1e-2),
+        "ppe_maxiter": Key("int", 2000, "", "Iteration limit of the PPE solver.", positive=True),
+        "warm_start": Key("bool", True, "", "Start the PPE iteration from the previous pressure."),
+        "amg_rebuild_interval": Key("int", 20, "steps", "Steps between AMG hierarchy rebuilds (and cell reordering of particles).", positive=True),
+        "velocity_limit": Key("float", 0.0, "m/s", "Speed beyond which the run is declared diverged; 0 = 10 sqrt(2 g H) + 10 m/s.", minimum=0.0),
+    },
+    "tank": {
+        "interior": Key("box", REQUIRED, "m", "Inside of the rectangular tank, " + BOX_DOC + "."),
+        "open_top": Key("bool", True, "", "No lid: particles that fly out over the walls are removed (and counted)."),
+    },
+    "output": {
+        "frames": Key("bool", True, "", "Save particle frames (position, velocity, pressure, kind) every output_interval."),
+        "xdmf": Key("bool", True, "", "Write results.xdmf next to results.h5 for ParaView."),
+    },
+}
+
+ARRAYS: dict[str, dict[str, Key]] = {
+    "fluid.regions": {
+        "box": Key("box", REQUIRED, "m", "Box filled with fluid particles on the lattice of the spacing, " + BOX_DOC + "."),
+    },
+    "walls": {
+        "name": Key("str", "", "", "Optional label."),
+        "box": Key("box", REQUIRED, "m", "Rigid solid box (dividing wall, step, obstacle), " + BOX_DOC + "; its faces get wall and dummy layers."),
+    },
+    "probes": {
+        "name": Key("str", REQUIRED, "", "Probe name; output under /probes/<name>."),
+        "position": Key("vector", REQUIRED, "m", "Point sampled every fluid step; on a solid face it reads what a wall sensor reads."),
+    },
+}
+
+REQUIRED_SECTIONS = ("scene",)
+
+
+# --------------------------------------------------------------------------- loading
+def builtin_scenes() -> dict[str, Path]:
+    """Built-in scene name -> path of its TOML file inside the package."""
+    folder = resources.files("coupler") / "scenes"
+    out = {}
+    for entry in folder.iterdir():
+        if entry.name.endswith(".toml"):
+            out[entry.name[:-5]] = Path(str(entry))
+    return dict(sorted(out.items()))
+
+
+def read_scene_text(scene: str) -> tuple[str, str]:
+    """Return (TOML text, source description) of a file path or built-in name."""
+    p = Path(scene)
+    if p.suffix == ".toml" or p.exists():
+        if not p.is_file():
+            raise SceneError("", f"scene file {scene!r} not found")
+        return p.read_text(), str(p)
+    known = builtin_scenes()
+    if scene not in known:
+        raise SceneError("", f"no scene file or built-in scene named {scene!r} (built-in: {', '.join(known)})")
+    return known[scene].read_text(), f"built-in scene {scene}"
+
+
+def parse_toml(text: str, source: str) -> dict:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError("", f"{source} is not valid TOML: {exc}") from None
+
+
+def parse_value(text: str):
+    """A --set value read as TOML (a bare word that is not TOML is taken as a string)."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_override(raw: dict, assignment: str) -> None:
+    """Apply one ``KEY=VALUE`` override by dotted path; integers index arrays of tables."""
+    if "=" not in assignment:
+        raise SceneError(assignment, "an override must read KEY=VALUE")
+    path, value = assignment.split("=", 1)
+    parts = [p for p in path.strip().split(".") if p]
+    if not parts:
+        raise SceneError(assignment, "empty key")
+    node: Any = raw
+    for i, part in enumerate(parts[:-1]):
+        nxt = parts[i + 1]
+        if isinstance(node, list):
+            if not part.isdigit() or int(part) >= len(node):
+                raise SceneError(path, f"index {part} is out of range (the array has {len(node)} entries)")
+            node = node[int(part)]
+            continue
+        if part not in node:
+            node[part] = [] if nxt.isdigit() else {}
+        node = node[part]
+    last = parts[-1]
+    val = parse_value(value.strip())
+    if isinstance(node, list):
+        if not last.isdigit() or int(last) >= len(node):
+            raise SceneError(path, f"index {last} is out of range")
+        node[int(last)] = val
+    else:
+        node[last] = val
+
+
+# --------------------------------------------------------------------------- checking
+def _type_check(key: str, spec: Key, value, dim: int):
+    t = spec.type
+    if t == "float":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise SceneError(key, f"must be a number (got {value!r})")
+        value = float(value)
+        if not math.isfinite(value):
+            raise SceneError(key, f"must be finite (got {value!r})")
+    elif t == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise SceneError(key, f"must be an integer (got {value!r})")
+    elif t == "bool":
+        if not isinstance(value, bool):
+            raise SceneError(key, f"must be true or false (got {value!r})")
+    elif t == "str":
+        if not isinstance(value, str):
+            raise SceneError(key, f"must be a string (got {value!r})")
+    elif t == "float_or_auto":
+        if value == "auto":
+            return value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise SceneError(key, f"must be a number or \"auto\" (got {value!r})")
+        value = float(value)
+        if not value > 0:
+            raise SceneError(key, f"must be > 0 (got {value!r})")
+    elif t == "vector":
+        if not isinstance(value, list) or len(value) != dim or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+            raise SceneError(key, f"must be a list of {dim} numbers (got {value!r})")
+        value = [float(v) for v in value]
+    elif t == "box":
+        ok = (isinstance(value, list) and len(value) == 2 and all(
+            isinstance(c, list) and len(c) == dim and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in c)
+            for c in value))
+        if not ok:
+            raise SceneError(key, f"must be [[x0, y0], [x1, y1]] (got {value!r})")
+        value = [[float(v) for v in c] for c in value]
+        if not all(value[1][d] > value[0][d] for d in range(dim)):
+            raise SceneError(key, f"upper corner must be above and right of the lower corner (got {value!r})")
+    if spec.choices and value not in spec.choices:
+        raise SceneError(key, f"must be one of {', '.join(map(repr, spec.choices))} (got {value!r})")
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and t in ("float", "int"):
+        if spec.positive and not value > 0:
+            raise SceneError(key, f"must be > 0 (got {value!r})")
+        if spec.minimum is not None and value < spec.minimum:
+            raise SceneError(key, f"must be >= {spec.minimum} (got {value!r})")
+        if spec.maximum is not None and value > spec.maximum:
+            raise SceneError(key, f"must be <= {spec.maximum} (got {value!r})")
+    return value
+
+
+def _fill_table(prefix: str, table: dict, spec: dict[str, Key], dim: int, skip=()) -> dict:
+    if not isinstance(table, dict):
+        raise SceneError(prefix, "must be a table")
+    for k in table:
+        if k not in spec and k not in skip:
+            raise SceneError(f"{prefix}.{k}", f"unknown key (known: {', '.join(spec)})")
+    out = {}
+    for k, s in spec.items():
+        key = f"{prefix}.{k}"
+        if k in table:
+            out[k] = _type_check(key, s, table[k], dim)
+        elif s.default is REQUIRED:
+            raise SceneError(key, "is required")
+        else:
+            out[k] = copy.deepcopy(s.default)
+    for k in skip:
+        if k in table:
+            out[k] = table[k]
+    return out
+
+
+def _fill_array(prefix: str, value, spec: dict[str, Key], dim: int) -> list:
+    if not isinstance(value, list):
+        raise SceneError(prefix, "must be an array of tables ([[...]])")
+    return [_fill_table(f"{prefix}.{i}", t, spec, dim) for i, t in enumerate(value)]
+
+
+def _inside(box_lo, box_hi, lo, hi, tol):
+    return all(lo[d] >= box_lo[d] - tol and hi[d] <= box_hi[d] + tol for d in range(len(lo)))
+
+
+def resolve(raw: dict) -> dict:
+    """Validate a raw scene dict and return it with every default filled in."""
+    if not isinstance(raw, dict):
+        raise SceneError("", "a scene must be a TOML table")
+    known = set(SCHEMA) | {"walls", "probes"}
+    for k in raw:
+        if k not in known:
+            raise SceneError(k, f"unknown section (known: {', '.join(sorted(known))})")
+    for k in REQUIRED_SECTIONS:
+        if k not in raw:
+            raise SceneError(k, "section is required")
+    dim_raw = raw.get("scene", {}).get("dim", 2) if isinstance(raw.get("scene"), dict) else 2
+    dim = dim_raw if isinstance(dim_raw, int) and not isinstance(dim_raw, bool) else 2
+    sc: dict = {}
+    sc["scene"] = _fill_table("scene", raw["scene"], SCHEMA["scene"], dim)
+    if "fluid" in raw:
+        fl = _fill_table("fluid", raw["fluid"], SCHEMA["fluid"], dim, skip=("regions",))
+        fl["regions"] = _fill_array("fluid.regions", fl.get("regions", []), ARRAYS["fluid.regions"], dim)
+        if not fl["regions"]:
+            raise SceneError("fluid.regions", "a fluid needs at least one [[fluid.regions]] box")
+        if fl["surface_beta_low"] > fl["surface_beta"]:
+            raise SceneError("fluid.surface_beta_low", "must not exceed fluid.surface_beta")
+        sc["fluid"] = fl
+        if "tank" not in raw:
+            raise SceneError("tank", "a scene with fluid needs a [tank]")
+    if "tank" in raw:
+        sc["tank"] = _fill_table("tank", raw["tank"], SCHEMA["tank"], dim)
+    sc["output"] = _fill_table("output", raw.get("output", {}), SCHEMA["output"], dim)
+    sc["walls"] = _fill_array("walls", raw.get("walls", []), ARRAYS["walls"], dim)
+    sc["probes"] = _fill_array("probes", raw.get("probes", []), ARRAYS["probes"], dim)
+    _check_consistency(sc)
+    return sc
+
+
+def _check_consistency(sc: dict) -> None:
+    dim = sc["scene"]["dim"]
+    if "fluid" not in sc:
+        raise SceneError("fluid", "section is required (structure-only scenes come with the structure solver)")
+    fl = sc["fluid"]
+    l0 = fl["spacing"]
+    tlo, thi = sc["tank"]["interior"]
+    tol = 1e-9 + 1e-6 * l0
+    if min(thi[d] - tlo[d] for d in range(dim)) < 4 * l0:
+        raise SceneError("tank.interior", f"is smaller than 4 particle spacings ({l0} m) across")
+    top = math.inf if sc["tank"]["open_top"] else thi[-1]
+    for i, r in enumerate(fl["regions"]):
+        lo, hi = r["box"]
+        if not _inside(tlo, thi, lo, hi, tol):
+            raise SceneError(f"fluid.regions.{i}.box", f"{r['box']} is not inside the tank interior {sc['tank']['interior']}")
+        if min(hi[d] - lo[d] for d in range(dim)) < l0 - tol:
+            raise SceneError(f"fluid.regions.{i}.box", f"is thinner than one particle spacing ({l0} m)")
+    layers = math.ceil(fl["re_ratio"])
+    for i, w in enumerate(sc["walls"]):
+        lo, hi = w["box"]
+        if min(hi[d] - lo[d] for d in range(dim)) < l0 - tol:
+            raise SceneError(f"walls.{i}.box", f"is thinner than one particle spacing ({l0} m)")
+    dlo = [tlo[d] - layers * l0 for d in range(dim)]
+    dhi = [thi[d] + layers * l0 for d in range(dim)]
+    if sc["tank"]["open_top"]:
+        dhi[-1] = thi[-1] + 0.5 * (thi[-1] - tlo[-1])
+    for i, pr in enumerate(sc["probes"]):
+        x = pr["position"]
+        if not all(dlo[d] - tol <= x[d] <= dhi[d] + tol for d in range(dim)):
+            raise SceneError(f"probes.{i}.position", f"{x} lies outside the domain {[dlo, dhi]}")
+    names = [p["name"] for p in sc["probes"]]
+    if len(set(names)) != len(names):
+        raise SceneError("probes", "probe names must be unique")
+    g = math.sqrt(sum(v * v for v in fl["gravity"]))
+    height = max(r["box"][1][-1] for r in fl["regions"]) - tlo[-1]
+    u_ref = math.sqrt(2 * g * height) if g > 0 else 1.0
+    if fl["dt"] != "auto":
+        courant = fl["dt"] * u_ref / l0
+        if courant > 0.5:
+            raise SceneError("fluid.dt", f"{fl['dt']} s is above the stability limit: Courant number "
+                             f"{courant:.2f} > 0.5 for sqrt(2 g H) = {u_ref:.3g} m/s at spacing {l0} m "
+                             f"(use dt <= {0.5 * l0 / u_ref:.3g} s or dt = \"auto\")")
+        if fl["viscosity"] > 0 and fl["dt"] > 0.2 * l0 * l0 / fl["viscosity"]:
+            raise SceneError("fluid.dt", f"{fl['dt']} s is above the viscous limit 0.2 l0^2/nu = "
+                             f"{0.2 * l0 * l0 / fl['viscosity']:.3g} s")
+    fl["domain"] = [dlo, dhi]
+
+
+def load_scene(scene: str, overrides=()) -> dict:
+    """Read, override, validate and resolve a scene (file path or built-in name)."""
+    text, source = read_scene_text(scene)
+    raw = parse_toml(text, source)
+    for ov in overrides:
+        apply_override(raw, ov)
+    return resolve(raw)
+
+
+# --------------------------------------------------------------------------- writing
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ("inf" if v > 0 else "-inf" if v < 0 else "nan")
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} as TOML")
+
+
+def to_toml(sc: dict) -> str:
+    """Serialise a resolved scene back to TOML (round-trips through :func:`resolve`)."""
+    lines = []
+
+    def table(header, d, array=False):
+        lines.append(f"[[{header}]]" if array else f"[{header}]")
+        subs = []
+        for k, v in d.items():
+            if k == "domain":
+                continue
+            if isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+                subs.append((k, v))
+            elif isinstance(v, dict):
+                subs.append((k, [v]))
+            else:
+                lines.append(f"{k} = {_toml_value(v)}")
+        lines.append("")
+        for k, items in subs:
+            for item in items:
+                table(f"{header}.{k}", item, array=True)
+
+    for sec, val in sc.items():
+        if isinstance(val, dict):
+            table(sec, val)
+        elif isinstance(val, list):
+            for item in val:
+                table(sec, item, array=True)
+    return "\n".join(lines)
+
+
+def markdown() -> str:
+    """The reference of every scene key (docs/scenes.md is this text)."""
+    out = ["# Scene files", "",
+           "A scene is a TOML file (or the name of a built-in scene, see `mpsfem scenes`).",
+           "Every key, its unit, default and meaning, generated from `coupler/scene.py`",
+           "(`python -m coupler.scene > docs/scenes.md`). Keys marked *required* have no default.",
+           "Override any key on the command line by its dotted path:",
+           "`mpsfem run dam_break --set fluid.spacing=0.004 --set scene.t_end=0.5`;",
+           "a number indexes an array of tables (`--set probes.0.position=[0.5,0.0]`).", ""]
+
+    def rows(prefix, spec, array=False):
+        out.append(f"## `[[{prefix}]]`" if array else f"## `[{prefix}]`")
+        out.append("")
+        out.append("| key | type | unit | default | meaning |")
+        out.append("|---|---|---|---|---|")
+        for k, s in spec.items():
+            default = "*required*" if s.default is REQUIRED else f"`{_toml_value(s.default)}`"
+            typ = s.type.replace("_", " ")
+            if s.choices:
+                typ += " (" + " \\| ".join(map(str, s.choices)) + ")"
+            out.append(f"| `{k}` | {typ} | {s.unit} | {default} | {s.doc} |")
+        out.append("")
+
+    for sec, spec in SCHEMA.items():
+        rows(sec, spec)
+        if sec == "fluid":
+            rows("fluid.regions", ARRAYS["fluid.regions"], array=True)
+    rows("walls", ARRAYS["walls"], array=True)
+    rows("probes", ARRAYS["probes"], array=True)
+    out += ["## Example", "", "```toml", "[scene]", 'name = "my_dam_break"', "t_end = 0.5",
+            "output_interval = 0.02", "", "[fluid]", "spacing = 0.005", 'dt = "auto"', "",
+            "[[fluid.regions]]", "box = [[0.0, 0.0], [0.2, 0.4]]", "", "[tank]",
+            "interior = [[0.0, 0.0], [1.0, 0.6]]", "open_top = true", "", "[[probes]]",
+            'name = "right_wall"', "position = [1.0, 0.01]", "```", ""]
+    return "\n".join(out)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    print(markdown(), end="")

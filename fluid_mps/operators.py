@@ -1,0 +1,232 @@
+"""MPS particle interaction models (Zhang, Zou & Wan 2017, eqs. 3-10), in numba.
+
+All functions take particle positions ``pos`` (N x D) and the neighbour table
+``(nbr, count)`` of :mod:`fluid_mps.neighbors`; sums run over j != i with
+r_ij = r_j - r_i and W = W(|r_ij|) of :mod:`fluid_mps.kernel`.
+Each returns arrays; none allocates Python objects per particle.
+
+Particle kinds: 0 fluid, 1 wall, 2 dummy, 3 structure surface.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .kernel import weight
+
+FLUID, WALL, DUMMY, STRUCTURE = 0, 1, 2, 3
+
+
+@njit(cache=True)
+def number_density(pos, nbr, count, re):
+    """<n>_i = sum_j W(|r_ij|)   (eq. 7)."""
+    n, dim = pos.shape
+    out = np.zeros(n)
+    for i in range(n):
+        s = 0.0
+        for c in range(count[i]):
+            j = nbr[i, c]
+            r2 = 0.0
+            for d in range(dim):
+                dx = pos[j, d] - pos[i, d]
+                r2 += dx * dx
+            s += weight(np.sqrt(r2), re)
+        out[i] = s
+    return out
+
+
+@njit(cache=True)
+def density_and_asymmetry(pos, nbr, count, re, n0):
+    """Number density (eq. 7) and |F| of the asymmetry vector (eq. 9) in one pass.
+
+    F_i = D/n0 * sum_j (r_i - r_j)/|r_i - r_j| W(r_ij).
+    """
+    n, dim = pos.shape
+    nd = np.zeros(n)
+    fmag = np.zeros(n)
+    f = np.zeros(dim)
+    for i in range(n):
+        s = 0.0
+        for d in range(dim):
+            f[d] = 0.0
+        for c in range(count[i]):
+            j = nbr[i, c]
+            r2 = 0.0
+            for d in range(dim):
+                dx = pos[j, d] - pos[i, d]
+                r2 += dx * dx
+            r = np.sqrt(r2)
+            w = weight(r, re)
+            s += w
+            if r > 0.0:
+                for d in range(dim):
+                    f[d] -= (pos[j, d] - pos[i, d]) / r * w
+        nd[i] = s
+        m = 0.0
+        for d in range(dim):
+            m += f[d] * f[d]
+        fmag[i] = dim / n0 * np.sqrt(m)
+    return nd, fmag
+
+
+@njit(cache=True)
+def free_surface(kind, nd, fmag, n0, f0, threshold, beta, beta_low):
+    """Free-surface flags (eq. 10 combined with a number-density test).
+
+    A fluid particle is on the surface when n < beta_low n0, or when
+    n < beta n0 and |F| > threshold |F|0 (the asymmetry test of Zhang & Wan,
+    eq. 10, guarded by the density test of MLParticle-SJTU so that an interior
+    particle of a disordered but full neighbourhood is never taken for a
+    surface one). A wall or structure particle is on the surface (gets
+    P = 0) when n < beta n0, which happens where the wall meets the free
+    surface or is dry.
+    """
+    n = kind.size
+    out = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        k = kind[i]
+        if k == DUMMY:
+            continue
+        if nd[i] < beta_low * n0:
+            out[i] = True
+        elif nd[i] < beta * n0:
+            if k == FLUID:
+                out[i] = fmag[i] > threshold * f0
+            else:
+                out[i] = True
+    return out
+
+
+@njit(cache=True)
+def velocity_laplacian(pos, vel, nbr, count, re, n0, lam, kind):
+    """<lap u>_i = 2D/(n0 lambda) sum_j (u_j - u_i) W   (eqs. 5, 6), for fluid i.
+
+    Solid neighbours carry their own (wall: zero) velocity, which gives the
+    no-slip condition.
+    """
+    n, dim = pos.shape
+    out = np.zeros((n, dim))
+    coef = 2.0 * dim / (n0 * lam)
+    for i in range(n):
+        if kind[i] != FLUID:
+            continue
+        for c in range(count[i]):
+            j = nbr[i, c]
+            r2 = 0.0
+            for d in range(dim):
+                dx = pos[j, d] - pos[i, d]
+                r2 += dx * dx
+            w = weight(np.sqrt(r2), re)
+            for d in range(dim):
+                out[i, d] += (vel[j, d] - vel[i, d]) * w
+        for d in range(dim):
+            out[i, d] *= coef
+    return out
+
+
+@njit(cache=True)
+def divergence(pos, vel, nbr, count, re, n0):
+    """<div u>_i = D/n0 sum_j (u_j - u_i).r_ij / |r_ij|^2 W   (eq. 4)."""
+    n, dim = pos.shape
+    out = np.zeros(n)
+    for i in range(n):
+        s = 0.0
+        for c in range(count[i]):
+            j = nbr[i, c]
+            r2 = 0.0
+            dot = 0.0
+            for d in range(dim):
+                dx = pos[j, d] - pos[i, d]
+                r2 += dx * dx
+                dot += (vel[j, d] - vel[i, d]) * dx
+            if r2 > 0.0:
+                s += dot / r2 * weight(np.sqrt(r2), re)
+        out[i] = dim / n0 * s
+    return out
+
+
+@njit(cache=True)
+def pressure_gradient(pos, p, nbr, count, re, n0, kind, use_min):
+    """Pressure gradient at fluid particles.
+
+    use_min = False: <grad P>_i = D/n0 sum_j (P_j + P_i) r_ij/|r_ij|^2 W (eq. 3,
+    the paper's model, which conserves momentum pairwise).
+    use_min = True: Koshizuka's (1998) form with (P_j - P_min,i), P_min,i the
+    smallest pressure of i and its neighbours: purely repulsive, more robust
+    but not conservative.
+    """
+    n, dim = pos.shape
+    out = np.zeros((n, dim))
+    for i in range(n):
+        if kind[i] != FLUID:
+            continue
+        base = p[i]
+        if use_min:
+            for c in range(count[i]):
+                j = nbr[i, c]
+                if p[j] < base:
+                    base = p[j]
+        for c in range(count[i]):
+            j = nbr[i, c]
+            r2 = 0.0
+            for d in range(dim):
+                dx = pos[j, d] - pos[i, d]
+                r2 += dx * dx
+            if r2 <= 0.0:
+                continue
+            w = weight(np.sqrt(r2), re)
+            if use_min:
+                a = (p[j] - base) / r2 * w
+            else:
+                a = (p[j] + p[i]) / r2 * w
+            for d in range(dim):
+                out[i, d] += a * (pos[j, d] - pos[i, d])
+        for d in range(dim):
+            out[i, d] *= dim / n0
+    return out
+
+
+@njit(cache=True)
+def collision(pos, vel, nbr, count, kind, distance, restitution, dt):
+    """Collision model of Lee et al. (2011), applied to fluid particles.
+
+    Pairs closer than ``distance`` that approach each other lose part of their
+    normal relative velocity: with n the unit vector i->j and
+    v_n = (u_i - u_j).n > 0 (approaching), fluid i gets
+    du_i = -(1 + e) m_j/(m_i + m_j) v_n n, where a solid neighbour has
+    infinite mass (m_j/(m_i+m_j) = 1) and equal fluid masses give 1/2.
+    The position follows, dr_i = dt du_i. Velocities are updated from the
+    old values (Jacobi-style), so the result does not depend on the order.
+    Returns the number of collisions corrected.
+    """
+    n, dim = pos.shape
+    dv = np.zeros((n, dim))
+    d2 = distance * distance
+    hits = 0
+    for i in range(n):
+        if kind[i] != FLUID:
+            continue
+        for c in range(count[i]):
+            j = nbr[i, c]
+            r2 = 0.0
+            for d in range(dim):
+                dx = pos[j, d] - pos[i, d]
+                r2 += dx * dx
+            if r2 >= d2 or r2 <= 0.0:
+                continue
+            r = np.sqrt(r2)
+            vn = 0.0
+            for d in range(dim):
+                vn += (vel[i, d] - vel[j, d]) * (pos[j, d] - pos[i, d]) / r
+            if vn <= 0.0:
+                continue
+            share = 0.5 if kind[j] == FLUID else 1.0
+            a = (1.0 + restitution) * share * vn
+            for d in range(dim):
+                dv[i, d] -= a * (pos[j, d] - pos[i, d]) / r
+            hits += 1
+    for i in range(n):
+        for d in range(dim):
+            vel[i, d] += dv[i, d]
+            pos[i, d] += dt * dv[i, d]
+    return hits

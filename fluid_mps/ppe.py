@@ -1,0 +1,397 @@
+"""The pressure Poisson equation (eq. 8): assembly straight into CSR, and solvers.
+
+Discretised with the Laplacian model (eq. 5), the mixed-source PPE of Tanaka &
+Masunaga (2010) reads, for every particle i that is neither a dummy nor on the
+free surface,
+
+    2D/(n0 lambda) sum_j W_ij (P_j - P_i) - alpha rho/dt^2 P_i
+        = (1 - gamma) rho/dt <div u*>_i - gamma rho/dt^2 (<n*>_i - n0)/n0,
+
+where the optional diagonal term with compressibility ``alpha`` [1/Pa] is the
+quasi-compressibility of Ikeda et al. (2001) (alpha = 0 turns it off).
+Multiplying by -n0 lambda/(2D) gives a symmetric positive definite system
+
+    sum_j W_ij (P_i - P_j) + c P_i = -n0 lambda/(2D) * rhs_i,
+
+with c = alpha rho n0 lambda / (2D dt^2). Surface particles (P = 0), dry wall
+particles and particles with no neighbour in the system are kept as identity
+rows, so the system always has one row per non-dummy particle: its size and
+numbering only change when particles are added, removed or reordered, which
+lets the AMG hierarchy of an earlier step serve as the preconditioner.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from numba import njit
+
+from .kernel import weight
+from .operators import DUMMY, FLUID
+
+
+@njit(cache=True)
+def _row_active(kind, surface, nbr, count, m):
+    """Rows solved in the PPE: non-surface particles with a fluid neighbour (or fluid)."""
+    act = np.zeros(m, dtype=np.bool_)
+    for i in range(m):
+        if surface[i]:
+            continue
+        if kind[i] == FLUID:
+            act[i] = True
+            continue
+        for c in range(count[i]):
+            j = nbr[i, c]
+            if kind[j] == FLUID:
+                act[i] = True
+                break
+    return act
+
+
+@njit(cache=True)
+def assemble_csr(pos, nbr, count, re, m, active, diag_shift):
+    """CSR arrays of sum_j W_ij (P_i - P_j) + c P_i over the first m particles.
+
+    Particles 0..m-1 are the non-dummy ones; inactive rows become identity
+    rows and inactive columns are dropped (their P is known to be 0), which
+    keeps the matrix symmetric.
+    """
+    dim = pos.shape[1]
+    indptr = np.zeros(m + 1, dtype=np.int32)
+    for i in range(m):
+        k = 1
+        if active[i]:
+            for c in range(count[i]):
+                j = nbr[i, c]
+                if j < m and active[j]:
+                    k += 1
+        indptr[i + 1] = indptr[i] + k
+    nnz = indptr[m]
+    indices = np.empty(nnz, dtype=np.int32)
+    data = np.empty(nnz)
+    for i in range(m):
+        s = indptr[i]
+        indices[s] = i
+        if not active[i]:
+            data[s] = 1.0
+            continue
+        diag = diag_shift
+        k = s + 1
+        for c in range(count[i]):
+            j = nbr[i, c]
+            if j >= m:
+                continue
+            r2 = 0.0
+            for d in range(dim):
+                dx = pos[j, d] - pos[i, d]
+                r2 += dx * dx
+            w = weight(np.sqrt(r2), re)
+            diag += w
+            if active[j]:
+                indices[k] = j
+                data[k] = -w
+                k += 1
+        data[s] = diag
+    return indptr, indices, data
+
+
+@njit(cache=True)
+def mixed_source(div, nd, active, n0, rho, dt, gamma, scale):
+    """Right-hand side: -scale * [(1-gamma) rho/dt div - gamma rho/dt^2 (n - n0)/n0]  (eq. 8)."""
+    m = active.size
+    b = np.zeros(m)
+    for i in range(m):
+        if active[i]:
+            b[i] = -scale * ((1.0 - gamma) * rho / dt * div[i] - gamma * rho / (dt * dt) * (nd[i] - n0) / n0)
+    return b
+
+
+@njit(cache=True)
+def _jacobi_pcg(indptr, indices, data, b, x, tol, maxiter):
+    """Conjugate gradients with the diagonal (Jacobi) preconditioner, in numba."""
+    m = b.size
+    dinv = np.empty(m)
+    for i in range(m):
+        dinv[i] = 1.0 / data[indptr[i]]  # diagonal is stored first in each row
+    r = np.empty(m)
+    for i in range(m):
+        s = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            s += data[k] * x[indices[k]]
+        r[i] = b[i] - s
+    bnorm = np.sqrt(np.dot(b, b))
+    if bnorm == 0.0:
+        x[:] = 0.0
+        return 0, 0.0
+    z = r * dinv
+    p = z.copy()
+    rz = np.dot(r, z)
+    q = np.empty(m)
+    it = 0
+    res = np.sqrt(np.dot(r, r)) / bnorm
+    while it < maxiter and res > tol:
+        for i in range(m):
+            s = 0.0
+            for k in range(indptr[i], indptr[i + 1]):
+                s += data[k] * p[indices[k]]
+            q[i] = s
+        alpha = rz / np.dot(p, q)
+        x += alpha * p
+        r -= alpha * q
+        res = np.sqrt(np.dot(r, r)) / bnorm
+        z = r * dinv
+        rz_new = np.dot(r, z)
+        p = z + (rz_new / rz) * p
+        rz = rz_new
+        it += 1
+    return it, res
+
+
+@njit(cache=True)
+def _ic0(indptr, indices, data):
+    """Incomplete Cholesky IC(0) of a CSR matrix with sorted column indices.
+
+    Returns the lower factor L (same pattern as the lower triangle of A) in
+    CSR form; a non-positive pivot is replaced by the original diagonal.
+    """
+    m = indptr.size - 1
+    # lower triangle pattern
+    lp = np.zeros(m + 1, dtype=np.int32)
+    for i in range(m):
+        c = 0
+        for k in range(indptr[i], indptr[i + 1]):
+            if indices[k] <= i:
+                c += 1
+        lp[i + 1] = lp[i] + c
+    li = np.empty(lp[m], dtype=np.int32)
+    lv = np.empty(lp[m])
+    for i in range(m):
+        q = lp[i]
+        for k in range(indptr[i], indptr[i + 1]):
+            if indices[k] <= i:
+                li[q] = indices[k]
+                lv[q] = data[k]
+                q += 1
+    # row-wise IC(0): L_ij = (A_ij - sum_k L_ik L_jk) / L_jj ; L_ii = sqrt(A_ii - sum L_ik^2)
+    pos = np.full(m, -1, dtype=np.int64)
+    for i in range(m):
+        for q in range(lp[i], lp[i + 1]):
+            pos[li[q]] = q
+        for q in range(lp[i], lp[i + 1] - 1):
+            j = li[q]
+            s = lv[q]
+            # dot of row i and row j over k < j
+            for t in range(lp[j], lp[j + 1] - 1):
+                k = li[t]
+                pk = pos[k]
+                if pk >= 0 and pk < q:
+                    s -= lv[pk] * lv[t]
+            lv[q] = s / lv[lp[j + 1] - 1]
+        d = lv[lp[i + 1] - 1]
+        for q in range(lp[i], lp[i + 1] - 1):
+            d -= lv[q] * lv[q]
+        if d <= 0.0:
+            d = lv[lp[i + 1] - 1]
+        lv[lp[i + 1] - 1] = np.sqrt(d)
+        for q in range(lp[i], lp[i + 1]):
+            pos[li[q]] = -1
+    return lp, li, lv
+
+
+@njit(cache=True)
+def _ic0_pcg(indptr, indices, data, lp, li, lv, b, x, tol, maxiter):
+    """Conjugate gradients preconditioned by IC(0), z = (L L^T)^-1 r."""
+    m = b.size
+
+    def apply(r, z, y):
+        for i in range(m):  # L y = r
+            s = r[i]
+            for q in range(lp[i], lp[i + 1] - 1):
+                s -= lv[q] * y[li[q]]
+            y[i] = s / lv[lp[i + 1] - 1]
+        for i in range(m):
+            z[i] = y[i]
+        for i in range(m - 1, -1, -1):  # L^T z = y
+            z[i] /= lv[lp[i + 1] - 1]
+            zi = z[i]
+            for q in range(lp[i], lp[i + 1] - 1):
+                z[li[q]] -= lv[q] * zi
+
+    r = np.empty(m)
+    for i in range(m):
+        s = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            s += data[k] * x[indices[k]]
+        r[i] = b[i] - s
+    bnorm = np.sqrt(np.dot(b, b))
+    if bnorm == 0.0:
+        x[:] = 0.0
+        return 0, 0.0
+    z = np.empty(m)
+    y = np.empty(m)
+    apply(r, z, y)
+    p = z.copy()
+    rz = np.dot(r, z)
+    q = np.empty(m)
+    it = 0
+    res = np.sqrt(np.dot(r, r)) / bnorm
+    while it < maxiter and res > tol:
+        for i in range(m):
+            s = 0.0
+            for k in range(indptr[i], indptr[i + 1]):
+                s += data[k] * p[indices[k]]
+            q[i] = s
+        alpha = rz / np.dot(p, q)
+        x += alpha * p
+        r -= alpha * q
+        res = np.sqrt(np.dot(r, r)) / bnorm
+        apply(r, z, y)
+        rz_new = np.dot(r, z)
+        p = z + (rz_new / rz) * p
+        rz = rz_new
+        it += 1
+    return it, res
+
+
+class PPESolver:
+    """Solves the PPE system, keeping what can be reused between steps.
+
+    method:
+      ``"amg"``    CG preconditioned by a smoothed-aggregation AMG hierarchy
+                   (pyamg), rebuilt every ``rebuild_interval`` steps, when the
+                   system size changes, or when the iteration count has grown
+                   past ``rebuild_growth`` times the count right after the
+                   last rebuild; otherwise the old hierarchy preconditions the
+                   new matrix.
+      ``"ic0"``    CG preconditioned by IC(0), factorised every step (numba).
+      ``"jacobi"`` CG with the diagonal preconditioner (numba).
+      ``"direct"`` sparse LU (scipy; small systems and tests only).
+    ``warm_start`` starts CG from the previous pressure.
+    """
+
+    METHODS = ("amg", "ic0", "jacobi", "direct")
+
+    def __init__(self, method="amg", tol=1e-8, maxiter=2000, warm_start=True,
+                 rebuild_interval=20, rebuild_growth=1.5):
+        if method not in self.METHODS:
+            raise ValueError(f"unknown PPE method {method!r}")
+        self.method = method
+        self.tol = tol
+        self.maxiter = maxiter
+        self.warm_start = warm_start
+        self.rebuild_interval = rebuild_interval
+        self.rebuild_growth = rebuild_growth
+        self._ml = None
+        self._ml_age = 0
+        self._ml_size = -1
+        self._ml_iters = None
+        self.rebuilds = 0
+        self.setup_time = 0.0
+
+    def invalidate(self):
+        """Forget the AMG hierarchy (call after the particle numbering changed)."""
+        self._ml = None
+
+    def solve(self, indptr, indices, data, b, x0):
+        """Return (x, iterations, relative residual)."""
+        m = b.size
+        x = x0.copy() if (self.warm_start and x0 is not None and x0.size == m) else np.zeros(m)
+        if m == 0:
+            return x, 0, 0.0
+        if self.method == "jacobi":
+            it, res = _jacobi_pcg(indptr, indices, data, b, x, self.tol, self.maxiter)
+            return x, it, res
+        A = sp.csr_matrix((data, indices, indptr), shape=(m, m))
+        if self.method == "direct":
+            x = spla.spsolve(A.tocsc(), b)
+            res = np.linalg.norm(b - A @ x) / max(np.linalg.norm(b), 1e-300)
+            return x, 1, res
+        if self.method == "ic0":
+            A.sort_indices()
+            lp, li, lv = _ic0(A.indptr, A.indices, A.data)
+            it, res = _ic0_pcg(A.indptr, A.indices, A.data, lp, li, lv, b, x, self.tol, self.maxiter)
+            return x, it, res
+        return self._solve_amg(A, b, x)
+
+    def _solve_amg(self, A, b, x):
+        import pyamg
+
+        m = b.size
+        need = (self._ml is None or self._ml_size != m or self._ml_age >= self.rebuild_interval)
+        if need:
+            t0 = time.perf_counter()
+            A.sort_indices()
+            self._ml = pyamg.smoothed_aggregation_solver(A, symmetry="symmetric", max_coarse=200)
+            self._M = self._ml.aspreconditioner(cycle="V")
+            self._ml_size = m
+            self._ml_age = 0
+            self._ml_iters = None
+            self.rebuilds += 1
+            self.setup_time += time.perf_counter() - t0
+        self._ml_age += 1
+        bnorm = np.linalg.norm(b)
+        if bnorm == 0.0:
+            return np.zeros(m), 0, 0.0
+        count = [0]
+
+        def cb(_):
+            count[0] += 1
+
+        x, info = spla.cg(A, b, x0=x, rtol=self.tol, atol=0.0, maxiter=self.maxiter, M=self._M, callback=cb)
+        it = count[0]
+        res = np.linalg.norm(b - A @ x) / bnorm
+        if self._ml_iters is None:
+            self._ml_iters = max(it, 1)
+        elif it > self.rebuild_growth * self._ml_iters + 2:
+            self._ml = None  # rebuild next step
+        return x, it, res
+
+
+@njit(cache=True)
+def dummy_neumann(pos, nbr, count, re, m, active, g, rho):
+    """Contribution of dummy neighbours to the right-hand side.
+
+    A dummy particle j seen by row i is given the hydrostatic extrapolation
+    P_j = P_i + rho g.(r_j - r_i) (a Neumann condition dP/dn = rho g.n on
+    the wall), so its term W_ij (P_i - P_j) = -rho W_ij g.r_ij is known and
+    moves to the right-hand side; the matrix stays symmetric. Without it the
+    wall rows lack their lower half-neighbourhood and the wall pressure is
+    biased (about +4 % at the bottom of a still tank of 60 layers).
+    """
+    dim = pos.shape[1]
+    out = np.zeros(m)
+    for i in range(m):
+        if not active[i]:
+            continue
+        s = 0.0
+        for c in range(count[i]):
+            j = nbr[i, c]
+            if j < m:
+                continue
+            r2 = 0.0
+            gr = 0.0
+            for d in range(dim):
+                dx = pos[j, d] - pos[i, d]
+                r2 += dx * dx
+                gr += g[d] * dx
+            s += weight(np.sqrt(r2), re) * gr
+        out[i] = rho * s
+    return out
+
+
+def build_system(pos, kind, surface, nbr, count, re, m, div, nd, n0, lam, rho, dt, gamma, alpha, g=None):
+    """Assemble the PPE of eq. (8) for the first m (non-dummy) particles.
+
+    Returns (indptr, indices, data, b, active).
+    """
+    dim = pos.shape[1]
+    scale = n0 * lam / (2.0 * dim)
+    active = _row_active(kind, surface, nbr, count, m)
+    shift = alpha * rho * scale / (dt * dt)
+    indptr, indices, data = assemble_csr(pos, nbr, count, re, m, active, shift)
+    b = mixed_source(div, nd, active, n0, rho, dt, gamma, scale)
+    if g is not None:
+        b += dummy_neumann(pos, nbr, count, re, m, active, np.asarray(g, dtype=np.float64), rho)
+    return indptr, indices, data, b, active

@@ -1,0 +1,302 @@
+"""The semi-implicit MPS time step (Koshizuka & Oka 1996; Zhang, Zou & Wan 2017).
+
+One step of :meth:`MPSSolver.step` from t to t + dt:
+
+1. explicit prediction with viscosity and gravity (eq. 2 without the
+   pressure term): u* = u + dt (nu <lap u> + g), r* = r + dt u*;
+2. neighbour search at r*; optional collision model (Lee et al. 2011);
+3. number density <n*> (eq. 7) and free-surface detection (eqs. 9, 10);
+4. pressure Poisson equation with the mixed source (eq. 8), solved for the
+   fluid and wall particles; dummy particles take the pressure of their
+   nearest wall particle plus the hydrostatic difference (rho g . dr);
+5. correction u = u* - dt/rho <grad P> (eq. 3), r = r* + dt (u - u*).
+
+The solver is a plain numerical object: arrays in, arrays out. It never
+writes files or prints; it raises :class:`Divergence` when the state stops
+being physical, before the state is overwritten with garbage.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+import time
+
+import numpy as np
+
+from . import operators as ops
+from .kernel import lattice_reference
+from .neighbors import CellGrid, cell_order, neighbour_table
+from .ppe import PPESolver, build_system
+
+
+class Divergence(RuntimeError):
+    """The fluid state became unphysical (NaN, runaway velocity, PPE failure)."""
+
+
+@dataclass
+class MPSParameters:
+    """Physical and numerical parameters of the fluid (see docs/scenes.md)."""
+
+    spacing: float
+    dim: int = 2
+    density: float = 1000.0
+    viscosity: float = 1.0e-6
+    gravity: tuple = (0.0, -9.81)
+    re_ratio: float = 2.1
+    gamma: float = 0.01
+    surface_threshold: float = 0.9
+    surface_beta: float = 0.97
+    surface_beta_low: float = 0.8
+    gradient: str = "sum"  # "sum" (eq. 3) | "min" (Koshizuka 1998)
+    negative_pressure: str = "clamp"  # "clamp" | "keep"
+    compressibility: float = 0.0  # alpha [1/Pa] of the quasi-compressible PPE
+    wall_neumann: bool = False  # dummy neighbours enter the PPE as P_i + rho g.dr
+    collision: bool = True
+    collision_distance: float = 0.85  # in units of the spacing
+    restitution: float = 0.2
+    ppe_method: str = "amg"
+    ppe_tolerance: float = 1.0e-8
+    ppe_maxiter: int = 2000
+    warm_start: bool = True
+    amg_rebuild_interval: int = 20
+    velocity_limit: float = 0.0  # m/s; 0 = automatic
+
+    @property
+    def re(self) -> float:
+        return self.re_ratio * self.spacing
+
+
+@dataclass
+class StepStats:
+    """What one step did and what it cost (seconds by phase)."""
+
+    dt: float
+    ppe_iterations: int
+    ppe_residual: float
+    collisions: int
+    removed: int
+    timings: dict = field(default_factory=dict)
+
+
+PHASES = ("neighbours", "explicit", "ppe_assembly", "ppe_solve", "correction")
+
+
+class MPSSolver:
+    """State and time stepping of an MPS fluid with walls and dummy particles.
+
+    Parameters
+    ----------
+    pos, vel : (N, D) arrays
+    kind : (N,) int array, 0 fluid, 1 wall, 2 dummy, 3 structure surface
+    params : MPSParameters
+    domain : (lower, upper) box; fluid particles leaving it are removed
+    parent : (N,) index of the wall particle each dummy takes its pressure from
+    """
+
+    def __init__(self, pos, vel, kind, params: MPSParameters, domain, parent=None):
+        self.p = params
+        self.dim = params.dim
+        ref = lattice_reference(params.spacing, params.re, params.dim)
+        self.n0, self.lam, self.f0 = ref.n0, ref.lam, ref.f0
+        self.g = np.asarray(params.gravity, dtype=float)
+        self.domain = (np.asarray(domain[0], float), np.asarray(domain[1], float))
+        self.grid = CellGrid(self.domain[0], self.domain[1], params.re)
+        self.ppe = PPESolver(params.ppe_method, params.ppe_tolerance, params.ppe_maxiter,
+                             params.warm_start, params.amg_rebuild_interval)
+        n = len(pos)
+        self.pos = np.ascontiguousarray(pos, dtype=float)
+        self.vel = np.ascontiguousarray(vel, dtype=float)
+        self.kind = np.asarray(kind, dtype=np.int8).copy()
+        self.ids = np.arange(n, dtype=np.int64)
+        self.pressure = np.zeros(n)
+        self.surface = np.zeros(n, dtype=bool)
+        self.number_density = np.zeros(n)
+        parent = np.full(n, -1, np.int64) if parent is None else np.asarray(parent, np.int64)
+        self._parent_id = np.where(parent >= 0, self.ids[np.maximum(parent, 0)], -1)
+        self.time = 0.0
+        self.steps = 0
+        self.removed_total = 0
+        self._width = 32
+        height = float(self.domain[1][-1] - self.domain[0][-1])
+        gnorm = float(np.linalg.norm(self.g))
+        self.u_ref = math.sqrt(2.0 * gnorm * height) if gnorm > 0 else 1.0
+        self.velocity_limit = params.velocity_limit or 10.0 * self.u_ref + 10.0
+        self._reorder()
+
+    # ------------------------------------------------------------------ layout
+    @property
+    def n_fluid(self) -> int:
+        return int(np.count_nonzero(self.kind == ops.FLUID))
+
+    @property
+    def m(self) -> int:
+        """Number of non-dummy particles: they come first and form the PPE system."""
+        return self._m
+
+    def _reorder(self):
+        """Sort particles by (is dummy, cell) for cache-friendly gathers."""
+        group = (self.kind == ops.DUMMY).astype(np.int64)
+        perm = cell_order(self.pos, self.grid, group)
+        for name in ("pos", "vel", "kind", "ids", "pressure", "surface", "number_density", "_parent_id"):
+            setattr(self, name, np.ascontiguousarray(getattr(self, name)[perm]))
+        self._m = int(np.count_nonzero(self.kind != ops.DUMMY))
+        # map parent ids to current indices
+        inv = np.full(self.ids.max() + 1 if len(self.ids) else 1, -1, np.int64)
+        inv[self.ids] = np.arange(len(self.ids))
+        self.parent = np.where(self._parent_id >= 0, inv[np.maximum(self._parent_id, 0)], -1)
+        self.ppe.invalidate()
+        self._nbr = None
+
+    def _neighbours(self):
+        nbr, count, self._width = neighbour_table(self.pos, self.grid, self.p.re, self._width)
+        self._nbr, self._count = nbr, count
+        return nbr, count
+
+    # ----------------------------------------------------------------- physics
+    def stable_dt(self, courant: float) -> float:
+        """Largest dt allowed by the Courant number (with u >= sqrt(2 g H)) and viscous diffusion.
+
+        dt <= courant l0 / max(|u|_max, u_ref) and dt <= 0.2 l0^2 / nu.
+        """
+        fluid = self.kind == ops.FLUID
+        umax = float(np.sqrt((self.vel[fluid] ** 2).sum(axis=1).max())) if fluid.any() else 0.0
+        dt = courant * self.p.spacing / max(umax, self.u_ref)
+        if self.p.viscosity > 0:
+            dt = min(dt, 0.2 * self.p.spacing ** 2 / self.p.viscosity)
+        return dt
+
+    def step(self, dt: float) -> StepStats:
+        """Advance by dt (one prediction / PPE / correction step)."""
+        p = self.p
+        tm = {}
+        t0 = time.perf_counter()
+        if self._nbr is None:
+            self._neighbours()
+        fluid = self.kind == ops.FLUID
+        # 1. explicit prediction: viscosity and gravity
+        vel = self.vel.copy()
+        if p.viscosity > 0:
+            lap = ops.velocity_laplacian(self.pos, self.vel, self._nbr, self._count, p.re, self.n0, self.lam, self.kind)
+            vel[fluid] += dt * (p.viscosity * lap[fluid] + self.g)
+        else:
+            vel[fluid] += dt * self.g
+        pos = self.pos.copy()
+        pos[fluid] += dt * vel[fluid]
+        t1 = time.perf_counter()
+        tm["explicit"] = t1 - t0
+        # 2. neighbours at r*
+        self.pos = pos
+        nbr, count = self._neighbours()
+        t2 = time.perf_counter()
+        tm["neighbours"] = t2 - t1
+        hits = 0
+        if p.collision:
+            hits = ops.collision(pos, vel, nbr, count, self.kind, p.collision_distance * p.spacing, p.restitution, dt)
+        # 3. number density and free surface
+        nd, fmag = ops.density_and_asymmetry(pos, nbr, count, p.re, self.n0)
+        surface = ops.free_surface(self.kind, nd, fmag, self.n0, self.f0, p.surface_threshold,
+                                   p.surface_beta, p.surface_beta_low)
+        div = ops.divergence(pos, vel, nbr, count, p.re, self.n0)
+        t3 = time.perf_counter()
+        tm["explicit"] += t3 - t2
+        # 4. PPE
+        m = self.m
+        indptr, indices, data, b, active = build_system(
+            pos, self.kind, surface, nbr, count, p.re, m, div, nd, self.n0, self.lam,
+            p.density, dt, p.gamma, p.compressibility,
+            self.g if p.wall_neumann else None)
+        t4 = time.perf_counter()
+        tm["ppe_assembly"] = t4 - t3
+        x, iters, res = self.ppe.solve(indptr, indices, data, b, self.pressure[:m])
+        t5 = time.perf_counter()
+        tm["ppe_solve"] = t5 - t4
+        if not np.isfinite(res) or res > max(1e3 * p.ppe_tolerance, 1e-5):
+            raise Divergence(f"pressure Poisson equation did not converge at t = {self.time + dt:.6g} s "
+                             f"(relative residual {res:.3g} after {iters} iterations)")
+        pressure = np.zeros(len(pos))
+        pressure[:m] = x
+        pressure[:m][~active] = 0.0
+        if p.negative_pressure == "clamp":
+            np.maximum(pressure, 0.0, out=pressure)
+        self._dummy_pressure(pressure, pos)
+        # 5. correction
+        grad = ops.pressure_gradient(pos, pressure, nbr, count, p.re, self.n0, self.kind, p.gradient == "min")
+        du = -dt / p.density * grad[fluid]
+        vel[fluid] += du
+        pos[fluid] += dt * du
+        self.vel = vel
+        self.pos = pos
+        self.pressure = pressure
+        self.surface = surface
+        self.number_density = nd
+        self.time += dt
+        self.steps += 1
+        self._check(dt)
+        removed = self._remove_escaped()
+        if self.steps % p.amg_rebuild_interval == 0 and not removed:
+            self._reorder()
+        tm["correction"] = time.perf_counter() - t5
+        return StepStats(dt, iters, res, hits, removed, tm)
+
+    def _dummy_pressure(self, pressure, pos):
+        """P_dummy = P_parent + rho g . (r_dummy - r_parent) (hydrostatic extrapolation)."""
+        d = np.flatnonzero(self.parent >= 0)
+        if d.size:
+            par = self.parent[d]
+            ph = pressure[par] + self.p.density * ((pos[d] - pos[par]) @ self.g)
+            if self.p.negative_pressure == "clamp":
+                np.maximum(ph, 0.0, out=ph)
+            ph[pressure[par] == 0.0] = 0.0
+            pressure[d] = ph
+
+    def _check(self, dt):
+        fluid = self.kind == ops.FLUID
+        if not (np.all(np.isfinite(self.pos)) and np.all(np.isfinite(self.vel))):
+            raise Divergence(f"non-finite particle state at t = {self.time:.6g} s")
+        if fluid.any():
+            umax = float(np.sqrt((self.vel[fluid] ** 2).sum(axis=1).max()))
+            if umax > self.velocity_limit:
+                raise Divergence(f"particle speed {umax:.3g} m/s exceeds the physical bound "
+                                 f"{self.velocity_limit:.3g} m/s at t = {self.time:.6g} s "
+                                 f"(dt = {dt:.3g} s may be too large)")
+
+    def _remove_escaped(self) -> int:
+        lo, hi = self.domain
+        out = (self.kind == ops.FLUID) & ~np.all((self.pos >= lo) & (self.pos <= hi), axis=1)
+        k = int(np.count_nonzero(out))
+        if k:
+            keep = ~out
+            for name in ("pos", "vel", "kind", "ids", "pressure", "surface", "number_density", "_parent_id"):
+                setattr(self, name, np.ascontiguousarray(getattr(self, name)[keep]))
+            self.removed_total += k
+            self._reorder()
+        return k
+
+    # ----------------------------------------------------------------- queries
+    def probe(self, points) -> np.ndarray:
+        """Pressure read at each point, as a sensor there would read it.
+
+        A point within one spacing of a wall or structure particle (a sensor on
+        a solid face) reads the kernel-weighted mean of the solid particles'
+        pressures within re; any other point reads the kernel-weighted mean of
+        the fluid particles within re (0 where there is no fluid).
+        """
+        return probe_pressure(np.asarray(points, float).reshape(-1, self.dim), self.pos, self.pressure,
+                              self.kind, self.p.re, self.p.spacing)
+
+
+def probe_pressure(points, pos, pressure, kind, re, spacing):
+    from .kernel import weight_np
+
+    out = np.zeros(len(points))
+    solid = (kind == ops.WALL) | (kind == ops.STRUCTURE)
+    fluid = kind == ops.FLUID
+    for k, x in enumerate(points):
+        r = np.sqrt(((pos - x) ** 2).sum(axis=1))
+        near = r < re
+        sel = near & solid
+        if not np.any(sel & (r < spacing)):
+            sel = near & fluid
+        w = weight_np(r[sel], re)
+        out[k] = float((w * pressure[sel]).sum() / w.sum()) if w.sum() > 0 else 0.0
+    return out
