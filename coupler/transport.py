@@ -1035,8 +1035,10 @@ class PeerLink(_Endpoint):
                 self._handshake_failure = (f"connection to {self.endpoint} refused by the hub "
                                            f"(authentication failed, status {ev['value']})")
             else:
-                self._handshake_failure = (f"handshake with {self.endpoint} failed "
-                                           f"(event {ev['event']:#x}, value {ev['value']:#x})")
+                self._handshake_failure = (
+                    f"handshake with {self.endpoint} failed: protocol error "
+                    f"{ev['value']:#x} (event {ev['event']:#x}; e.g. CURVE enabled "
+                    f"on one side only, or a wrong server key)")
             log.warning("%s: %s", self.name, self._handshake_failure)
 
     def _heartbeats(self, now: float) -> None:

@@ -368,6 +368,41 @@ def test_garbage_gets_error_replies_and_hub_keeps_serving(closing, caplog):
     assert all("\n" not in r.getMessage() for r in refusals)
 
 
+def test_hub_survives_a_stream_of_mutated_messages(closing):
+    """Randomly corrupted messages: each refused one is answered, none hangs the hub."""
+    import random
+
+    rng = random.Random(1234)
+    h = hub(closing, peer_timeout=5.0)
+    raw = raw_dealer(closing, h.endpoint)
+    seeds = [good("hello", seq=0), good("result", seq=1, body={"a": np.arange(4.0)}),
+             good("advance", sender="structure", seq=5, body={"b": np.zeros((2, 0), bool)})]
+    answered = 0
+    for i in range(80):
+        data = bytearray(rng.choice(seeds))
+        for _ in range(rng.randint(1, 3)):
+            pos = rng.randrange(len(data))
+            if rng.random() < 0.5:
+                data[pos] = rng.randrange(256)
+            else:
+                del data[pos:pos + rng.randint(1, 4)]
+        try:
+            decode(bytes(data))
+            continue  # still valid: not garbage, skip it
+        except ProtocolError as e:
+            code = e.code
+        raw.send(bytes(data))
+        m = raw.reply(timeout=3.0)
+        assert m is not None, f"no answer to mutation {i}"
+        assert m.kind == "error" and m.body["code"] == code
+        answered += 1
+    assert answered > 50
+    s = peer(closing, h.endpoint, "structure", hub_timeout=5.0)
+    s.hello(timeout=5)
+    serve(s, 1)
+    assert h.request("structure", "save", {}, timeout=5).kind == "save"
+
+
 def test_peer_answers_garbage_from_the_hub_with_an_error(closing, tmp_path):
     ctx = zmq.Context()
     closing(type("C", (), {"close": lambda self: ctx.destroy(linger=0)})())
@@ -455,10 +490,11 @@ def test_curve_refuses_unauthorised_key(closing, tmp_path):
     with pytest.raises(HandshakeError) as ei:
         intruder.hello(timeout=5)
     assert "refused" in str(ei.value) and time.monotonic() - t0 < 5
-    # no CURVE at all: refused too (or never answered)
+    # no CURVE at all: the handshake fails too
     plain = peer(closing, h.endpoint, "fluid")
-    with pytest.raises((HandshakeError, TransportTimeout)):
-        plain.hello(timeout=1.0)
+    with pytest.raises(HandshakeError) as ei:
+        plain.hello(timeout=5)
+    assert "protocol error" in str(ei.value)
     assert h.connected == set()
 
     # the authorised key gets in and talks
