@@ -137,6 +137,7 @@ class ContinuumPlate:
         self._vdofs = self.basis.nodal_dofs          # (2, n_vertices)
         z = np.zeros(self.ndof)
         self.t, self.u, self.v, self.a = 0.0, z.copy(), z.copy(), z.copy()
+        self.step = 0
         self._lu = {}
 
     # ------------------------------------------------------------------ forms
@@ -294,11 +295,12 @@ class ContinuumPlate:
             ref = max(np.linalg.norm((self.M @ a)[fr]), np.linalg.norm(f[fr]),
                       np.linalg.norm(self.internal_force(u)[fr]), 1e-30)
             if not math.isfinite(res):
-                raise NewtonDivergence(0, self.t + dt, it, res, detail="non-finite residual")
+                raise NewtonDivergence(self.step + 1, self.t + dt, it, res,
+                                       detail="non-finite residual")
             if res <= self.tol * ref or (self.formulation == "linear" and it == 1):
                 break
             if it == self.max_iter:
-                raise NewtonDivergence(0, self.t + dt, it, res)
+                raise NewtonDivergence(self.step + 1, self.t + dt, it, res)
             if self.formulation == "linear":
                 key = dt
                 if key not in self._lu:
@@ -311,13 +313,16 @@ class ContinuumPlate:
             u = u - du
         self.u, self.v, self.a = u, v, a
         self.t += dt
+        self.step += 1
         return it
 
     def state(self):
-        return {"t": self.t, "u": self.u.copy(), "v": self.v.copy(), "a": self.a.copy()}
+        return {"t": self.t, "u": self.u.copy(), "v": self.v.copy(), "a": self.a.copy(),
+                "step": self.step}
 
     def set_state(self, st):
         self.t = float(st["t"])
+        self.step = int(st.get("step", 0))
         self.u, self.v, self.a = st["u"].copy(), st["v"].copy(), st["a"].copy()
 
     # ------------------------------------------------------------------ outputs
