@@ -1,0 +1,129 @@
+"""The ``mpsfem`` command line.
+
+    mpsfem run SCENE [--out DIR] [--set KEY=VALUE ...] [--quiet]
+    mpsfem scenes
+    mpsfem validate SCENE [--set KEY=VALUE ...]
+    mpsfem verify [CASE ...] [--json]
+
+A scene error is one line on stderr and exit code 2, never a traceback.
+A diverged run exits with code 3, an interrupted one with 130.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+import sys
+
+from .scene import SceneError, builtin_scenes, load_scene, parse_toml, read_scene_text
+
+EXIT_SCENE = 2
+EXIT_DIVERGED = 3
+EXIT_INTERRUPTED = 130
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="mpsfem", description="MPS-FEM fluid-structure interaction with free surfaces")
+    sub = ap.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="run a scene (a TOML file or a built-in scene name)")
+    r.add_argument("scene")
+    r.add_argument("--out", help="output folder (default runs/<scene name>)")
+    r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scene key by its dotted path (repeatable)")
+    r.add_argument("--quiet", action="store_true", help="no progress display")
+    sub.add_parser("scenes", help="list the built-in scenes")
+    v = sub.add_parser("validate", help="check a scene without running it")
+    v.add_argument("scene")
+    v.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    f = sub.add_parser("verify", help="run the validation cases and print reference against computed")
+    f.add_argument("cases", nargs="*", help="case names (default: all); see --list")
+    f.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    f.add_argument("--list", action="store_true", help="list the case names")
+    return ap
+
+
+def main(argv=None) -> int:
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "run":
+            return _run(args)
+        if args.command == "scenes":
+            return _scenes()
+        if args.command == "validate":
+            return _validate(args)
+        if args.command == "verify":
+            return _verify(args)
+    except SceneError as exc:
+        print(f"mpsfem: scene error: {exc}", file=sys.stderr)
+        return EXIT_SCENE
+    except KeyboardInterrupt:
+        print("mpsfem: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return 1
+
+
+def _run(args) -> int:
+    sc = load_scene(args.scene, args.overrides)
+    out = Path(args.out) if args.out else Path("runs") / sc["scene"]["name"]
+    from .fluid_run import run_fluid
+
+    if not args.quiet:
+        print(f"mpsfem: running {sc['scene']['name']} -> {out}/results.h5", file=sys.stderr)
+    res = run_fluid(sc, out, quiet=args.quiet)
+    if res.status == "diverged":
+        print(f"mpsfem: run diverged: {res.message}; the frames written so far are kept in {out}/results.h5",
+              file=sys.stderr)
+        return EXIT_DIVERGED
+    if res.status == "interrupted":
+        print(f"mpsfem: {res.message}; results so far are in {out}/results.h5", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if not args.quiet:
+        print(f"mpsfem: completed {res.steps} steps to t = {res.time:.4g} s in {res.wall_time:.1f} s; "
+              f"results in {out}/results.h5 and {out}/results.xdmf", file=sys.stderr)
+    return 0
+
+
+def _scenes() -> int:
+    for name, path in builtin_scenes().items():
+        text, src = read_scene_text(str(path))
+        raw = parse_toml(text, src)
+        desc = raw.get("scene", {}).get("description", "")
+        print(f"{name:18s} {desc}")
+    return 0
+
+
+def _validate(args) -> int:
+    sc = load_scene(args.scene, args.overrides)
+    from .fluid_run import build_particles
+
+    pos, _, kind, _ = build_particles(sc)
+    n_fluid = int((kind == 0).sum())
+    print(f"{sc['scene']['name']}: valid; {len(pos)} particles ({n_fluid} fluid), "
+          f"t_end {sc['scene']['t_end']} s, spacing {sc['fluid']['spacing']} m")
+    return 0
+
+
+def _verify(args) -> int:
+    from . import verify
+
+    if args.list:
+        for name, (_, doc) in verify.CASES.items():
+            print(f"{name:22s} {doc}")
+        return 0
+    unknown = [c for c in args.cases if c not in verify.CASES]
+    if unknown:
+        print(f"mpsfem: unknown verification case(s) {', '.join(unknown)} (known: {', '.join(verify.CASES)})",
+              file=sys.stderr)
+        return EXIT_SCENE
+    rows = verify.run_cases(args.cases or list(verify.CASES))
+    if args.json:
+        print(json.dumps(rows, indent=1))
+    else:
+        print(verify.table(rows))
+    return 0 if all(r["pass"] for r in rows) else 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,145 @@
+"""Results on disk: ``results.h5`` (h5py) and ``results.xdmf`` for ParaView.
+
+Layout of results.h5::
+
+    /                      attrs: scene (resolved TOML), version, status, wall_time, ...
+    /fluid/frames/000000/  position (N x D), velocity (N x D), pressure (N), kind (N); attr time
+    /probes/<name>/time, /probes/<name>/pressure       (one sample per fluid step)
+
+Every frame is flushed when written, and the XDMF index is rewritten after
+each frame, so a run that stops early (divergence, Ctrl-C, a crash) leaves a
+readable file with every frame written so far.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+import time
+
+import h5py
+import numpy as np
+
+from . import __version__
+
+
+class ResultsWriter:
+    """Append-only writer of one run's results."""
+
+    def __init__(self, folder, scene_toml: str, dim: int, probe_names=(), write_xdmf=True, extra_attrs=None):
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.path = self.folder / "results.h5"
+        self.xdmf_path = self.folder / "results.xdmf"
+        self.dim = dim
+        self.write_xdmf = write_xdmf
+        self.t0 = time.perf_counter()
+        self.f = h5py.File(self.path, "w")
+        self.f.attrs["scene"] = scene_toml
+        self.f.attrs["version"] = __version__
+        self.f.attrs["status"] = "running"
+        self.f.attrs["wall_time"] = 0.0
+        for k, v in (extra_attrs or {}).items():
+            self.f.attrs[k] = v
+        self.frames = self.f.create_group("fluid/frames")
+        self._frame_meta = []  # (index, time, n)
+        self._probe_buf = {name: ([], []) for name in probe_names}
+        self._probe_ds = {}
+        for name in probe_names:
+            g = self.f.create_group(f"probes/{name}")
+            self._probe_ds[name] = (
+                g.create_dataset("time", shape=(0,), maxshape=(None,), dtype="f8", chunks=(4096,)),
+                g.create_dataset("pressure", shape=(0,), maxshape=(None,), dtype="f8", chunks=(4096,)),
+            )
+
+    # ------------------------------------------------------------------ frames
+    def frame(self, t: float, pos, vel, pressure, kind):
+        """Write one particle frame and flush."""
+        idx = len(self._frame_meta)
+        g = self.frames.create_group(f"{idx:06d}")
+        g.attrs["time"] = float(t)
+        g.create_dataset("position", data=np.asarray(pos, dtype="f8"))
+        g.create_dataset("velocity", data=np.asarray(vel, dtype="f8"))
+        g.create_dataset("pressure", data=np.asarray(pressure, dtype="f8"))
+        g.create_dataset("kind", data=np.asarray(kind, dtype="i1"))
+        self._frame_meta.append((idx, float(t), len(pressure)))
+        self.flush()
+        if self.write_xdmf:
+            self._write_xdmf()
+
+    def probe(self, t: float, values):
+        """Buffer one probe sample per probe (written at the next flush)."""
+        for (name, (ts, ps)), v in zip(self._probe_buf.items(), values):
+            ts.append(t)
+            ps.append(float(v))
+
+    def flush(self):
+        for name, (ts, ps) in self._probe_buf.items():
+            if not ts:
+                continue
+            dt_, dp = self._probe_ds[name]
+            n0 = dt_.shape[0]
+            dt_.resize((n0 + len(ts),))
+            dp.resize((n0 + len(ts),))
+            dt_[n0:] = ts
+            dp[n0:] = ps
+            ts.clear()
+            ps.clear()
+        self.f.attrs["wall_time"] = time.perf_counter() - self.t0
+        self.f.flush()
+
+    def set_attr(self, key, value):
+        self.f.attrs[key] = value
+
+    def close(self, status: str, **attrs):
+        """Record the final status ("completed", "diverged", "interrupted") and close."""
+        if not self.f.id.valid:
+            return
+        self.flush()
+        self.f.attrs["status"] = status
+        for k, v in attrs.items():
+            self.f.attrs[k] = v
+        self.f.flush()
+        self.f.close()
+        if self.write_xdmf:
+            self._write_xdmf()
+
+    # ------------------------------------------------------------------- xdmf
+    def _write_xdmf(self):
+        """A temporal collection of Polyvertex grids pointing into results.h5."""
+        h5 = self.path.name
+        geo = "XY" if self.dim == 2 else "XYZ"
+        parts = ['<?xml version="1.0" ?>', '<Xdmf Version="3.0">', "<Domain>",
+                 '<Grid Name="particles" GridType="Collection" CollectionType="Temporal">']
+        for idx, t, n in self._frame_meta:
+            base = f"{h5}:/fluid/frames/{idx:06d}"
+            parts.append(f'<Grid Name="frame{idx:06d}" GridType="Uniform">')
+            parts.append(f'<Time Value="{t!r}"/>')
+            parts.append(f'<Topology TopologyType="Polyvertex" NumberOfElements="{n}"/>')
+            parts.append(f'<Geometry GeometryType="{geo}"><DataItem Dimensions="{n} {self.dim}" '
+                         f'NumberType="Float" Precision="8" Format="HDF">{base}/position</DataItem></Geometry>')
+            for name, typ, prec in (("pressure", "Float", 8), ("kind", "Int", 1)):
+                parts.append(f'<Attribute Name="{name}" AttributeType="Scalar" Center="Node">'
+                             f'<DataItem Dimensions="{n}" NumberType="{typ}" Precision="{prec}" Format="HDF">'
+                             f"{base}/{name}</DataItem></Attribute>")
+            for d, comp in enumerate("xyz"[: self.dim]):
+                parts.append(
+                    f'<Attribute Name="velocity_{comp}" AttributeType="Scalar" Center="Node">'
+                    f'<DataItem ItemType="HyperSlab" Dimensions="{n} 1" Type="HyperSlab">'
+                    f'<DataItem Dimensions="3 2" Format="XML">0 {d} 1 1 {n} 1</DataItem>'
+                    f'<DataItem Dimensions="{n} {self.dim}" NumberType="Float" Precision="8" Format="HDF">'
+                    f"{base}/velocity</DataItem></DataItem></Attribute>")
+            parts.append("</Grid>")
+        parts += ["</Grid>", "</Domain>", "</Xdmf>", ""]
+        tmp = self.xdmf_path.with_suffix(".xdmf.tmp")
+        tmp.write_text("\n".join(parts))
+        tmp.replace(self.xdmf_path)
+
+
+def read_frames(path):
+    """Yield (time, {dataset: array}) for every fluid frame of a results.h5."""
+    with h5py.File(path, "r") as f:
+        frames = f.get("fluid/frames")
+        if frames is None:
+            return
+        for name in sorted(frames):
+            g = frames[name]
+            yield float(g.attrs["time"]), {k: g[k][()] for k in g}
