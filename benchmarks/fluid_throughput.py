@@ -1,0 +1,82 @@
+"""Throughput of the MPS fluid solver on the dam break, by phase.
+
+    python benchmarks/fluid_throughput.py                    # 5k, 20k, 80k fluid particles
+    python benchmarks/fluid_throughput.py --sizes 20000 --ppe amg,ic0,jacobi --steps 60
+    python benchmarks/fluid_throughput.py --warm-start both
+
+For each size the built-in dam_break scene (column a x 2a, a = 0.2 m) is run at
+the spacing that gives about that many fluid particles. After ``--warmup``
+steps (numba compilation, AMG set-up), ``--steps`` steps are timed; the script
+prints the median ms per step of each phase, the mean PPE iterations, and
+particle-steps per second (all particles and fluid only, from the median total).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import statistics
+import sys
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from coupler.fluid_run import build_solver  # noqa: E402
+from coupler.scene import load_scene  # noqa: E402
+from fluid_mps import PHASES  # noqa: E402
+
+
+def measure(n_fluid, ppe, warm_start, steps, warmup, t_start):
+    a = 0.2
+    l0 = a * math.sqrt(2.0 / n_fluid)
+    sc = load_scene("dam_break", [f"fluid.spacing={l0!r}", f"fluid.ppe_method=\"{ppe}\"",
+                                  f"fluid.warm_start={'true' if warm_start else 'false'}"])
+    solver = build_solver(sc)
+    dt = solver.stable_dt(sc["fluid"]["courant"])
+    while solver.time < t_start:
+        solver.step(dt)
+    for _ in range(warmup):
+        solver.step(dt)
+    per = {k: [] for k in PHASES}
+    total, iters = [], []
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        st = solver.step(dt)
+        total.append(time.perf_counter() - t0)
+        iters.append(st.ppe_iterations)
+        for k in PHASES:
+            per[k].append(st.timings.get(k, 0.0))
+    med = statistics.median(total)
+    return {
+        "n_fluid": solver.n_fluid, "n_all": len(solver.pos), "spacing": l0, "ppe": ppe, "warm": warm_start,
+        "ms": {k: 1e3 * statistics.median(v) for k, v in per.items()}, "ms_total": 1e3 * med,
+        "iters": statistics.mean(iters), "pps_all": len(solver.pos) / med, "pps_fluid": solver.n_fluid / med,
+    }
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--sizes", default="5000,20000,80000")
+    ap.add_argument("--ppe", default="amg")
+    ap.add_argument("--warm-start", default="on", choices=("on", "off", "both"))
+    ap.add_argument("--steps", type=int, default=40)
+    ap.add_argument("--warmup", type=int, default=10)
+    ap.add_argument("--t-start", type=float, default=0.0, help="simulated time to run before timing")
+    args = ap.parse_args(argv)
+    warms = {"on": [True], "off": [False], "both": [True, False]}[args.warm_start]
+    cols = ["n_fluid", "n_all", "ppe", "warm"] + list(PHASES) + ["total", "PPE it", "p-steps/s all", "p-steps/s fluid"]
+    print(" | ".join(cols))
+    print(" | ".join("---" for _ in cols))
+    for n in (int(s) for s in args.sizes.split(",")):
+        for ppe in args.ppe.split(","):
+            for warm in warms:
+                r = measure(n, ppe, warm, args.steps, args.warmup, args.t_start)
+                cells = [str(r["n_fluid"]), str(r["n_all"]), ppe, "on" if warm else "off"]
+                cells += [f"{r['ms'][k]:.2f}" for k in PHASES]
+                cells += [f"{r['ms_total']:.1f}", f"{r['iters']:.1f}", f"{r['pps_all']:.3g}", f"{r['pps_fluid']:.3g}"]
+                print(" | ".join(cells), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
