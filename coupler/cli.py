@@ -64,14 +64,25 @@ def main(argv=None) -> int:
     return 1
 
 
+def _run_coupled(sc: dict, out: Path, quiet: bool):
+    """Hook for scenes with both a [fluid] and [[structures]] (the coupler replaces it)."""
+    raise SceneError("coupling", "coupled runs need the coupler (not built yet)")
+
+
 def _run(args) -> int:
     sc = load_scene(args.scene, args.overrides)
     out = Path(args.out) if args.out else Path("runs") / sc["scene"]["name"]
-    from .fluid_run import run_fluid
+    has_fluid, has_structures = "fluid" in sc, bool(sc.get("structures"))
+    if has_fluid and has_structures:
+        runner = _run_coupled
+    elif has_structures:
+        from .structure_run import run_structure as runner
+    else:
+        from .fluid_run import run_fluid as runner
 
     if not args.quiet:
         print(f"mpsfem: running {sc['scene']['name']} -> {out}/results.h5", file=sys.stderr)
-    res = run_fluid(sc, out, quiet=args.quiet)
+    res = runner(sc, out, quiet=args.quiet)
     if res.status == "diverged":
         print(f"mpsfem: run diverged: {res.message}; the frames written so far are kept in {out}/results.h5",
               file=sys.stderr)
@@ -80,8 +91,9 @@ def _run(args) -> int:
         print(f"mpsfem: {res.message}; results so far are in {out}/results.h5", file=sys.stderr)
         return EXIT_INTERRUPTED
     if not args.quiet:
+        xdmf = f" and {out}/results.xdmf" if (out / "results.xdmf").exists() else ""
         print(f"mpsfem: completed {res.steps} steps to t = {res.time:.4g} s in {res.wall_time:.1f} s; "
-              f"results in {out}/results.h5 and {out}/results.xdmf", file=sys.stderr)
+              f"results in {out}/results.h5{xdmf}", file=sys.stderr)
     return 0
 
 
@@ -96,12 +108,24 @@ def _scenes() -> int:
 
 def _validate(args) -> int:
     sc = load_scene(args.scene, args.overrides)
+    if "fluid" not in sc:
+        from .structure_run import structure_summary
+
+        summary = structure_summary(sc)
+        mode = "static" if sc["structure"]["static"] else f"dynamic, dt {sc['structure']['dt']} s"
+        print(f"{sc['scene']['name']}: valid; structure only ({mode}), t_end {sc['scene']['t_end']} s")
+        print(summary)
+        return 0
     from .fluid_run import build_particles
 
     pos, _, kind, _ = build_particles(sc)
     n_fluid = int((kind == 0).sum())
     print(f"{sc['scene']['name']}: valid; {len(pos)} particles ({n_fluid} fluid), "
           f"t_end {sc['scene']['t_end']} s, spacing {sc['fluid']['spacing']} m")
+    if sc.get("structures"):
+        from .structure_run import structure_summary
+
+        print(structure_summary(sc))
     return 0
 
 

@@ -5,6 +5,10 @@ Layout of results.h5::
     /                      attrs: scene (resolved TOML), version, status, wall_time, ...
     /fluid/frames/000000/  position (N x D), velocity (N x D), pressure (N), kind (N); attr time
     /probes/<name>/time, /probes/<name>/pressure       (one sample per fluid step)
+    /structure/<name>/time (nt), nodes (nt x nn x D: current centre-line node positions,
+        root first), tip (nt x D: displacement of the free-end centre), R (nt: root-to-tip
+        distance), theta (nt: angle of the root-to-tip line from +x, degrees, continuous in
+        time); static runs add load_factor (nt); attrs describe the structure
 
 Every frame is flushed when written, and the XDMF index is rewritten after
 each frame, so a run that stops early (divergence, Ctrl-C, a crash) leaves a
@@ -24,7 +28,8 @@ from . import __version__
 class ResultsWriter:
     """Append-only writer of one run's results."""
 
-    def __init__(self, folder, scene_toml: str, dim: int, probe_names=(), write_xdmf=True, extra_attrs=None):
+    def __init__(self, folder, scene_toml: str, dim: int, probe_names=(), write_xdmf=True, extra_attrs=None,
+                 fluid=True):
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.path = self.folder / "results.h5"
@@ -39,8 +44,11 @@ class ResultsWriter:
         self.f.attrs["wall_time"] = 0.0
         for k, v in (extra_attrs or {}).items():
             self.f.attrs[k] = v
-        self.frames = self.f.create_group("fluid/frames")
+        self.frames = self.f.create_group("fluid/frames") if fluid else None
+        if not fluid:
+            self.write_xdmf = False  # the XDMF index lists particle frames only
         self._frame_meta = []  # (index, time, n)
+        self._struct = {}  # name -> (datasets, buffers)
         self._probe_buf = {name: ([], []) for name in probe_names}
         self._probe_ds = {}
         for name in probe_names:
@@ -71,7 +79,46 @@ class ResultsWriter:
             ts.append(t)
             ps.append(float(v))
 
+    # -------------------------------------------------------------- structures
+    STRUCTURE_FIELDS = ("time", "nodes", "tip", "R", "theta")
+
+    def add_structure(self, name: str, n_nodes: int, attrs=None, static: bool = False):
+        """Create the resizable datasets of ``/structure/<name>`` (see the module docstring)."""
+        g = self.f.create_group(f"structure/{name}")
+        for k, v in (attrs or {}).items():
+            g.attrs[k] = v
+        shapes = {"time": (), "nodes": (n_nodes, self.dim), "tip": (self.dim,), "R": (), "theta": ()}
+        if static:
+            shapes["load_factor"] = ()
+        ds = {k: g.create_dataset(k, shape=(0, *shp), maxshape=(None, *shp), dtype="f8",
+                                  chunks=(max(1, min(1024, 65536 // max(1, int(np.prod(shp, dtype=int))))), *shp))
+              for k, shp in shapes.items()}
+        self._struct[name] = (ds, {k: [] for k in shapes})
+
+    def structure(self, name: str, t: float, nodes, tip, R: float, theta: float, load_factor=None):
+        """Buffer one structure sample (written at the next flush; :meth:`flush` every so often)."""
+        _, buf = self._struct[name]
+        buf["time"].append(float(t))
+        buf["nodes"].append(np.asarray(nodes, dtype="f8"))
+        buf["tip"].append(np.asarray(tip, dtype="f8"))
+        buf["R"].append(float(R))
+        buf["theta"].append(float(theta))
+        if "load_factor" in buf:
+            buf["load_factor"].append(float(load_factor))
+
+    def _flush_structures(self):
+        for ds, buf in self._struct.values():
+            n = len(buf["time"])
+            if not n:
+                continue
+            for k, d in ds.items():
+                n0 = d.shape[0]
+                d.resize((n0 + n, *d.shape[1:]))
+                d[n0:] = np.asarray(buf[k], dtype="f8")
+                buf[k].clear()
+
     def flush(self):
+        self._flush_structures()
         for name, (ts, ps) in self._probe_buf.items():
             if not ts:
                 continue

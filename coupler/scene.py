@@ -31,7 +31,7 @@ REQUIRED = object()
 
 @dataclass(frozen=True)
 class Key:
-    type: str  # float | int | bool | str | vector | box | float_or_auto
+    type: str  # float | int | bool | str | vector | pair | box | float_or_auto | float_or_never
     default: Any
     unit: str
     doc: str
@@ -85,6 +85,20 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "frames": Key("bool", True, "", "Save particle frames (position, velocity, pressure, kind) every output_interval."),
         "xdmf": Key("bool", True, "", "Write results.xdmf next to results.h5 for ParaView."),
     },
+    "structure": {
+        "dt": Key("float", 0.002, "s", "Structure time step (Newmark, METHOD.md eqs. 13-14); the last step is shortened to end at t_end.", positive=True),
+        "static": Key("bool", False, "", "true: static analysis with load stepping (loads at full value, ramps and releases ignored); the load steps are saved with time = load factor x t_end."),
+        "integrator": Key("str", "newmark", "", "\"newmark\" (beta, gamma below; 1/4, 1/2 = average acceleration), \"generalized-alpha\" (Chung & Hulbert 1993, rho_inf) or \"hht\" (Hilber-Hughes-Taylor 1977, hht_alpha).", choices=("newmark", "generalized-alpha", "hht")),
+        "beta": Key("float", 0.25, "", "Newmark beta (integrator = \"newmark\").", positive=True),
+        "gamma": Key("float", 0.5, "", "Newmark gamma (integrator = \"newmark\"; >= 1/2).", minimum=0.5),
+        "rho_inf": Key("float", 0.9, "", "Spectral radius at infinite frequency (integrator = \"generalized-alpha\").", minimum=0.0, maximum=1.0),
+        "hht_alpha": Key("float", -0.05, "", "HHT alpha in [-1/3, 0] (integrator = \"hht\").", minimum=-1.0 / 3.0, maximum=0.0),
+        "newton_tolerance": Key("float", 1.0e-8, "", "Relative residual at which Newton-Raphson stops (co-rotational beams).", positive=True, maximum=1e-2),
+        "newton_max_iterations": Key("int", 30, "", "Newton iterations per time or load step before the run is declared diverged.", positive=True),
+        "load_steps": Key("int", 10, "", "Equal load increments of a static analysis (also used for initial = \"static\"); a failed increment is bisected up to 6 times.", positive=True),
+        "initial": Key("str", "rest", "", "Initial state of a dynamic run: \"rest\" (undeformed, at rest) or \"static\" (at rest in the static equilibrium under the full loads, e.g. a tip load released at t = 0 with release_time = 0).", choices=("rest", "static")),
+        "output_every": Key("int", 1, "steps", "Save the structure state every this many time steps (and always the last one).", positive=True),
+    },
 }
 
 ARRAYS: dict[str, dict[str, Key]] = {
@@ -99,6 +113,38 @@ ARRAYS: dict[str, dict[str, Key]] = {
         "name": Key("str", REQUIRED, "", "Probe name; output under /probes/<name>."),
         "position": Key("vector", REQUIRED, "m", "Point sampled every fluid step; on a solid face it reads what a wall sensor reads."),
     },
+    "structures": {
+        "name": Key("str", REQUIRED, "", "Structure name; output under /structure/<name>."),
+        "kind": Key("str", "beam", "", "Structure model: a clamped-free plate per unit width as a 2D beam.", choices=("beam",)),
+        "root": Key("vector", REQUIRED, "m", "Centre of the clamped end."),
+        "direction": Key("vector", [0.0, 1.0], "", "Vector from the root to the free end (normalised; must not be zero)."),
+        "length": Key("float", REQUIRED, "m", "Length L from root to free end.", positive=True),
+        "thickness": Key("float", REQUIRED, "m", "Thickness h (A = h, I = h^3/12 per unit width).", positive=True),
+        "density": Key("float", REQUIRED, "kg/m^3", "Density rho (mass per length rho h).", positive=True),
+        "youngs_modulus": Key("float", REQUIRED, "Pa", "Young's modulus E.", positive=True),
+        "poisson_ratio": Key("float", 0.3, "", "Poisson's ratio nu, in (-1, 0.5); used with plane_strain.", minimum=-1.0, maximum=0.5),
+        "plane_strain": Key("bool", False, "", "Use E / (1 - nu^2) (bending of a wide plate)."),
+        "elements": Key("int", 20, "", "Number of equal beam elements.", positive=True),
+        "rayleigh": Key("pair", [0.0, 0.0], "[1/s, s]", "[alpha1, alpha2]: Rayleigh damping C = alpha1 M + alpha2 K (METHOD.md eq. 12; K = material tangent at the start of each step).", minimum=0.0),
+        "geometry": Key("str", "corotational", "", "\"corotational\" (large rotations, small strains; Crisfield) or \"linear\" (small-displacement Euler-Bernoulli).", choices=("corotational", "linear")),
+        "damping_stiffness": Key("str", "material", "", "Which K enters alpha2 K: material tangent, full tangent or initial stiffness (docs/structure.md).", choices=("material", "tangent", "initial")),
+    },
+    "structures.loads": {
+        "kind": Key("str", REQUIRED, "", "\"tip_force\" (force of fixed direction at the free end), \"pressure\" (uniform pressure on one face) or \"gravity\" (self weight rho h g).", choices=("tip_force", "pressure", "gravity")),
+        "force": Key("vector", [0.0, 0.0], "N/m", "tip_force: [Fx, Fy] per unit width, fixed direction."),
+        "value": Key("float", 0.0, "Pa", "pressure: value p, pushing on the face (towards the other face)."),
+        "face": Key("str", "left", "", "pressure: face relative to direction (left = direction turned +90 degrees).", choices=("left", "right")),
+        "follower": Key("bool", True, "", "pressure: follows the deformed face (with load stiffness) instead of acting on the undeformed one."),
+        "acceleration": Key("vector", [0.0, -9.81], "m/s^2", "gravity: acceleration g."),
+        "ramp_time": Key("float", 0.0, "s", "Dynamic runs: the load grows linearly from 0 to full over this time (0 = applied at once).", minimum=0.0),
+        "release_time": Key("float_or_never", "never", "s", "Dynamic runs: the load is removed from this time on (\"never\" = kept)."),
+    },
+}
+
+LOAD_KEYS = {  # keys of [[structures.loads]] that apply to each kind
+    "tip_force": ("kind", "force", "ramp_time", "release_time"),
+    "pressure": ("kind", "value", "face", "follower", "ramp_time", "release_time"),
+    "gravity": ("kind", "acceleration", "ramp_time", "release_time"),
 }
 
 REQUIRED_SECTIONS = ("scene",)
@@ -198,6 +244,21 @@ def _type_check(key: str, spec: Key, value, dim: int):
         value = float(value)
         if not value > 0:
             raise SceneError(key, f"must be > 0 (got {value!r})")
+    elif t == "float_or_never":
+        if value == "never":
+            return value
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise SceneError(key, f"must be a number or \"never\" (got {value!r})")
+        value = float(value)
+        if value < 0:
+            raise SceneError(key, f"must be >= 0 (got {value!r})")
+    elif t == "pair":
+        if not isinstance(value, list) or len(value) != 2 or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value):
+            raise SceneError(key, f"must be a list of 2 numbers (got {value!r})")
+        value = [float(v) for v in value]
+        if spec.minimum is not None and min(value) < spec.minimum:
+            raise SceneError(key, f"entries must be >= {spec.minimum} (got {value!r})")
     elif t == "vector":
         if not isinstance(value, list) or len(value) != dim or not all(
                 isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
@@ -259,7 +320,7 @@ def resolve(raw: dict) -> dict:
     """Validate a raw scene dict and return it with every default filled in."""
     if not isinstance(raw, dict):
         raise SceneError("", "a scene must be a TOML table")
-    known = set(SCHEMA) | {"walls", "probes"}
+    known = set(SCHEMA) | {"walls", "probes", "structures"}
     for k in raw:
         if k not in known:
             raise SceneError(k, f"unknown section (known: {', '.join(sorted(known))})")
@@ -285,14 +346,96 @@ def resolve(raw: dict) -> dict:
     sc["output"] = _fill_table("output", raw.get("output", {}), SCHEMA["output"], dim)
     sc["walls"] = _fill_array("walls", raw.get("walls", []), ARRAYS["walls"], dim)
     sc["probes"] = _fill_array("probes", raw.get("probes", []), ARRAYS["probes"], dim)
+    _resolve_structures(raw, sc, dim)
     _check_consistency(sc)
     return sc
 
 
+def _structure_label(raw_table, i) -> str:
+    name = raw_table.get("name") if isinstance(raw_table, dict) else None
+    return f'structure "{name}"' if isinstance(name, str) and name else f"structure {i}"
+
+
+def _resolve_structures(raw: dict, sc: dict, dim: int) -> None:
+    """Fill ``[[structures]]`` (with their ``[[structures.loads]]``) and ``[structure]``.
+
+    Every error names the key (``structures.<i>.<key>``) and, in its reason, the structure.
+    They are added to ``sc`` only when the scene has structures, so fluid-only scenes keep
+    their resolved form.
+    """
+    items = raw.get("structures", [])
+    if not isinstance(items, list):
+        raise SceneError("structures", "must be an array of tables ([[structures]])")
+    if "structure" in raw and not items:
+        raise SceneError("structure", "is given but the scene has no [[structures]]")
+    if not items:
+        return
+    out = []
+    for i, t in enumerate(items):
+        label = _structure_label(t, i)
+        try:
+            st = _fill_table(f"structures.{i}", t, ARRAYS["structures"], dim, skip=("loads",))
+            loads = st.get("loads", [])
+            if not isinstance(loads, list):
+                raise SceneError(f"structures.{i}.loads", "must be an array of tables ([[structures.loads]])")
+            st["loads"] = []
+            for j, ld in enumerate(loads):
+                key = f"structures.{i}.loads.{j}"
+                filled = _fill_table(key, ld, ARRAYS["structures.loads"], dim)
+                allowed = LOAD_KEYS[filled["kind"]]
+                for k in ld:
+                    if k not in allowed:
+                        raise SceneError(f"{key}.{k}", f"does not apply to a load of kind \"{filled['kind']}\" "
+                                         f"(its keys: {', '.join(allowed)})")
+                st["loads"].append({k: filled[k] for k in allowed})
+            _check_structure(f"structures.{i}", st)
+        except SceneError as exc:
+            raise SceneError(exc.key, f"{exc.reason} ({label})") from None
+        out.append(st)
+    names = [st["name"] for st in out]
+    for i, n in enumerate(names):
+        if names.index(n) != i:
+            raise SceneError(f"structures.{i}.name", f"structure names must be unique ({n!r} is used twice)")
+    sc["structures"] = out
+    sc["structure"] = _fill_table("structure", raw.get("structure", {}), SCHEMA["structure"], dim)
+
+
+def _check_structure(prefix: str, st: dict) -> None:
+    """Ranges that the per-key checks cannot express (beam model: structure_fem.Beam)."""
+    name = st["name"]
+    if not name.strip() or "/" in name or name in (".", ".."):
+        raise SceneError(f"{prefix}.name", f"must be a non-empty name without '/' (got {name!r})")
+    if math.hypot(*st["direction"]) == 0.0:
+        raise SceneError(f"{prefix}.direction", "must not be the zero vector")
+    if not -1.0 < st["poisson_ratio"] < 0.5:
+        raise SceneError(f"{prefix}.poisson_ratio", f"must lie in (-1, 0.5) (got {st['poisson_ratio']!r})")
+
+
+def structure_tip(st: dict) -> list:
+    """Free-end centre of an undeformed structure: root + length * direction / |direction|."""
+    d = st["direction"]
+    n = math.hypot(*d)
+    return [st["root"][k] + st["length"] * d[k] / n for k in range(len(d))]
+
+
 def _check_consistency(sc: dict) -> None:
     dim = sc["scene"]["dim"]
+    if "tank" in sc:
+        tlo, thi = sc["tank"]["interior"]
+        tol = 1e-9 * max(1.0, *(abs(v) for c in sc["tank"]["interior"] for v in c))
+        for i, st in enumerate(sc.get("structures", [])):
+            for what, x in (("root", st["root"]), ("free end", structure_tip(st))):
+                if not all(tlo[d] - tol <= x[d] <= thi[d] + tol for d in range(dim)):
+                    raise SceneError(f"structures.{i}.root" if what == "root" else f"structures.{i}.length",
+                                     f"the {what} {[round(v, 12) for v in x]} lies outside the tank interior "
+                                     f"{sc['tank']['interior']} (structure \"{st['name']}\")")
     if "fluid" not in sc:
-        raise SceneError("fluid", "section is required (structure-only scenes come with the structure solver)")
+        if not sc.get("structures"):
+            raise SceneError("fluid", "section is required (or at least one [[structures]] for a structure-only scene)")
+        for sec in ("walls", "probes"):
+            if sc[sec]:
+                raise SceneError(sec, "need a [fluid]; this scene has only structures")
+        return
     fl = sc["fluid"]
     l0 = fl["spacing"]
     tlo, thi = sc["tank"]["interior"]
@@ -420,11 +563,27 @@ def markdown() -> str:
             rows("fluid.regions", ARRAYS["fluid.regions"], array=True)
     rows("walls", ARRAYS["walls"], array=True)
     rows("probes", ARRAYS["probes"], array=True)
+    out += ["A scene needs a `[fluid]` (with `[tank]`), at least one `[[structures]]`, or both.",
+            "A scene with structures and no fluid runs the structure alone (`mpsfem run cantilever_elastica`);",
+            "its results are `/structure/<name>/time`, `nodes`, `tip`, `R` and `theta` in results.h5",
+            "(docs/structure.md). Errors name the key and the structure, e.g.",
+            "`structures.0.youngs_modulus: must be > 0 (got -1.0) (structure \"plate\")`.", ""]
+    rows("structures", ARRAYS["structures"], array=True)
+    out += ["Optional loads of a structure, each a `[[structures.loads]]` table after its `[[structures]]`;",
+            "only the keys of its kind are allowed: "
+            + "; ".join(f"{k}: {', '.join(f'`{x}`' for x in v[1:])}" for k, v in LOAD_KEYS.items()) + ".", ""]
+    rows("structures.loads", ARRAYS["structures.loads"], array=True)
     out += ["## Example", "", "```toml", "[scene]", 'name = "my_dam_break"', "t_end = 0.5",
             "output_interval = 0.02", "", "[fluid]", "spacing = 0.005", 'dt = "auto"', "",
             "[[fluid.regions]]", "box = [[0.0, 0.0], [0.2, 0.4]]", "", "[tank]",
             "interior = [[0.0, 0.0], [1.0, 0.6]]", "open_top = true", "", "[[probes]]",
-            'name = "right_wall"', "position = [1.0, 0.01]", "```", ""]
+            'name = "right_wall"', "position = [1.0, 0.01]", "```", "",
+            "A structure-only scene (the built-in `cantilever_elastica` is one):", "",
+            "```toml", "[scene]", 'name = "my_cantilever"', "t_end = 1.0", "", "[structure]",
+            "static = true", "load_steps = 10", "", "[[structures]]", 'name = "beam"',
+            "root = [0.0, 0.0]", "direction = [1.0, 0.0]", "length = 1.0", "thickness = 0.01",
+            "density = 1000.0", "youngs_modulus = 1.2e9", "elements = 30", "",
+            "[[structures.loads]]", 'kind = "tip_force"', "force = [0.0, -1000.0]", "```", ""]
     return "\n".join(out)
 
 
