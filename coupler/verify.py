@@ -137,6 +137,129 @@ CASES = {
     "dam_break_ko": (case_dam_break_ko, "Koshizuka & Oka (1996) leading edge"),
 }
 
+# --------------------------------------------------------------------------- structure cases
+def _run_structure_scene(name, overrides=()):
+    from .scene import load_scene
+    from .structure_run import run_structure
+
+    sc = load_scene(name, overrides)
+    out = Path(tempfile.mkdtemp(prefix=f"mpsfem-verify-{name}-"))
+    res = run_structure(sc, out, quiet=True)
+    return sc, out / "results.h5", res
+
+
+def _structure_series(path, name):
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        g = f[f"structure/{name}"]
+        return {k: g[k][()] for k in g}
+
+
+def case_structure():
+    """structure_fem.verification.cases(): beam statics, frequencies, elastica, pure moment, energy, damping."""
+    from structure_fem.verification import cases
+
+    rows = []
+    for c in cases():
+        r = row("structure", f"{c['case']}: {c['quantity']}", c["reference"], c["computed"], c["tolerance"])
+        r["pass"] = r["pass"] and c["pass"]
+        rows.append(r)
+    return rows
+
+
+def case_cantilever_elastica():
+    """Built-in scene cantilever_elastica through `mpsfem run`: tip w/L, u/L at k = 1, 2, 5, 10 vs the elastica table."""
+    from structure_fem.verification import elastica_table
+
+    sc, path, res = _run_structure_scene("cantilever_elastica")
+    st = sc["structures"][0]
+    d = _structure_series(path, st["name"])
+    L = st["length"]
+    EI = st["youngs_modulus"] * st["thickness"] ** 3 / 12.0
+    force = st["loads"][0]["force"]
+    k_full = math.hypot(*force) * L ** 2 / EI
+    axis = np.asarray(st["direction"], float) / math.hypot(*st["direction"])
+    normal = np.array([-axis[1], axis[0]])
+    side = -1.0 if np.dot(force, normal) < 0 else 1.0
+    tab = elastica_table()
+    rows = []
+    for k_ref in (1.0, 2.0, 5.0, 10.0):
+        j = np.flatnonzero(np.abs(d["load_factor"] * k_full - k_ref) < 1e-9)
+        if not len(j):
+            rows.append(row("cantilever_elastica", f"k = {k_ref:g} reached (status {res.status})", 1, 0, 0))
+            continue
+        tip = d["tip"][j[0]]
+        i = int(np.flatnonzero(tab["k"] == k_ref)[0])
+        w, u = side * float(tip @ normal) / L, -float(tip @ axis) / L
+        rows.append(row("cantilever_elastica", f"w/L at k = PL^2/EI = {k_ref:g}", tab["w_over_L"][i], w, 0.005))
+        rows.append(row("cantilever_elastica", f"u/L at k = PL^2/EI = {k_ref:g}", tab["u_over_L"][i], u, 0.005))
+    i = int(np.flatnonzero(tab["k"] == 10.0)[0])
+    r_ref = math.hypot(1 - tab["u_over_L"][i], tab["w_over_L"][i])
+    rows.append(row("cantilever_elastica", "R/L (root-to-tip distance) at k = 10", r_ref, d["R"][-1] / L, 0.005))
+    return rows
+
+
+def _crossing_frequency(t, x):
+    """Mean frequency from the first to the last upward zero crossing (linear interpolation)."""
+    i = np.flatnonzero((x[:-1] < 0) & (x[1:] >= 0))
+    if len(i) < 2:
+        return float("nan")
+    tc = t[i] - x[i] * (t[i + 1] - t[i]) / (x[i + 1] - x[i])
+    return (len(tc) - 1) / (tc[-1] - tc[0])
+
+
+def _peak_damping_ratio(x):
+    """Damping ratio from the logarithmic decrement of the positive peaks (parabolic
+    interpolation), zeta = delta / sqrt(4 pi^2 + delta^2)."""
+    peaks = []
+    for i in range(1, len(x) - 1):
+        if x[i] >= x[i - 1] and x[i] > x[i + 1] and x[i] > 0:
+            y0, y1, y2 = x[i - 1], x[i], x[i + 1]
+            den = y0 - 2 * y1 + y2
+            off = 0.5 * (y0 - y2) / den if den != 0 else 0.0
+            peaks.append(y1 - 0.25 * (y0 - y2) * off)
+    if len(peaks) < 2:
+        return float("nan")
+    delta = -np.polyfit(np.arange(len(peaks)), np.log(peaks), 1)[0]
+    return delta / math.sqrt(4 * math.pi ** 2 + delta ** 2)
+
+
+def case_plate_vibration():
+    """Built-in scene plate_vibration: f1 of the seed plate from the tip history; with alpha2 = 0.025 its damping ratio."""
+    import structure_fem as sf
+
+    from .structure_run import build_beam
+
+    sc, path, res = _run_structure_scene("plate_vibration")
+    st = sc["structures"][0]
+    d = _structure_series(path, st["name"])
+    axis = np.asarray(st["direction"], float) / math.hypot(*st["direction"])
+    w = d["tip"] @ np.array([-axis[1], axis[0]])
+    f_sim = _crossing_frequency(d["time"], np.sign(w[0]) * w)
+    beam = build_beam(st, 0)
+    f_eb = float(sf.cantilever_frequencies(beam, 1)[0])
+    rows = [
+        row("plate_vibration", f"f1 [Hz] from tip zero crossings vs Euler-Bernoulli (status {res.status})", f_eb, f_sim, 0.01),
+        row("plate_vibration", "f1 [Hz] vs BENCHMARKS.md (1.64 Hz, 3 digits)", 1.64, f_sim, 0.02),
+    ]
+    a2 = 0.025
+    sc2, path2, res2 = _run_structure_scene("plate_vibration", [f"structures.0.rayleigh=[0.0,{a2}]"])
+    d2 = _structure_series(path2, st["name"])
+    w2 = d2["tip"] @ np.array([-axis[1], axis[0]])
+    omega = 2 * math.pi * float(sf.natural_frequencies(build_beam(sc2["structures"][0], 0), 1)[0][0])
+    rows.append(row("plate_vibration", f"damping ratio of mode 1, alpha2 = {a2}: alpha2 omega1 / 2 "
+                    f"(status {res2.status})", a2 * omega / 2, _peak_damping_ratio(np.sign(w2[0]) * w2), 0.02))
+    return rows
+
+
+STRUCTURE_CASES = {
+    "structure": (case_structure, "beam library: statics, frequencies, elastica, end moment, energy, damping"),
+    "cantilever_elastica": (case_cantilever_elastica, "scene cantilever_elastica: tip load up to k = 10 vs elastica table"),
+    "plate_vibration": (case_plate_vibration, "scene plate_vibration: seed plate f1 = 1.64 Hz, Rayleigh damping ratio"),
+}
+CASES.update(STRUCTURE_CASES)
+
 
 def run_cases(names):
     rows = []
