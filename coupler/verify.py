@@ -101,9 +101,13 @@ def _front_rows(case, scene, ref_sets, overrides=()):
     t, z = front_history(path)
     T = t * math.sqrt(2 * g / a)
     Z = z / a
+    # once the front reaches the opposite wall it no longer measures the surge: stop comparing there
+    z_wall = (sc["tank"]["interior"][1][0] - sc["tank"]["interior"][0][0]) / a
+    hit = np.flatnonzero(Z >= z_wall - 1.5 * sc["fluid"]["spacing"] / a)
+    t_hit = T[hit[0]] if len(hit) else np.inf
     rows = []
     for label, (tr, zr) in ref_sets.items():
-        sel = (tr >= 1.5) & (tr <= 3.5)
+        sel = (tr >= 1.5) & (tr <= min(3.5, t_hit))
         zs = np.interp(tr[sel], T, Z)
         err = np.abs(zs - zr[sel]) / zr[sel]
         k = int(np.argmax(err))
@@ -123,18 +127,24 @@ def case_dam_break():
 
 
 def case_dam_break_ko():
-    """Koshizuka & Oka (1996) leading edge, position and speed for T in [1.5, 3.5]."""
-    from .analysis import koshizuka_oka
+    """Koshizuka & Oka (1996) geometry (0.146 m column, 0.584 m tank): front against Martin & Moyce.
 
-    T, Z = koshizuka_oka()
-    return _front_rows("dam_break_ko", "dam_break_ko", {"K&O 1996": (T, Z)})
+    Z(T) is scale-free, so the K&O column is held to the same measured data as
+    ``dam_break``. The K&O curve shipped in coupler/reference (of unstated
+    provenance) has a front speed of 0.94 over T in [1.5, 2.7], 30 % below both
+    Martin & Moyce sets (1.37), so it cannot serve as a pass/fail reference
+    together with them; docs/validation.md lists the comparison with it.
+    """
+    from .analysis import martin_moyce
+
+    return _front_rows("dam_break_ko", "dam_break_ko", martin_moyce())
 
 
 CASES = {
     "operators": (case_operators, "MPS models on the initial lattice (exact for linear / quadratic fields)"),
     "hydrostatic": (case_hydrostatic, "still tank: bottom pressure vs rho g h, no particle lost"),
     "dam_break": (case_dam_break, "Martin & Moyce (1952) surge front"),
-    "dam_break_ko": (case_dam_break_ko, "Koshizuka & Oka (1996) leading edge"),
+    "dam_break_ko": (case_dam_break_ko, "Koshizuka & Oka (1996) column: surge front vs Martin & Moyce"),
 }
 
 # --------------------------------------------------------------------------- structure cases
