@@ -275,3 +275,37 @@ def test_verify_scene_cases_pass():
     assert abs(f1["computed"] - 1.6385) < 0.005
     zeta = [r for r in rows if "damping ratio" in r["quantity"]][0]
     assert abs(zeta["computed"] - 0.1287) < 0.002  # BENCHMARKS.md: 0.13 with alpha2 = 0.025
+
+
+@pytest.mark.parametrize("load, q", [
+    ('kind = "pressure"\nvalue = 50.0\nface = "left"', 50.0),      # pushes the left (+y) face down
+    ('kind = "gravity"\nacceleration = [0.0, -9.81]', 1000.0 * 0.01 * 9.81),
+])
+def test_static_distributed_loads_match_q_L4_over_8EI(tmp_path, capsys, load, q):
+    text = _scene(tmp_path, structure="static = true", extra='geometry = "linear"').read_text()
+    text = text[:text.index("[[structures.loads]]")] + "[[structures.loads]]\n" + load + "\n"
+    p = tmp_path / "q.toml"
+    p.write_text(text)
+    rc, _, err = _cli(capsys, "run", p, "--out", tmp_path / "o", "--quiet")
+    assert rc == 0, err
+    d, _ = _series(tmp_path / "o" / "results.h5", "strip")
+    EI = 1.2e9 * 0.01 ** 3 / 12
+    assert abs(-d["tip"][-1, 1] / (q / (8 * EI)) - 1) < 0.005
+
+
+def test_release_time_gives_free_vibration_about_the_undeformed_shape(tmp_path):
+    """A tip force held until t = 0.05 s, then removed: afterwards the linear beam swings about 0."""
+    from coupler.structure_run import run_structure
+
+    p = _scene(tmp_path, t_end=0.6, dt=0.002, extra='geometry = "linear"', force="[0.0, -5.0]", ramp=0.0)
+    sc = load_scene(str(p), ["structures.0.loads.0.release_time=0.05", "structure.initial=\"static\""])
+    assert run_structure(sc, tmp_path / "o", quiet=True).status == "completed"
+    d, _ = _series(tmp_path / "o" / "results.h5", "strip")
+    w = d["tip"][:, 1]
+    w_static = -5.0 / (3 * 100.0)
+    assert abs(w[0] / w_static - 1) < 1e-9          # starts in the static shape of the full load
+    hold = d["time"] < 0.05 - 1e-9
+    np.testing.assert_allclose(w[hold], w_static, rtol=1e-6)   # held: stays put
+    free = d["time"] > 0.1
+    assert abs(w[free].mean()) < 0.2 * abs(w_static)          # released: oscillates about 0
+    assert w[free].max() > 0.8 * abs(w_static)
