@@ -1,1 +1,10 @@
-"""adapters"""
+"""Adapters: the participant interface of the coupling and the built-in participants.
+
+``mps`` (fluid_mps), ``beam`` (structure_fem beams), ``skfem`` (structure_fem's
+scikit-fem continuum plate), ``external`` (a program speaking the wire protocol),
+and ``added_mass`` (a one-line linear fluid used to test coupling schemes).
+See :mod:`adapters.base`.
+"""
+from .base import AdapterError, Participant, REGISTRY, create
+
+__all__ = ["AdapterError", "Participant", "REGISTRY", "create"]

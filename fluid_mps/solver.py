@@ -121,6 +121,8 @@ class MPSSolver:
         gnorm = float(np.linalg.norm(self.g))
         self.u_ref = math.sqrt(2.0 * gnorm * height) if gnorm > 0 else 1.0
         self.velocity_limit = params.velocity_limit or 10.0 * self.u_ref + 10.0
+        # moving structure-surface particles (kind 3), in the order of the input arrays
+        self._struct_ids = np.flatnonzero(self.kind == ops.STRUCTURE).astype(np.int64)
         self._reorder()
 
     # ------------------------------------------------------------------ layout
@@ -144,6 +146,7 @@ class MPSSolver:
         inv = np.full(self.ids.max() + 1 if len(self.ids) else 1, -1, np.int64)
         inv[self.ids] = np.arange(len(self.ids))
         self.parent = np.where(self._parent_id >= 0, inv[np.maximum(self._parent_id, 0)], -1)
+        self._struct_idx = inv[self._struct_ids]
         self.ppe.invalidate()
         self._nbr = None
 
@@ -271,6 +274,29 @@ class MPSSolver:
             self.removed_total += k
             self._reorder()
         return k
+
+    # ------------------------------------------------------- moving structures
+    @property
+    def n_structure(self) -> int:
+        return len(self._struct_ids)
+
+    def set_structure_motion(self, pos, vel) -> None:
+        """Impose positions and velocities of the structure particles (kind 3).
+
+        ``pos``, ``vel`` are (n_structure, D) in the order the structure particles
+        had in the arrays given to the constructor. Called before each step
+        with the boundary motion of eq. (16); in the step the structure
+        particles stay where they are put (like walls they enter the PPE and
+        their velocity enters the viscous term, the divergence and collisions).
+        """
+        idx = self._struct_idx
+        self.pos[idx] = np.asarray(pos, float).reshape(len(idx), self.dim)
+        self.vel[idx] = np.asarray(vel, float).reshape(len(idx), self.dim)
+
+    def structure_state(self):
+        """(pos, vel, pressure) of the structure particles, in constructor order."""
+        idx = self._struct_idx
+        return self.pos[idx].copy(), self.vel[idx].copy(), self.pressure[idx].copy()
 
     # ----------------------------------------------------------------- queries
     def probe(self, points) -> np.ndarray:

@@ -1,0 +1,117 @@
+"""The participant interface of the coupling (in the spirit of preCICE's participant and FMI's doStep).
+
+A participant is one side of the partitioned problem (the fluid or the
+structure). The coupler drives it through five calls:
+
+* ``initialize(config) -> interface``: build the solver from its part of the
+  scene (``config["scene"]``) and the coupling settings; return a description
+  of its interface (for a structure: the beams' reference geometry, which the
+  fluid needs to place its structure-surface particles).
+* ``advance(window, t, dt, data_in) -> data_out``: advance from ``t`` to
+  ``t + dt`` (one coupling window) with the interface data received; return
+  the interface data to send (fluid: the window-mean nodal loads of eq. 15;
+  structure: the nodal kinematics at ``t + dt``) and a ``stats`` entry.
+* ``save_state(tag)`` / ``restore_state(tag)``: keep and go back to a copy of
+  the solver state (implicit coupling rolls a window back with these).
+* ``finalize() -> stats``: release resources.
+
+Every value that goes in or out is plain data (dicts of numbers, strings and
+numpy arrays), so that the same calls travel over the wire protocol unchanged
+(docs/protocol.md: ``config``, ``advance``/``result``, ``save``, ``restore``,
+``finalize``/``bye``). Interface data, per structure name::
+
+    kinematics: {"x": (nn, 2), "theta": (nn,), "v": (nn, 2), "omega": (nn,),
+                 "a": (nn, 2), "alpha": (nn,)}      node positions, rotation increments,
+                                                    their rates and accelerations
+    loads:      (nn, 3) nodal (F_x, F_y, M) per unit width [N/m, N]
+"""
+from __future__ import annotations
+
+import copy
+
+
+class AdapterError(RuntimeError):
+    """A participant could not do what it was asked (bad config, solver failure)."""
+
+    def __init__(self, message: str, code: str = "solver_error"):
+        super().__init__(message)
+        self.code = code
+
+
+class Participant:
+    """Base class of the built-in adapters; ``role`` is "fluid" or "structure"."""
+
+    role = ""
+    name = ""
+
+    def initialize(self, config: dict) -> dict:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def advance(self, window: int, t: float, dt: float, data_in: dict) -> dict:  # pragma: no cover
+        raise NotImplementedError
+
+    # default save/restore: a deep copy of what ``_state()`` returns
+    def _state(self):
+        raise NotImplementedError
+
+    def _set_state(self, state) -> None:
+        raise NotImplementedError
+
+    def save_state(self, tag: str = "window") -> None:
+        if not hasattr(self, "_saved"):
+            self._saved = {}
+        self._saved[tag] = copy.deepcopy(self._state())
+
+    def restore_state(self, tag: str = "window") -> None:
+        saved = getattr(self, "_saved", {})
+        if tag not in saved:
+            raise AdapterError(f"{self.role}: no saved state named {tag!r}", "no_state")
+        self._set_state(copy.deepcopy(saved[tag]))
+
+    def finalize(self) -> dict:
+        return {}
+
+
+# --------------------------------------------------------------------------- registry
+def _mps():
+    from .mps import MPSAdapter
+    return MPSAdapter
+
+
+def _beam():
+    from .beam import BeamAdapter
+    return BeamAdapter
+
+
+def _skfem():
+    from .skfem import SkfemAdapter
+    return SkfemAdapter
+
+
+def _external():
+    from .external import ExternalAdapter
+    return ExternalAdapter
+
+
+def _added_mass():
+    from .toy import AddedMassFluid
+    return AddedMassFluid
+
+
+REGISTRY = {
+    "fluid": {"mps": _mps, "external": _external, "added_mass": _added_mass},
+    "structure": {"beam": _beam, "skfem": _skfem, "external": _external},
+}
+
+
+def create(role: str, adapter: str) -> Participant:
+    """A new participant of ``role`` ("fluid" | "structure") of the named adapter."""
+    if role not in REGISTRY:
+        raise AdapterError(f"unknown participant role {role!r}", "bad_config")
+    known = REGISTRY[role]
+    if adapter not in known:
+        raise AdapterError(f"unknown {role} adapter {adapter!r} (known: {', '.join(known)})", "bad_config")
+    cls = known[adapter]()
+    obj = cls() if adapter != "external" else cls(role)
+    obj.role = role
+    return obj

@@ -1,0 +1,117 @@
+"""The ``beam`` structure adapter: structure_fem beams (corotational or linear) with Newmark.
+
+Each ``[[structures]]`` entry of the scene is one clamped-free :class:`structure_fem.Beam`
+stepped by its own :class:`structure_fem.BeamSolver` (METHOD.md eqs. 11-14). The
+interface loads are the nodal forces and moments the fluid side maps from its
+particle pressures (adapters/mapping.py), applied as :class:`structure_fem.NodalForces`
+held over the step (the window mean of eq. 15).
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from .base import AdapterError, Participant
+
+
+def beam_from_entry(st: dict):
+    import structure_fem as sf
+
+    return sf.Beam(root=tuple(st["root"]), direction=tuple(st["direction"]), length=st["length"],
+                   thickness=st["thickness"], density=st["density"], E=st["youngs_modulus"],
+                   nu=st.get("poisson_ratio", 0.3), n_elements=st["elements"],
+                   rayleigh=tuple(st.get("rayleigh", (0.0, 0.0))), geometry=st.get("geometry", "corotational"),
+                   plane_strain=st.get("plane_strain", False),
+                   rayleigh_stiffness=st.get("damping_stiffness", "material"))
+
+
+def solver_from_settings(beam, ss: dict):
+    import structure_fem as sf
+
+    return sf.BeamSolver(beam, scheme=ss.get("integrator", "newmark"), beta=ss.get("beta", 0.25),
+                         gamma=ss.get("gamma", 0.5), rho_inf=ss.get("rho_inf", 0.9),
+                         alpha=ss.get("hht_alpha", -0.05), tol=ss.get("newton_tolerance", 1e-8),
+                         max_iter=ss.get("newton_max_iterations", 30))
+
+
+def interface_entry(st: dict, nodes_ref) -> dict:
+    return {"name": st["name"], "root": list(map(float, st["root"])),
+            "direction": list(map(float, st["direction"])), "length": float(st["length"]),
+            "thickness": float(st["thickness"]), "n_elements": int(st["elements"]),
+            "density": float(st["density"]), "nodes": np.asarray(nodes_ref, float)}
+
+
+class BeamAdapter(Participant):
+    role = "structure"
+    name = "beam"
+
+    def initialize(self, config: dict) -> dict:
+        import structure_fem as sf
+
+        sc = config["scene"]
+        self.settings = dict(sc.get("structure", {}))
+        self.dt = float(config.get("dt") or self.settings.get("dt", 0.002))
+        entries = sc.get("structures", [])
+        if not entries:
+            raise AdapterError("the scene has no [[structures]]", "bad_config")
+        self.entries = entries
+        self.solvers = {}
+        try:
+            for st in entries:
+                beam = beam_from_entry(st)
+                self.solvers[st["name"]] = solver_from_settings(beam, self.settings)
+        except sf.StructureInputError as exc:
+            raise AdapterError(f"structure: {exc}", "bad_config") from None
+        self.steps = 0
+        return {"structures": [interface_entry(st, self.solvers[st["name"]].node_positions()) for st in entries],
+                "kinematics": self.kinematics(), "output": self.output()}
+
+    def kinematics(self) -> dict:
+        out = {}
+        for name, s in self.solvers.items():
+            acc = s.a.reshape(-1, 3)
+            out[name] = {"x": s.node_positions(), "theta": s.node_rotations(), "v": s.node_velocities(),
+                         "omega": s.node_angular_velocities(), "a": acc[:, :2].copy(), "alpha": acc[:, 2].copy()}
+        return out
+
+    def output(self) -> dict:
+        out = {}
+        for name, s in self.solvers.items():
+            R, th = s.root_to_tip()
+            out[name] = {"time": s.time, "nodes": s.node_positions(), "tip": s.tip_displacement(),
+                         "R": R, "theta": th, "energy": s.total_energy()}
+        return out
+
+    def advance(self, window, t, dt, data_in):
+        import structure_fem as sf
+
+        t0 = time.perf_counter()
+        loads = data_in.get("loads", {})
+        n_sub = max(1, int(round(dt / self.dt)))
+        h = dt / n_sub
+        iters = 0
+        for name, s in self.solvers.items():
+            F = loads.get(name)
+            F = np.zeros(s.beam.ndof) if F is None else np.asarray(F, float).reshape(-1)
+            if not np.all(np.isfinite(F)):
+                raise AdapterError(f"structure {name!r}: non-finite interface load in window {window}",
+                                   "bad_load")
+            load = sf.NodalForces(F)
+            for _ in range(n_sub):
+                try:
+                    info = s.advance(h, load)
+                except sf.NewtonDivergence as exc:
+                    raise AdapterError(f"structure {name!r}: {exc}", "diverged") from None
+                iters += info.iterations
+        self.steps += n_sub
+        return {"kinematics": self.kinematics(), "output": self.output(),
+                "stats": {"steps": n_sub, "iterations": iters, "wall": time.perf_counter() - t0}}
+
+    def _state(self):
+        return {n: s.state() for n, s in self.solvers.items()}
+
+    def _set_state(self, state):
+        for n, s in self.solvers.items():
+            s.set_state(state[n])

@@ -1,0 +1,156 @@
+"""The ``mps`` fluid adapter: fluid_mps with moving structure-surface particles.
+
+In a window of k fluid steps from t_n (METHOD.md "Coupling"):
+
+* explicit schemes: the beams' nodes move with eq. (16) from the last structure
+  kinematics, y'_{n+i} = y'_{n+i-1} + y''_n dt_f, y_{n+i} = y_{n+i-1} + y'_{n+i} dt_f;
+* implicit scheme: they follow the quadratic through the start position and
+  velocity and the end position of the current iterate (mapping.interpolate);
+
+every step the structure particles are placed on the moved beams through the
+mapping's shape functions (adapters/mapping.py), the MPS step runs, and the
+particle pressures are integrated into nodal loads; the window's load is the mean
+over the k steps (eq. 15).
+"""
+from __future__ import annotations
+
+import copy
+import math
+import time
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .base import AdapterError, Participant
+from .mapping import BeamInterface, MappingError, extrapolate, interpolate
+
+
+class MPSAdapter(Participant):
+    role = "fluid"
+    name = "mps"
+
+    def initialize(self, config: dict) -> dict:
+        from coupler.fluid_run import build_particles, fluid_parameters
+        from fluid_mps import MPSSolver, STRUCTURE, FLUID
+        from fluid_mps import geometry
+
+        sc = config["scene"]
+        fl = sc["fluid"]
+        self.sc = sc
+        self.dt = float(config["dt"])
+        l0 = fl["spacing"]
+        pos, vel, kind, _ = build_particles(sc)
+        self.interfaces = []
+        self.offsets = []
+        extra = []
+        n_struct = 0
+        try:
+            for st in config.get("structures", []):
+                bi = BeamInterface(st["root"], st["direction"], st["length"], st["thickness"],
+                                   st["n_elements"], l0, st["name"])
+                self.interfaces.append(bi)
+                self.offsets.append((n_struct, n_struct + bi.n_particles))
+                n_struct += bi.n_particles
+                extra.append(bi.reference_positions())
+        except MappingError as exc:
+            raise AdapterError(str(exc), "bad_config") from None
+        removed = 0
+        if extra:
+            sp = np.concatenate(extra)
+            d, _ = cKDTree(sp).query(pos)
+            keep = ~((kind == FLUID) & (d < 0.75 * l0))
+            removed = int((~keep).sum())
+            pos, vel, kind = pos[keep], vel[keep], kind[keep]
+            pos = np.concatenate([pos, sp])
+            vel = np.concatenate([vel, np.zeros_like(sp)])
+            kind = np.concatenate([kind, np.full(len(sp), STRUCTURE, np.int8)])
+        parent = geometry.dummy_parents(pos, kind)
+        dom = fl["domain"]
+        self.solver = MPSSolver(pos, vel, kind, fluid_parameters(sc), (dom[0], dom[1]), parent)
+        self.kin = {bi.name: {k: np.asarray(v, float) for k, v in config["kinematics"][bi.name].items()}
+                    for bi in self.interfaces} if self.interfaces else {}
+        self._place(self.kin)
+        self.probes = sc.get("probes", [])
+        self.probe_pos = np.array([p["position"] for p in self.probes], float).reshape(-1, sc["scene"]["dim"])
+        self.interval = sc["scene"]["output_interval"]
+        self.frames_on = sc.get("output", {}).get("frames", True)
+        self.next_frame = self.interval
+        frames = [self._frame()] if self.frames_on else []
+        return {"n_particles": len(self.solver.pos), "n_fluid": self.solver.n_fluid,
+                "n_structure_particles": n_struct, "removed_for_structures": removed,
+                "frames": frames, "n0": self.solver.n0}
+
+    # ----------------------------------------------------------------- helpers
+    def _place(self, states):
+        if not self.interfaces:
+            return
+        n = self.solver.n_structure
+        P = np.zeros((n, self.solver.dim))
+        V = np.zeros_like(P)
+        for bi, (a, b) in zip(self.interfaces, self.offsets):
+            s = states[bi.name]
+            P[a:b] = bi.positions(s["x"], s["theta"])
+            V[a:b] = bi.velocities(s["theta"], s["v"], s["omega"])
+        self.solver.set_structure_motion(P, V)
+
+    def _loads(self, states):
+        _, _, p = self.solver.structure_state()
+        return {bi.name: bi.pressure_loads(states[bi.name]["x"], states[bi.name]["theta"], p[a:b])
+                for bi, (a, b) in zip(self.interfaces, self.offsets)}
+
+    def _frame(self):
+        s = self.solver
+        return {"time": s.time, "position": s.pos.copy(), "velocity": s.vel.copy(),
+                "pressure": s.pressure.copy(), "kind": s.kind.astype(np.int8)}
+
+    # ----------------------------------------------------------------- advance
+    def advance(self, window, t, dt, data_in):
+        from fluid_mps import Divergence
+
+        t0 = time.perf_counter()
+        start = {n: {k: np.asarray(v, float) for k, v in kin.items()}
+                 for n, kin in data_in.get("kinematics", self.kin).items()}
+        end = data_in.get("end")
+        n_steps = max(1, int(round(dt / self.dt)))
+        h = dt / n_steps
+        total = {bi.name: np.zeros((bi.n_nodes, 3)) for bi in self.interfaces}
+        states = start
+        probe_t, probe_v, frames = [], [], []
+        ppe_iters = 0
+        eps = 1e-9 * max(dt, 1e-30)
+        try:
+            for i in range(1, n_steps + 1):
+                if end is not None:
+                    states = {n: interpolate(start[n], end[n], i * h, dt) for n in start}
+                else:
+                    states = {n: extrapolate(states[n], h) for n in states}
+                self._place(states)
+                st = self.solver.step(h)
+                ppe_iters += st.ppe_iterations
+                for name, F in self._loads(states).items():
+                    total[name] += F
+                if len(self.probes):
+                    probe_t.append(self.solver.time)
+                    probe_v.append(self.solver.probe(self.probe_pos))
+                if self.frames_on and self.solver.time >= self.next_frame - eps:
+                    frames.append(self._frame())
+                    self.next_frame += self.interval * math.floor(
+                        (self.solver.time - self.next_frame) / self.interval + 1 + 1e-9)
+        except Divergence as exc:
+            raise AdapterError(f"fluid diverged: {exc}", "diverged") from None
+        self.kin = states
+        loads = {n: F / n_steps for n, F in total.items()}
+        predicted = {n: {"x": np.asarray(s["x"]), "theta": np.asarray(s["theta"])} for n, s in states.items()}
+        return {"loads": loads, "predicted": predicted, "frames": frames,
+                "probes": {"time": np.asarray(probe_t, float),
+                           "values": np.asarray(probe_v, float).reshape(len(probe_t), len(self.probes))},
+                "stats": {"steps": n_steps, "ppe_iterations": ppe_iters, "wall": time.perf_counter() - t0,
+                          "removed": self.solver.removed_total, "time": self.solver.time}}
+
+    def _state(self):
+        return {"solver": self.solver, "kin": self.kin, "next_frame": self.next_frame}
+
+    def _set_state(self, state):
+        self.solver = state["solver"]
+        self.kin = state["kin"]
+        self.next_frame = state["next_frame"]
