@@ -16,6 +16,7 @@ readable file with every frame written so far.
 """
 from __future__ import annotations
 
+import math
 from pathlib import Path
 import time
 
@@ -49,6 +50,8 @@ class ResultsWriter:
             self.write_xdmf = False  # the XDMF index lists particle frames only
         self._frame_meta = []  # (index, time, n)
         self._struct = {}  # name -> (datasets, buffers)
+        self.structure_xdmf = True  # write structure.xdmf (centre lines as polylines) at close
+        self.structure_xdmf_interval = 0.0  # simulated time between the samples it lists (0: all)
         self._probe_buf = {name: ([], []) for name in probe_names}
         self._probe_ds = {}
         for name in probe_names:
@@ -145,9 +148,40 @@ class ResultsWriter:
         for k, v in attrs.items():
             self.f.attrs[k] = v
         self.f.flush()
+        struct_meta = {name: (ds["time"][()], ds["nodes"].shape) for name, (ds, _) in self._struct.items()}
         self.f.close()
         if self.write_xdmf:
             self._write_xdmf()
+        if struct_meta and self.structure_xdmf:
+            self._write_structure_xdmf(struct_meta)
+
+    def _write_structure_xdmf(self, meta):
+        """``structure.xdmf``: per structure a temporal collection of one polyline (the centre
+        line, root first) per listed sample (one per ``structure_xdmf_interval`` of simulated
+        time, and the last), pointing into ``/structure/<name>/nodes``."""
+        h5 = self.path.name
+        step = self.structure_xdmf_interval
+        parts = ['<?xml version="1.0" ?>', '<Xdmf Version="3.0">', "<Domain>"]
+        for name, (times, (nt, nn, dim)) in meta.items():
+            parts.append(f'<Grid Name="{name}" GridType="Collection" CollectionType="Temporal">')
+            conn = " ".join(str(i) for i in range(nn))
+            keep, nxt = [], -np.inf
+            for k in range(nt):
+                if step <= 0 or times[k] >= nxt - 1e-9 * step or k == nt - 1:
+                    keep.append(k)
+                    nxt = (math.floor(times[k] / step + 1e-9) + 1) * step if step > 0 else nxt
+            for k in keep:
+                parts.append(f'<Grid Name="{name}{k:06d}" GridType="Uniform"><Time Value="{float(times[k])!r}"/>'
+                             f'<Topology TopologyType="Polyline" NumberOfElements="1" NodesPerElement="{nn}">'
+                             f'<DataItem Dimensions="1 {nn}" NumberType="Int" Format="XML">{conn}</DataItem></Topology>'
+                             f'<Geometry GeometryType="{"XY" if dim == 2 else "XYZ"}">'
+                             f'<DataItem ItemType="HyperSlab" Dimensions="{nn} {dim}" Type="HyperSlab">'
+                             f'<DataItem Dimensions="3 3" Format="XML">{k} 0 0 1 1 1 1 {nn} {dim}</DataItem>'
+                             f'<DataItem Dimensions="{nt} {nn} {dim}" NumberType="Float" Precision="8" Format="HDF">'
+                             f"{h5}:/structure/{name}/nodes</DataItem></DataItem></Geometry></Grid>")
+            parts.append("</Grid>")
+        parts += ["</Domain>", "</Xdmf>", ""]
+        (self.folder / "structure.xdmf").write_text("\n".join(parts))
 
     # ------------------------------------------------------------------- xdmf
     def _write_xdmf(self):

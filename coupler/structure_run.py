@@ -208,6 +208,8 @@ def run_structure(sc: dict, out, quiet: bool = False) -> RunResult:
     writer = ResultsWriter(out, to_toml(sc), sc["scene"]["dim"], (), write_xdmf=False, fluid=False,
                            extra_attrs={"run": "structure", "n_structures": len(structs),
                                         "structure_static": static})
+    writer.structure_xdmf = sc["output"]["xdmf"]
+    writer.structure_xdmf_interval = 0.0 if static else sc["scene"]["output_interval"]
     recs = [_Recorder(writer, st["name"], beam, static) for st, beam, _ in structs]
     for st, beam, _ in structs:
         log.info("structure %s: %s beam, L %g m, h %g m, %d elements, EI %.6g N m, m %.6g kg/m",

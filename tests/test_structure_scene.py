@@ -199,6 +199,12 @@ def test_dynamic_run_writes_the_structure_datasets(tmp_path, capsys):
     np.testing.assert_allclose(d["theta"], np.degrees(np.arctan2(chord[:, 1], chord[:, 0])), atol=1e-10)
     assert d["tip"][-1, 1] < -1e-3 and d["theta"][-1] < -0.1 and d["R"][-1] < 1.0  # bends down, R shrinks
     assert d["theta"][0] == 0.0 and d["R"][0] == 1.0
+    # structure.xdmf: one polyline per output_interval (0.05 s default) and the last sample
+    import xml.etree.ElementTree as ET
+
+    grids = ET.parse(tmp_path / "o" / "structure.xdmf").getroot().find("Domain/Grid")
+    times = [float(g.find("Time").get("Value")) for g in grids]
+    np.testing.assert_allclose(times, [0.0, 0.05, 0.1], atol=1e-9)
 
 
 def test_static_elastica_scene_through_the_cli(tmp_path, capsys):
