@@ -91,7 +91,7 @@ def _run(args) -> int:
         print(f"mpsfem: {res.message}; results so far are in {out}/results.h5", file=sys.stderr)
         return EXIT_INTERRUPTED
     if not args.quiet:
-        xdmf = f" and {out}/results.xdmf" if (out / "results.xdmf").exists() else ""
+        xdmf = "".join(f" and {out}/{n}" for n in ("results.xdmf", "structure.xdmf") if (out / n).exists())
         print(f"mpsfem: completed {res.steps} steps to t = {res.time:.4g} s in {res.wall_time:.1f} s; "
               f"results in {out}/results.h5{xdmf}", file=sys.stderr)
     return 0
