@@ -76,6 +76,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "warm_start": Key("bool", True, "", "Start the PPE iteration from the previous pressure."),
         "amg_rebuild_interval": Key("int", 20, "steps", "Steps between AMG hierarchy rebuilds (and cell reordering of particles).", positive=True),
         "velocity_limit": Key("float", 0.0, "m/s", "Speed beyond which the run is declared diverged; 0 = 10 sqrt(2 g H) + 10 m/s.", minimum=0.0),
+        "adapter": Key("str", "mps", "", "Fluid participant of a coupled run (docs/coupling.md): \"mps\" (fluid_mps) or \"external\" (the program of fluid.command, speaking docs/protocol.md).", choices=("mps", "external")),
+        "command": Key("strlist", [], "", "adapter = \"external\": the program and its arguments; the coupler's endpoint is appended as the last argument."),
     },
     "tank": {
         "interior": Key("box", REQUIRED, "m", "Inside of the rectangular tank, " + BOX_DOC + "."),
@@ -98,6 +100,24 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "load_steps": Key("int", 10, "", "Equal load increments of a static analysis (also used for initial = \"static\"); a failed increment is bisected up to 6 times.", positive=True),
         "initial": Key("str", "rest", "", "Initial state of a dynamic run: \"rest\" (undeformed, at rest) or \"static\" (at rest in the static equilibrium under the full loads, e.g. a tip load released at t = 0 with release_time = 0).", choices=("rest", "static")),
         "output_every": Key("int", 1, "steps", "Save the structure state every this many time steps (and always the last one).", positive=True),
+        "adapter": Key("str", "beam", "", "Structure participant of a coupled run (docs/coupling.md): \"beam\" (structure_fem beams), \"skfem\" (plane-strain continuum plate of scikit-fem, linear) or \"external\" (the program of structure.command).", choices=("beam", "skfem", "external")),
+        "command": Key("strlist", [], "", "adapter = \"external\": the program and its arguments, e.g. [\"python\", \"examples/external_beam.py\"]; the coupler's endpoint is appended as the last argument."),
+    },
+    "coupling": {
+        "k": Key("int", 10, "", "Fluid steps per structure step: structure.dt = k fluid.dt (METHOD.md eqs. 15-16); give either dt and the other is derived; a mismatch is refused.", positive=True),
+        "scheme": Key("str", "serial-explicit", "", "\"serial-explicit\" (the paper: fluid k steps with eq. 16 motion, mean load of eq. 15, then the structure), \"parallel-explicit\" (both at once on the last exchanged data) or \"implicit\" (sub-iterations on the interface displacement).", choices=("serial-explicit", "parallel-explicit", "implicit")),
+        "accelerator": Key("str", "iqn-ils", "", "implicit: update of the interface displacement, \"iqn-ils\" (quasi-Newton), \"aitken\" (dynamic relaxation) or \"constant\" (relaxation).", choices=("iqn-ils", "aitken", "constant")),
+        "relaxation": Key("float", 0.5, "", "implicit: initial (Aitken, IQN-ILS) or fixed (constant) relaxation factor.", positive=True, maximum=1.0),
+        "tolerance": Key("float", 1.0e-4, "", "implicit: converged when |r| <= tolerance |d - d_n| (r = interface displacement residual, d - d_n its change over the window).", positive=True),
+        "max_iterations": Key("int", 30, "", "implicit: iterations per window; the window is accepted after them and its residual is recorded.", positive=True),
+        "iqn_columns": Key("int", 20, "", "implicit, IQN-ILS: largest number of secant columns kept (this window and earlier ones).", positive=True),
+        "transport": Key("str", "ipc", "", "mpsfem run: the three processes talk over \"ipc\" (a socket file) or \"tcp\" (loopback).", choices=("ipc", "tcp")),
+        "heartbeat_timeout": Key("float", 5.0, "s", "A peer silent for this long (no heartbeat) is declared lost and the run stops with its name.", positive=True),
+        "start_timeout": Key("float", 60.0, "s", "How long the coupler waits for both peers to connect.", positive=True),
+        "instability_growth": Key("float", 1.5, "", "Explicit schemes: added-mass instability when the interface residual grows by this factor in each of instability_windows windows ...", minimum=1.0),
+        "instability_windows": Key("int", 6, "", "... consecutive windows and is above instability_floor ...", positive=True),
+        "instability_floor": Key("float", 1.0e-3, "h", "... (in units of the structure thickness), or above instability_limit.", minimum=0.0),
+        "instability_limit": Key("float", 0.5, "h", "Explicit schemes: a window whose structure ends this many thicknesses away from where eq. 16 moved its particles stops the run.", positive=True),
     },
 }
 
@@ -244,6 +264,10 @@ def _type_check(key: str, spec: Key, value, dim: int):
         value = float(value)
         if not value > 0:
             raise SceneError(key, f"must be > 0 (got {value!r})")
+    elif t == "strlist":
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            raise SceneError(key, f"must be a list of strings (got {value!r})")
+        value = list(value)
     elif t == "float_or_never":
         if value == "never":
             return value
@@ -347,6 +371,7 @@ def resolve(raw: dict) -> dict:
     sc["walls"] = _fill_array("walls", raw.get("walls", []), ARRAYS["walls"], dim)
     sc["probes"] = _fill_array("probes", raw.get("probes", []), ARRAYS["probes"], dim)
     _resolve_structures(raw, sc, dim)
+    _resolve_coupling(raw, sc, dim)
     _check_consistency(sc)
     return sc
 
@@ -398,6 +423,53 @@ def _resolve_structures(raw: dict, sc: dict, dim: int) -> None:
             raise SceneError(f"structures.{i}.name", f"structure names must be unique ({n!r} is used twice)")
     sc["structures"] = out
     sc["structure"] = _fill_table("structure", raw.get("structure", {}), SCHEMA["structure"], dim)
+
+
+def _resolve_coupling(raw: dict, sc: dict, dim: int) -> None:
+    """Fill ``[coupling]`` of a scene with fluid and structures; tie the two time steps.
+
+    structure.dt = k fluid.dt (METHOD.md "Coupling"): when both are given they must
+    agree; when one is omitted (fluid.dt = "auto" counts as omitted) it is derived
+    from the other; when both are, fluid.dt is the Courant step of the initial state
+    (courant l0 / sqrt(2 g H)) and structure.dt = k times it.
+    """
+    coupled = "fluid" in sc and bool(sc.get("structures"))
+    if "coupling" in raw and not coupled:
+        raise SceneError("coupling", "applies to scenes with both a [fluid] and [[structures]]")
+    if not coupled:
+        return
+    cp = _fill_table("coupling", raw.get("coupling", {}), SCHEMA["coupling"], dim)
+    sc["coupling"] = cp
+    k = cp["k"]
+    fl = sc["fluid"]
+    st = sc["structure"]
+    raw_st = raw.get("structure", {}) if isinstance(raw.get("structure"), dict) else {}
+    have_s = "dt" in raw_st
+    have_f = fl["dt"] != "auto"
+    if have_s and have_f:
+        if abs(st["dt"] - k * fl["dt"]) > 1e-9 * st["dt"]:
+            raise SceneError("structure.dt", f"{st['dt']:g} s does not equal coupling.k x fluid.dt = {k} x "
+                             f"{fl['dt']:g} s = {k * fl['dt']:g} s (the structure step must be k fluid steps; "
+                             f"omit one of the two to derive it)")
+    elif have_s:
+        fl["dt"] = st["dt"] / k
+    elif have_f:
+        st["dt"] = k * fl["dt"]
+    else:
+        g = math.sqrt(sum(v * v for v in fl["gravity"]))
+        tlo = sc["tank"]["interior"][0]
+        height = max(r["box"][1][-1] for r in fl["regions"]) - tlo[-1]
+        u_ref = math.sqrt(2 * g * height) if g > 0 else 1.0
+        dt_f = fl["courant"] * fl["spacing"] / u_ref
+        if fl["viscosity"] > 0:
+            dt_f = min(dt_f, 0.2 * fl["spacing"] ** 2 / fl["viscosity"])
+        fl["dt"] = float(f"{dt_f:.3g}")
+        st["dt"] = k * fl["dt"]
+    if st["static"]:
+        raise SceneError("structure.static", "a coupled run is dynamic (static = true is for structure-only scenes)")
+    for key, sec in (("fluid", fl), ("structure", st)):
+        if sec["adapter"] == "external" and not sec["command"]:
+            raise SceneError(f"{key}.command", f"{key}.adapter = \"external\" needs the program to start")
 
 
 def _check_structure(prefix: str, st: dict) -> None:
