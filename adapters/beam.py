@@ -16,24 +16,28 @@ import numpy as np
 from .base import AdapterError, Participant
 
 
-def beam_from_entry(st: dict):
-    import structure_fem as sf
+def beam_from_entry(st: dict, i: int = 0):
+    """The Beam of a ``[[structures]]`` entry (coupler.structure_run's builder, same errors)."""
+    from coupler.structure_run import build_beam
 
-    return sf.Beam(root=tuple(st["root"]), direction=tuple(st["direction"]), length=st["length"],
-                   thickness=st["thickness"], density=st["density"], E=st["youngs_modulus"],
-                   nu=st.get("poisson_ratio", 0.3), n_elements=st["elements"],
-                   rayleigh=tuple(st.get("rayleigh", (0.0, 0.0))), geometry=st.get("geometry", "corotational"),
-                   plane_strain=st.get("plane_strain", False),
-                   rayleigh_stiffness=st.get("damping_stiffness", "material"))
+    return build_beam(_defaults(st), i)
 
 
-def solver_from_settings(beam, ss: dict):
-    import structure_fem as sf
+def _defaults(st: dict) -> dict:
+    st = dict(st)
+    for k, v in (("poisson_ratio", 0.3), ("rayleigh", [0.0, 0.0]), ("geometry", "corotational"),
+                 ("plane_strain", False), ("damping_stiffness", "material"), ("loads", [])):
+        st.setdefault(k, v)
+    return st
 
-    return sf.BeamSolver(beam, scheme=ss.get("integrator", "newmark"), beta=ss.get("beta", 0.25),
-                         gamma=ss.get("gamma", 0.5), rho_inf=ss.get("rho_inf", 0.9),
-                         alpha=ss.get("hht_alpha", -0.05), tol=ss.get("newton_tolerance", 1e-8),
-                         max_iter=ss.get("newton_max_iterations", 30))
+
+def solver_from_settings(beam, ss: dict, i: int = 0):
+    from coupler.structure_run import build_solver
+
+    full = {"integrator": "newmark", "beta": 0.25, "gamma": 0.5, "rho_inf": 0.9, "hht_alpha": -0.05,
+            "newton_tolerance": 1e-8, "newton_max_iterations": 30}
+    full.update(ss)
+    return build_solver({}, i, beam, full)
 
 
 def interface_entry(st: dict, nodes_ref) -> dict:
@@ -57,12 +61,17 @@ class BeamAdapter(Participant):
         if not entries:
             raise AdapterError("the scene has no [[structures]]", "bad_config")
         self.entries = entries
+        from coupler.scene import SceneError
+        from coupler.structure_run import build_load
+
         self.solvers = {}
+        self.scene_loads = {}
         try:
-            for st in entries:
-                beam = beam_from_entry(st)
-                self.solvers[st["name"]] = solver_from_settings(beam, self.settings)
-        except sf.StructureInputError as exc:
+            for i, st in enumerate(entries):
+                beam = beam_from_entry(st, i)
+                self.solvers[st["name"]] = solver_from_settings(beam, self.settings, i)
+                self.scene_loads[st["name"]] = build_load(_defaults(st), i)
+        except (sf.StructureInputError, SceneError) as exc:
             raise AdapterError(f"structure: {exc}", "bad_config") from None
         self.steps = 0
         return {"structures": [interface_entry(st, self.solvers[st["name"]].node_positions()) for st in entries],
@@ -99,6 +108,8 @@ class BeamAdapter(Participant):
                 raise AdapterError(f"structure {name!r}: non-finite interface load in window {window}",
                                    "bad_load")
             load = sf.NodalForces(F)
+            if self.scene_loads.get(name) is not None:
+                load = load + self.scene_loads[name]
             for _ in range(n_sub):
                 try:
                     info = s.advance(h, load)

@@ -101,7 +101,7 @@ class MPSAdapter(Participant):
     def _frame(self):
         s = self.solver
         return {"time": s.time, "position": s.pos.copy(), "velocity": s.vel.copy(),
-                "pressure": s.pressure.copy(), "kind": s.kind.astype(np.int8)}
+                "pressure": s.pressure.copy(), "kind": s.kind.astype(np.uint8)}
 
     # ----------------------------------------------------------------- advance
     def advance(self, window, t, dt, data_in):

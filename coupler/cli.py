@@ -4,6 +4,13 @@
     mpsfem scenes
     mpsfem validate SCENE [--set KEY=VALUE ...]
     mpsfem verify [CASE ...] [--json]
+    mpsfem coupler SCENE --bind ENDPOINT [--out DIR] [--set KEY=VALUE ...]
+    mpsfem fluid --connect ENDPOINT        mpsfem structure --connect ENDPOINT
+    mpsfem keygen DIR NAME
+
+A scene with a [fluid] and [[structures]] runs coupled: ``mpsfem run`` starts the
+coupler, the fluid and the structure as three processes (``--single-process``
+runs the same schedule in one process, without sockets); see docs/coupling.md.
 
 A scene error is one line on stderr and exit code 2, never a traceback.
 A diverged run exits with code 3, an interrupted one with 130.
@@ -32,6 +39,25 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scene key by its dotted path (repeatable)")
     r.add_argument("--quiet", action="store_true", help="no progress display")
+    r.add_argument("--single-process", action="store_true",
+                   help="coupled scenes: run coupler, fluid and structure in this process (no sockets)")
+    c = sub.add_parser("coupler", help="the coupler process of a coupled run (binds, waits for fluid and structure)")
+    c.add_argument("scene")
+    c.add_argument("--bind", required=True, help="endpoint, e.g. tcp://0.0.0.0:5555 or ipc:///tmp/mpsfem.ipc")
+    c.add_argument("--out", help="output folder (default runs/<scene name>)")
+    c.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    c.add_argument("--quiet", action="store_true")
+    c.add_argument("--curve-secret", help="CURVE: the coupler's *.key_secret file (tcp across machines)")
+    c.add_argument("--curve-authorized", help="CURVE: folder of the peers' authorised *.key files")
+    for role in ("fluid", "structure"):
+        pr = sub.add_parser(role, help=f"the {role} process of a coupled run (gets its scene from the coupler)")
+        pr.add_argument("--connect", required=True, help="the coupler's endpoint, e.g. tcp://HOST:5555")
+        pr.add_argument("--timeout", type=float, default=5.0, help="seconds of coupler silence before giving up")
+        pr.add_argument("--curve-secret", help="CURVE: this peer's *.key_secret file")
+        pr.add_argument("--curve-server", help="CURVE: the coupler's public *.key file")
+    kg = sub.add_parser("keygen", help="write a CURVE key pair NAME.key / NAME.key_secret into DIR")
+    kg.add_argument("dir")
+    kg.add_argument("name")
     sub.add_parser("scenes", help="list the built-in scenes")
     v = sub.add_parser("validate", help="check a scene without running it")
     v.add_argument("scene")
@@ -49,6 +75,16 @@ def main(argv=None) -> int:
     try:
         if args.command == "run":
             return _run(args)
+        if args.command == "coupler":
+            return _coupler(args)
+        if args.command in ("fluid", "structure"):
+            return _peer(args)
+        if args.command == "keygen":
+            from .transport import generate_keypair
+
+            pub, sec = generate_keypair(args.dir, args.name)
+            print(f"wrote {pub} and {sec}")
+            return 0
         if args.command == "scenes":
             return _scenes()
         if args.command == "validate":
@@ -64,9 +100,46 @@ def main(argv=None) -> int:
     return 1
 
 
-def _run_coupled(sc: dict, out: Path, quiet: bool):
-    """Hook for scenes with both a [fluid] and [[structures]] (the coupler replaces it)."""
-    raise SceneError("coupling", "coupled runs need the coupler (not built yet)")
+def _run_coupled(sc: dict, out: Path, quiet: bool, args=None):
+    """A scene with a [fluid] and [[structures]]: three processes, or one with --single-process."""
+    from . import coupled_run
+
+    if args is None or getattr(args, "single_process", False):
+        return coupled_run.run_coupled(sc, out, quiet=quiet)
+    return coupled_run.launch(args.scene, args.overrides, sc, out, quiet=quiet)
+
+
+def _coupler(args) -> int:
+    from . import coupled_run
+
+    sc = load_scene(args.scene, args.overrides)
+    if "coupling" not in sc:
+        raise SceneError("", f"scene {sc['scene']['name']!r} is not coupled (it needs a [fluid] and [[structures]])")
+    out = Path(args.out) if args.out else Path("runs") / sc["scene"]["name"]
+    curve = None
+    if args.curve_secret:
+        from .transport import CurveServer
+
+        curve = CurveServer.from_files(args.curve_secret, args.curve_authorized)
+    res = coupled_run.run_coupler(sc, out, args.bind, quiet=args.quiet, curve=curve)
+    if res.status != "completed":
+        print(f"mpsfem coupler: run {res.status}: {res.message}", file=sys.stderr)
+        return EXIT_DIVERGED if res.status == "diverged" else EXIT_INTERRUPTED
+    if not args.quiet:
+        print(f"mpsfem coupler: completed {res.steps} fluid steps to t = {res.time:.4g} s in "
+              f"{res.wall_time:.1f} s; results in {out}/results.h5", file=sys.stderr)
+    return 0
+
+
+def _peer(args) -> int:
+    from adapters.peer import serve
+
+    curve = None
+    if args.curve_secret:
+        from .transport import CurveClient
+
+        curve = CurveClient.from_files(args.curve_secret, args.curve_server)
+    return serve(args.connect, args.command, timeout=args.timeout, curve=curve)
 
 
 def _run(args) -> int:
@@ -82,7 +155,7 @@ def _run(args) -> int:
 
     if not args.quiet:
         print(f"mpsfem: running {sc['scene']['name']} -> {out}/results.h5", file=sys.stderr)
-    res = runner(sc, out, quiet=args.quiet)
+    res = runner(sc, out, quiet=args.quiet) if runner is not _run_coupled else runner(sc, out, args.quiet, args)
     if res.status == "diverged":
         print(f"mpsfem: run diverged: {res.message}; the frames written so far are kept in {out}/results.h5",
               file=sys.stderr)

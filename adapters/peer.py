@@ -1,0 +1,101 @@
+"""A participant as a process: ``mpsfem fluid|structure --connect ENDPOINT``.
+
+The peer connects a :class:`coupler.transport.PeerLink` named after its role,
+says hello, and then answers the coupler's requests one at a time
+(docs/protocol.md, section 5):
+
+* ``config {"config": {...}}`` -> builds the adapter named by ``config["adapter"]``
+  from its part of the scene (sent by the coupler: no shared files needed) and
+  answers ``config {"interface": ...}``;
+* ``advance {"dt", "data"}`` -> ``result {"data": ...}``;
+* ``save`` / ``restore {"tag"}`` -> the same kind back;
+* ``finalize`` -> ``bye {"stats"}``, then the process exits 0.
+
+A request the adapter cannot do is answered with ``error`` (code from the
+adapter, e.g. "diverged", and its message); the peer then waits for the next
+request (the coupler decides to stop). If the coupler goes silent for longer
+than the heartbeat timeout the peer exits with status 4, naming it.
+"""
+from __future__ import annotations
+
+import logging
+import sys
+import time
+
+from .base import AdapterError, create
+
+log = logging.getLogger("mpsfem.peer")
+
+EXIT_LOST = 4
+
+
+def serve(endpoint: str, role: str, *, timeout: float = 5.0, curve=None, stream=sys.stderr) -> int:
+    from coupler.protocol import error_body
+    from coupler.transport import PeerLink, PeerLost, TransportTimeout
+
+    link = PeerLink(endpoint, role, hub_timeout=timeout, curve=curve)
+    adapter = None
+    try:
+        try:
+            link.hello({"role": role, "program": "mpsfem"}, timeout=3600.0)
+        except PeerLost as exc:
+            print(f"mpsfem {role}: {exc}", file=stream)
+            return EXIT_LOST
+        while True:
+            try:
+                msg = link.recv(timeout=1.0)
+            except TransportTimeout:
+                continue
+            except PeerLost as exc:
+                print(f"mpsfem {role}: the coupler was lost ({exc}); stopping", file=stream)
+                return EXIT_LOST
+            kind, body = msg.kind, msg.body
+            if kind == "error":
+                log.warning("%s: error from the coupler: %s", role, body.get("reason"))
+                continue
+            try:
+                if kind == "config":
+                    cfg = body.get("config", {})
+                    # tolerate the hub's timeout settings
+                    adapter = create(role, cfg.get("adapter", "mps" if role == "fluid" else "beam"))
+                    desc = adapter.initialize(cfg)
+                    link.reply(msg, "config", {"interface": desc})
+                elif kind == "advance":
+                    _need(adapter, role)
+                    t0 = time.perf_counter()
+                    out = adapter.advance(msg.window, msg.time, float(body["dt"]), body.get("data", {}))
+                    out.setdefault("stats", {}).setdefault("wall", time.perf_counter() - t0)
+                    link.reply(msg, "result", {"data": out})
+                elif kind == "save":
+                    _need(adapter, role)
+                    adapter.save_state(body.get("tag", "window"))
+                    link.reply(msg, "save", {"tag": body.get("tag", "window")})
+                elif kind == "restore":
+                    _need(adapter, role)
+                    adapter.restore_state(body.get("tag", "window"))
+                    link.reply(msg, "restore", {"tag": body.get("tag", "window")})
+                elif kind == "finalize":
+                    stats = adapter.finalize() if adapter is not None else {}
+                    link.reply(msg, "bye", {"stats": stats or {}})
+                    time.sleep(0.05)
+                    return 0
+                else:
+                    link.reply(msg, "error", error_body("unknown_kind", f"{role} does not handle {kind!r}", msg))
+            except AdapterError as exc:
+                log.error("%s: %s", role, exc)
+                link.reply(msg, "error", error_body(exc.code, str(exc), msg))
+            except PeerLost as exc:
+                print(f"mpsfem {role}: the coupler was lost ({exc}); stopping", file=stream)
+                return EXIT_LOST
+            except Exception as exc:  # a bug or an unexpected solver failure: report it, keep serving
+                log.exception("%s failed on %s", role, kind)
+                link.reply(msg, "error", error_body("solver_error", f"{role}: {type(exc).__name__}: {exc}", msg))
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        link.close()
+
+
+def _need(adapter, role):
+    if adapter is None:
+        raise AdapterError(f"{role}: request before config", "not_configured")

@@ -1,0 +1,365 @@
+"""Coupled runs: a scene with a [fluid] and [[structures]] -> coupler + fluid + structure.
+
+* :func:`run_coupled` runs the schedule (coupler/schedule.py) in this process
+  with the participants as objects (``mpsfem run SCENE --single-process``).
+* :func:`run_coupler` is the coupler process (``mpsfem coupler SCENE --bind EP``):
+  it binds a :class:`~coupler.transport.Hub`, waits for the peers "fluid" and
+  "structure" (any order, any machine), sends each its part of the scene,
+  runs the schedule and writes results.h5 (fluid frames, probes,
+  /structure/<name>/..., /coupling/windows).
+* :func:`launch` is ``mpsfem run SCENE`` for a coupled scene: it starts
+  ``mpsfem coupler``, ``mpsfem fluid --connect`` and ``mpsfem structure
+  --connect`` (or the external program of ``structure.command``) as three OS
+  processes on ipc or tcp loopback, shows the coupler's progress and the
+  peers' messages as one stream, and tears all of them down on Ctrl-C or on
+  the failure of any.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import os
+from pathlib import Path
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+import numpy as np
+
+from .fluid_run import RunResult, setup_logging
+from .output import ResultsWriter
+from .progress import Progress
+from .scene import to_toml
+from .schedule import (AddedMassInstability, Coupling, CouplingError, LocalHandle, RemoteHandle, Settings,
+                       WindowRecord)
+
+log = logging.getLogger("mpsfem")
+
+FLUID_SECTIONS = ("scene", "fluid", "tank", "walls", "probes", "output")
+STRUCTURE_SECTIONS = ("scene", "structure", "structures", "output")
+
+
+# --------------------------------------------------------------------------- configuration
+def settings(sc: dict) -> Settings:
+    cp = sc["coupling"]
+    return Settings(k=cp["k"], dt_fluid=sc["fluid"]["dt"], t_end=sc["scene"]["t_end"], scheme=cp["scheme"],
+                    accelerator=cp["accelerator"], relaxation=cp["relaxation"], tolerance=cp["tolerance"],
+                    max_iterations=cp["max_iterations"], iqn_columns=cp["iqn_columns"],
+                    instability_growth=cp["instability_growth"], instability_windows=cp["instability_windows"],
+                    instability_floor=cp["instability_floor"], instability_limit=cp["instability_limit"])
+
+
+def participant_configs(sc: dict):
+    """(fluid config, structure config): each side's part of the scene and the coupling settings."""
+    cp = sc["coupling"]
+    common = {"k": cp["k"], "scheme": cp["scheme"], "heartbeat_timeout": cp["heartbeat_timeout"],
+              "start_timeout": cp["start_timeout"]}
+    fluid = dict(common, scene={k: sc[k] for k in FLUID_SECTIONS if k in sc}, dt=sc["fluid"]["dt"],
+                 adapter=sc["fluid"]["adapter"], command=sc["fluid"]["command"])
+    structure = dict(common, scene={k: sc[k] for k in STRUCTURE_SECTIONS if k in sc}, dt=sc["structure"]["dt"],
+                     adapter=sc["structure"]["adapter"], command=sc["structure"]["command"])
+    return fluid, structure
+
+
+# --------------------------------------------------------------------------- results
+class Recorder:
+    """Writes a coupled run into results.h5 as the windows complete."""
+
+    def __init__(self, sc: dict, out: Path, mode: str):
+        self.sc = sc
+        self.out = Path(out)
+        self.writer = ResultsWriter(out, to_toml(sc), sc["scene"]["dim"], [p["name"] for p in sc["probes"]],
+                                    write_xdmf=sc["output"]["xdmf"], extra_attrs={"run": "coupled", "processes": mode})
+        self.writer.structure_xdmf = sc["output"]["xdmf"]
+        self.writer.structure_xdmf_interval = sc["scene"]["output_interval"]
+        g = self.writer.f.create_group("coupling/windows")
+        self.cols = {}
+        for name in WindowRecord.FIELDS:
+            dtype = "i8" if name in ("window", "fluid_steps", "structure_steps", "iterations", "bytes") else "f8"
+            self.cols[name] = g.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(1024,))
+        self.buf = []
+        self.theta = {}
+        self.last_flush = time.perf_counter()
+        self.frames_on = sc["output"]["frames"]
+        self.last_out = {}
+
+    def on_start(self, f_desc, s_desc):
+        w = self.writer
+        w.set_attr("n_particles", int(f_desc.get("n_particles", 0)))
+        w.set_attr("n_fluid", int(f_desc.get("n_fluid", 0)))
+        w.set_attr("n_structure_particles", int(f_desc.get("n_structure_particles", 0)))
+        for st in s_desc.get("structures", []):
+            w.add_structure(st["name"], len(st["nodes"]), {
+                "kind": self.sc["structure"]["adapter"], "length": st["length"], "thickness": st["thickness"],
+                "elements": st["n_elements"], "root": np.asarray(st["root"]), "direction": np.asarray(st["direction"])})
+        self._structure(s_desc.get("output", {}))
+        self._frames(f_desc.get("frames", []))
+        w.flush()
+
+    def _frames(self, frames):
+        if not self.frames_on:
+            return
+        for fr in frames:
+            self.writer.frame(fr["time"], fr["position"], fr["velocity"], fr["pressure"], fr["kind"])
+
+    def _structure(self, outputs):
+        for name, o in outputs.items():
+            raw = float(o["theta"])
+            prev = self.theta.get(name)
+            th = raw if prev is None else prev + ((raw - prev + 180.0) % 360.0 - 180.0)
+            self.theta[name] = th
+            self.writer.structure(name, o["time"], o["nodes"], o["tip"], o["R"], th)
+        self.last_out = outputs
+
+    def on_window(self, rec: WindowRecord, fo: dict, so: dict):
+        self._frames(fo.get("frames", []))
+        pr = fo.get("probes")
+        if pr is not None and len(self.sc["probes"]):
+            for t, v in zip(np.asarray(pr["time"]), np.asarray(pr["values"])):
+                self.writer.probe(float(t), v)
+        self._structure(so.get("output", {}))
+        self.buf.append(rec)
+        if time.perf_counter() - self.last_flush > 2.0:
+            self.flush()
+
+    def flush(self):
+        if self.buf:
+            n0 = self.cols["window"].shape[0]
+            for name, ds in self.cols.items():
+                ds.resize((n0 + len(self.buf),))
+                ds[n0:] = [getattr(r, name) for r in self.buf]
+            self.buf.clear()
+        self.writer.flush()
+        self.last_flush = time.perf_counter()
+
+    def close(self, status, **attrs):
+        if self.writer.f.id.valid:
+            self.flush()
+        self.writer.close(status, **attrs)
+
+
+# --------------------------------------------------------------------------- the schedule loop
+def _drive(sc, out, fluid, structure, quiet, mode, traffic=None) -> RunResult:
+    t_wall = time.perf_counter()
+    st = settings(sc)
+    rec = Recorder(sc, out, mode)
+    coupling = Coupling(st, fluid, structure, on_window=rec.on_window, on_start=rec.on_start, traffic=traffic)
+    fcfg, scfg = participant_configs(sc)
+    progress = Progress(sc["scene"]["t_end"], sc["scene"]["name"], quiet)
+    status, message = "completed", ""
+    totals = {"fluid": 0.0, "structure": 0.0}
+
+    def show(c):
+        r = c.records[-1]
+        totals["fluid"] += r.wall_fluid
+        totals["structure"] += r.wall_structure
+        extra = f"window {r.window}  it {r.iterations}  res {r.residual:.2g}"
+        for name, o in rec.last_out.items():
+            extra += f"  {name} tip ({o['tip'][0]:+.4f}, {o['tip'][1]:+.4f}) m"
+        progress.update(c.time, c.window, extra)
+
+    try:
+        f_desc, s_desc = coupling.initialize(fcfg, scfg)
+        log.info("coupled scene %s (%s): %d particles (%d fluid, %d structure), %d structure(s), k %d, "
+                 "dt_f %g s, dt_s %g s, scheme %s", sc["scene"]["name"], mode, f_desc.get("n_particles", 0),
+                 f_desc.get("n_fluid", 0), f_desc.get("n_structure_particles", 0), len(s_desc.get("structures", [])),
+                 st.k, st.dt_fluid, st.dt_structure, st.scheme)
+        coupling.run(progress=show)
+    except AddedMassInstability as exc:
+        status, message = "diverged", str(exc)
+    except CouplingError as exc:
+        status, message = exc.status if exc.status in ("diverged", "interrupted") else "diverged", str(exc)
+    except KeyboardInterrupt:
+        status, message = "interrupted", f"interrupted at t = {coupling.time:.6g} s"
+    except Exception as exc:
+        from adapters.base import AdapterError
+        from .transport import PeerLost, RemoteError, TransportError
+
+        if isinstance(exc, PeerLost):
+            status, message = "interrupted", f"the {exc.name} process was lost ({exc.reason})"
+        elif isinstance(exc, RemoteError):
+            status, message = "diverged", f"the {exc.name} participant failed: {exc.reason}"
+        elif isinstance(exc, (AdapterError, TransportError)):
+            status, message = "diverged", str(exc)
+        else:
+            raise
+    finally:
+        progress.done()
+        if status != "completed":
+            log.error("%s: %s", status, message)
+        stats = coupling.finalize()
+        wall = time.perf_counter() - t_wall
+        rec.close(status, wall_time=wall, steps=sum(r.fluid_steps for r in coupling.records),
+                  windows=len(coupling.records), message=message, seconds_fluid=totals["fluid"],
+                  seconds_structure=totals["structure"])
+        log.info("status %s after %d windows, t = %.6g s, wall %.2f s (fluid %.2f s, structure %.2f s); %s",
+                 status, len(coupling.records), coupling.time, wall, totals["fluid"], totals["structure"], stats)
+    steps = sum(r.fluid_steps for r in coupling.records)
+    return RunResult(status, message, steps, coupling.time, wall, dict(totals))
+
+
+def run_coupled(sc: dict, out, quiet: bool = False) -> RunResult:
+    """The whole coupled run in this process (participants as objects, no sockets)."""
+    from adapters import create
+
+    out = Path(out)
+    setup_logging(out, quiet)
+    fluid = LocalHandle("fluid", create("fluid", sc["fluid"]["adapter"]))
+    structure = LocalHandle("structure", create("structure", sc["structure"]["adapter"]))
+    return _drive(sc, out, fluid, structure, quiet, "single")
+
+
+def run_coupler(sc: dict, out, bind: str, quiet: bool = False, curve=None, ready_file=None) -> RunResult:
+    """The coupler process: bind, wait for both peers, run the schedule, write results."""
+    from .transport import Hub, PeerLost, TransportTimeout
+
+    out = Path(out)
+    setup_logging(out, quiet)
+    cp = sc["coupling"]
+    hub = Hub(bind, ["fluid", "structure"], peer_timeout=cp["heartbeat_timeout"], curve=curve)
+    try:
+        if ready_file:
+            Path(ready_file).write_text(hub.endpoint)
+        log.info("coupler listening on %s", hub.endpoint)
+        if not quiet:
+            print(f"mpsfem coupler: listening on {hub.endpoint}, waiting for fluid and structure", file=sys.stderr)
+        try:
+            hub.wait_for_peers(timeout=cp["start_timeout"])
+        except (TransportTimeout, PeerLost) as exc:
+            return RunResult("interrupted", f"peers did not connect: {exc}", 0, 0.0, 0.0, {})
+
+        def traffic():
+            c = hub.take_counters()
+            return sum(v.bytes_sent + v.bytes_received for v in c.values())
+
+        return _drive(sc, out, RemoteHandle("fluid", hub), RemoteHandle("structure", hub), quiet, "three",
+                      traffic=traffic)
+    finally:
+        hub.close()
+
+
+# --------------------------------------------------------------------------- launcher
+def _mpsfem():
+    exe = shutil.which("mpsfem")
+    return [exe] if exe else [sys.executable, "-m", "coupler.cli"]
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _pump(name, stream, sink):
+    for line in iter(stream.readline, ""):
+        sink.write(f"[{name}] {line}" if not line.startswith("mpsfem") else line)
+        sink.flush()
+    stream.close()
+
+
+def launch(scene: str, overrides, sc: dict, out, quiet: bool = False, stream=sys.stderr) -> RunResult:
+    """``mpsfem run`` of a coupled scene: three processes, one display, torn down together."""
+    out = Path(out)
+    t0 = time.perf_counter()
+    cp = sc["coupling"]
+    tmp = tempfile.mkdtemp(prefix="mpsfem-")
+    if cp["transport"] == "ipc":
+        endpoint = f"ipc://{tmp}/coupler.ipc"
+    else:
+        endpoint = f"tcp://127.0.0.1:{_free_port()}"
+    sets = [a for kv in overrides for a in ("--set", kv)]
+    base = _mpsfem()
+    cmds = {"coupler": base + ["coupler", scene, "--bind", endpoint, "--out", str(out)] + sets
+            + (["--quiet"] if quiet else [])}
+    timeout = ["--timeout", str(cp["heartbeat_timeout"])]
+    for role in ("fluid", "structure"):
+        if sc[role]["adapter"] == "external":
+            cmds[role] = list(sc[role]["command"]) + [endpoint]
+        else:
+            cmds[role] = base + [role, "--connect", endpoint] + timeout
+    procs = {}
+    pumps = []
+    env = dict(os.environ)
+    env.setdefault("OPENBLAS_NUM_THREADS", "1")
+    status = None
+    try:
+        for name, cmd in cmds.items():
+            pipe = None if name == "coupler" else subprocess.PIPE
+            procs[name] = subprocess.Popen(cmd, stdout=pipe, stderr=subprocess.STDOUT if pipe else None,
+                                           stdin=subprocess.DEVNULL, text=True, env=env)
+            if pipe:
+                th = threading.Thread(target=_pump, args=(name, procs[name].stdout, stream), daemon=True)
+                th.start()
+                pumps.append(th)
+        log_failed = {}
+        deadline = None
+        while True:
+            rc = procs["coupler"].poll()
+            if rc is not None:
+                break
+            for name in ("fluid", "structure"):
+                r = procs[name].poll()
+                if r not in (None, 0) and name not in log_failed:
+                    log_failed[name] = r
+                    stream.write(f"mpsfem: the {name} process exited with status {r}\n")
+                    deadline = time.monotonic() + cp["heartbeat_timeout"] + 5.0
+            if deadline is not None and time.monotonic() > deadline:
+                procs["coupler"].terminate()
+            time.sleep(0.1)
+    except KeyboardInterrupt:
+        status = "interrupted"
+        stream.write("mpsfem: interrupted; stopping the coupler, fluid and structure\n")
+        for p in procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        _wait_all(procs, 10.0)
+    finally:
+        _wait_all(procs, 10.0)
+        for th in pumps:
+            th.join(timeout=2.0)
+        shutil.rmtree(tmp, ignore_errors=True)
+    return _result_from_file(out, status, time.perf_counter() - t0, {n: p.returncode for n, p in procs.items()})
+
+
+def _wait_all(procs, grace):
+    end = time.monotonic() + grace
+    for p in procs.values():
+        try:
+            p.wait(timeout=max(0.1, end - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            p.terminate()
+    for p in procs.values():
+        try:
+            p.wait(timeout=3.0)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def _result_from_file(out, status, wall, codes) -> RunResult:
+    import h5py
+
+    path = Path(out) / "results.h5"
+    message, steps, t = "", 0, 0.0
+    try:
+        with h5py.File(path, "r") as f:
+            st = str(f.attrs.get("status", "interrupted"))
+            message = str(f.attrs.get("message", ""))
+            steps = int(f.attrs.get("steps", 0))
+            times = f.get("coupling/windows/t")
+            t = float(times[-1]) if times is not None and len(times) else 0.0
+    except OSError:
+        st = "interrupted"
+        message = f"the coupler wrote no results (exit statuses {codes})"
+    if st == "running":
+        st, message = "interrupted", f"the coupler stopped before the end (exit statuses {codes})"
+    if status == "interrupted" and st == "completed":
+        st = "interrupted"
+    if st == "completed" and any(c not in (0, None) for c in codes.values()):
+        st, message = "interrupted", f"a process failed (exit statuses {codes})"
+    return RunResult(st, message, steps, t, wall, {})
