@@ -1,0 +1,117 @@
+"""Coupled runs as three processes: results as in one process, a dead peer named within seconds,
+the external example beam, swapping the structure adapter by configuration."""
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+from coupler.coupled_run import run_coupled
+from coupler.scene import load_scene
+
+ROOT = Path(__file__).resolve().parents[1]
+MPSFEM = [sys.executable, "-m", "coupler.cli"]
+EXTERNAL = ['structure.adapter=external', f'structure.command=["{sys.executable}","{ROOT / "examples" / "external_beam.py"}"]']
+
+
+def _sets(items):
+    return [a for kv in items for a in ("--set", kv)]
+
+
+def _tip(path):
+    with h5py.File(path / "results.h5") as f:
+        return f["structure/plate/tip"][()], dict(f.attrs)
+
+
+def test_three_processes_match_single_process(tmp_path):
+    sets = ["scene.t_end=0.3", "coupling.transport=tcp"]
+    r = subprocess.run(MPSFEM + ["run", "dam_break_plate", "--out", str(tmp_path / "three"), "--quiet"] + _sets(sets),
+                       capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    res = run_coupled(load_scene("dam_break_plate", sets), tmp_path / "one", quiet=True)
+    assert res.status == "completed"
+    tip3, attrs3 = _tip(tmp_path / "three")
+    tip1, _ = _tip(tmp_path / "one")
+    assert attrs3["processes"] == "three" and attrs3["status"] == "completed"
+    assert np.abs(tip1[:, 0]).max() > 1e-3  # the water reached the plate
+    assert np.abs(tip3 - tip1).max() < 1e-6 * np.abs(tip1).max() + 1e-9
+    with h5py.File(tmp_path / "three" / "results.h5") as f:
+        b = f["coupling/windows/bytes"][()]
+        assert len(b) == 30 and b.min() > 1000  # interface data and frames travelled
+        assert len(f["fluid/frames"]) == 16
+
+
+def test_dead_peer_is_named_within_seconds(tmp_path):
+    ep = f"ipc://{tmp_path}/c.ipc"
+    sets = _sets(["scene.t_end=5.0", "coupling.heartbeat_timeout=2.0"])
+    coupler = subprocess.Popen(MPSFEM + ["coupler", "dam_break_plate", "--bind", ep, "--out", str(tmp_path)] + sets,
+                               stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    fluid = subprocess.Popen(MPSFEM + ["fluid", "--connect", ep, "--timeout", "2"], cwd=ROOT,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    struct = subprocess.Popen(MPSFEM + ["structure", "--connect", ep, "--timeout", "2"], cwd=ROOT,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        # wait until windows are being computed
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            try:
+                with h5py.File(tmp_path / "results.h5", "r", locking=False) as f:
+                    if "structure/plate/time" in f and f["structure/plate/time"].shape[0] > 0:
+                        break
+            except (OSError, KeyError):
+                pass
+            time.sleep(0.2)
+        time.sleep(1.0)
+        t_kill = time.monotonic()
+        fluid.send_signal(signal.SIGKILL)
+        _, err = coupler.communicate(timeout=30)
+        elapsed = time.monotonic() - t_kill
+        struct.wait(timeout=15)
+    finally:
+        for p in (coupler, fluid, struct):
+            if p.poll() is None:
+                p.kill()
+        struct.wait(timeout=10)
+    assert coupler.returncode == 130, err
+    assert "fluid" in err and "lost" in err, err
+    assert elapsed < 6.0, elapsed  # timeout 2 s + teardown
+    assert struct.returncode == 0  # the structure was told to finish
+    with h5py.File(tmp_path / "results.h5") as f:
+        assert f.attrs["status"] == "interrupted"
+        assert f["coupling/windows/window"].shape[0] > 0  # what was written is kept
+
+
+def test_external_example_beam_joins_the_run(tmp_path):
+    """examples/external_beam.py (numpy, pyzmq, msgpack only) against the built-in linear beam."""
+    sets = ["scene.t_end=0.35", "structures.0.geometry=linear"]
+    r = subprocess.run(MPSFEM + ["run", "dam_break_plate", "--out", str(tmp_path / "ext"), "--quiet"]
+                       + _sets(sets + EXTERNAL), capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    src = (ROOT / "examples" / "external_beam.py").read_text()
+    assert "import mpsfem" not in src and "from coupler" not in src and "import structure_fem" not in src
+    res = run_coupled(load_scene("dam_break_plate", sets), tmp_path / "beam", quiet=True)
+    assert res.status == "completed"
+    tip_e, attrs = _tip(tmp_path / "ext")
+    tip_b, _ = _tip(tmp_path / "beam")
+    assert attrs["processes"] == "three"
+    assert np.abs(tip_b[:, 0]).max() > 3e-3
+    assert np.abs(tip_e - tip_b).max() < 1e-6 * np.abs(tip_b).max()
+
+
+def test_structure_adapter_swapped_by_configuration(tmp_path):
+    sets = ["scene.t_end=0.35"]
+    tips = {}
+    for adapter in ("beam", "skfem"):
+        res = run_coupled(load_scene("dam_break_plate", sets + [f"structure.adapter={adapter}"]),
+                          tmp_path / adapter, quiet=True)
+        assert res.status == "completed"
+        tips[adapter], attrs = _tip(tmp_path / adapter)
+        with h5py.File(tmp_path / adapter / "results.h5") as f:
+            assert f["structure/plate"].attrs["kind"] == adapter
+    a, b = np.abs(tips["beam"][:, 0]).max(), np.abs(tips["skfem"][:, 0]).max()
+    assert a > 3e-3 and abs(b - a) < 0.15 * a  # continuum (plane strain) is a little stiffer
