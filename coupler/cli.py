@@ -7,6 +7,8 @@
     mpsfem coupler SCENE --bind ENDPOINT [--out DIR] [--set KEY=VALUE ...]
     mpsfem fluid --connect ENDPOINT        mpsfem structure --connect ENDPOINT
     mpsfem keygen DIR NAME
+    mpsfem plot DIR [--times t1,t2,...] [--no-animation]
+    mpsfem study SCENE --vary KEY=v1,v2,... [--vary ...] [--set KEY=VALUE ...] [--reference finest|data] [--jobs N] [--out DIR]
 
 A scene with a [fluid] and [[structures]] runs coupled: ``mpsfem run`` starts the
 coupler, the fluid and the structure as three processes (``--single-process``
@@ -66,6 +68,22 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("cases", nargs="*", help="case names (default: all); see --list")
     f.add_argument("--json", action="store_true", help="print JSON instead of a table")
     f.add_argument("--list", action="store_true", help="list the case names")
+    pl = sub.add_parser("plot", help="PNG figures (and a GIF) of a run into DIR/plots/ (needs .[plot])")
+    pl.add_argument("dir", help="output folder of a run (holding results.h5); may still be running")
+    pl.add_argument("--times", help="comma-separated times of the particle snapshots [s]")
+    pl.add_argument("--no-animation", action="store_true", help="skip animation.gif")
+    st = sub.add_parser("study", help="sweep scene keys, measure wall time and accuracy of each run")
+    st.add_argument("scene")
+    st.add_argument("--vary", action="append", default=[], metavar="KEY=v1,v2,...",
+                    help="a key and its values (repeatable: the cartesian product is run)")
+    st.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a scene key in every run (repeatable)")
+    st.add_argument("--reference", choices=("finest", "data"),
+                    help="errors against the finest run or the scene's reference data (default: data where there is some)")
+    st.add_argument("--jobs", type=int, default=1, help="runs at a time (default 1)")
+    st.add_argument("--out", help="study folder (default studies/<scene name>)")
+    st.add_argument("--metric", help="the measured figure to use as the error (default: per kind of scene)")
+    st.add_argument("--timeout", type=float, help="seconds after which a run is stopped (status timeout)")
     return ap
 
 
@@ -91,6 +109,10 @@ def main(argv=None) -> int:
             return _validate(args)
         if args.command == "verify":
             return _verify(args)
+        if args.command == "plot":
+            return _plot(args)
+        if args.command == "study":
+            return _study(args)
     except SceneError as exc:
         print(f"mpsfem: scene error: {exc}", file=sys.stderr)
         return EXIT_SCENE
@@ -220,6 +242,45 @@ def _verify(args) -> int:
     else:
         print(verify.table(rows))
     return 0 if all(r["pass"] for r in rows) else 1
+
+
+def _plot(args) -> int:
+    from .plots import PlotError, have_matplotlib, parse_times, plot_run
+
+    if not have_matplotlib():
+        print("mpsfem plot: matplotlib is not installed (pip install 'mpsfem[plot]' or pip install matplotlib)",
+              file=sys.stderr)
+        return EXIT_SCENE
+    try:
+        files, notes = plot_run(args.dir, times=parse_times(args.times), animation=not args.no_animation)
+    except PlotError as exc:
+        print(f"mpsfem plot: {exc}", file=sys.stderr)
+        return EXIT_SCENE
+    for n in notes:
+        print(f"mpsfem plot: {n}", file=sys.stderr)
+    for p in files:
+        print(p)
+    return 0
+
+
+def _study(args) -> int:
+    import shlex
+
+    from .study import StudyError, parse_vary, run_study
+
+    try:
+        varies = [parse_vary(v) for v in args.vary]
+        command = "mpsfem study " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if sys.argv[1:2] == ["study"] else ""
+        res = run_study(args.scene, varies, args.overrides, args.reference, args.jobs, args.out,
+                        timeout=args.timeout, metric=args.metric, command=command)
+    except StudyError as exc:
+        print(f"mpsfem study: {exc}", file=sys.stderr)
+        return EXIT_SCENE
+    print(res["markdown"], end="")
+    for n in res["notes"]:
+        print(f"mpsfem study: {n}", file=sys.stderr)
+    print("mpsfem study: wrote " + ", ".join(str(p) for p in res["files"]), file=sys.stderr)
+    return 0
 
 
 if __name__ == "__main__":  # pragma: no cover
