@@ -161,7 +161,8 @@ def _drive(sc, out, fluid, structure, quiet, mode, traffic=None) -> RunResult:
         extra = f"window {r.window}  it {r.iterations}  res {r.residual:.2g}"
         for name, o in rec.last_out.items():
             extra += f"  {name} tip ({o['tip'][0]:+.4f}, {o['tip'][1]:+.4f}) m"
-        progress.update(c.time, c.window, extra)
+        totals["steps"] = totals.get("steps", 0) + r.fluid_steps
+        progress.update(c.time, totals["steps"], extra)
 
     try:
         f_desc, s_desc = coupling.initialize(fcfg, scfg)
@@ -200,7 +201,8 @@ def _drive(sc, out, fluid, structure, quiet, mode, traffic=None) -> RunResult:
         log.info("status %s after %d windows, t = %.6g s, wall %.2f s (fluid %.2f s, structure %.2f s); %s",
                  status, len(coupling.records), coupling.time, wall, totals["fluid"], totals["structure"], stats)
     steps = sum(r.fluid_steps for r in coupling.records)
-    return RunResult(status, message, steps, coupling.time, wall, dict(totals))
+    return RunResult(status, message, steps, coupling.time, wall,
+                     {"fluid": totals["fluid"], "structure": totals["structure"]})
 
 
 def run_coupled(sc: dict, out, quiet: bool = False) -> RunResult:
