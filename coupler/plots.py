@@ -5,7 +5,7 @@
   and dummy particles grey, structure-surface particles dark red, and each structure's centre
   line (``/structure/<name>/nodes`` at the nearest saved time) drawn on top. Default times: the
   paper's Fig. 3 times (0.5, 0.75, 1, 1.5, 2.5, 3.75, 6.25, 10 s) for a coupled scene, those
-  within the run; otherwise six frames evenly spaced over the run.
+  within the run (when at least three are); otherwise six frames evenly spaced over the run.
 * ``tip_displacement.png`` (tip x and y displacement against time), ``R_theta.png`` (root-to-tip
   distance R and angle theta against time), ``tip_trajectory.png`` (tip y against tip x
   displacement), ``structure_shapes.png`` (centre lines at six times) for scenes with structures.
@@ -161,7 +161,7 @@ def default_times(sc: dict, frame_times, n: int = 6):
     if sc.get("fluid") and sc.get("structures"):
         interval = sc.get("scene", {}).get("output_interval", 0.0)
         times = [t for t in PAPER_TIMES if t <= t_last + 0.5 * interval + 1e-9]
-        if times:
+        if len(times) >= 3:  # a short run gets evenly spaced frames instead
             return times
     k = np.unique(np.round(np.linspace(0, len(frame_times) - 1, min(n, len(frame_times)))).astype(int))
     return [frame_times[i] for i in k]
@@ -208,6 +208,8 @@ def _bounds(frame, structs):
 
 def draw_particles(ax, fig, frame, spacing, norm, cmap, structs, t, bounds):
     """One snapshot: solids grey, fluid by pressure, structure centre lines on top."""
+    from matplotlib import patheffects
+
     pos, kind, p = frame["position"], frame["kind"], frame["pressure"]
     lo, hi = bounds
     ax.set_xlim(lo[0], hi[0])
@@ -223,8 +225,9 @@ def draw_particles(ax, fig, frame, spacing, norm, cmap, structs, t, bounds):
     for name, d in structs.items():
         j = nearest(d["time"], t)
         xy = d["nodes"][j]
-        ax.plot(xy[:, 0], xy[:, 1], "-", color="black", lw=2.0, zorder=4, label=name)
-        ax.plot(xy[-1, 0], xy[-1, 1], "o", color="black", ms=3, zorder=5)
+        halo = [patheffects.Stroke(linewidth=4.0, foreground="black"), patheffects.Normal()]
+        ax.plot(xy[:, 0], xy[:, 1], "-", color="white", lw=2.0, zorder=4, label=name, path_effects=halo)
+        ax.plot(xy[-1, 0], xy[-1, 1], "o", color="white", mec="black", ms=4, zorder=5)
     ax.set_title(f"t = {t:.4g} s", fontsize=9)
     ax.set_xlabel("x [m]", fontsize=8)
     ax.set_ylabel("y [m]", fontsize=8)
@@ -377,6 +380,8 @@ def plot_snapshots(f, sc, index, times, structs, outdir, files, notes):
             picks.append(j)
     if not picks:
         return
+    for old in outdir.glob("snapshot_*.png"):  # those of an earlier call
+        old.unlink()
     frames = [read_frame(f, index[j][1]) for j in picks]
     spacing = sc.get("fluid", {}).get("spacing", 0.01)
     norm = _pressure_norm(frames)
