@@ -305,19 +305,46 @@ def run_study(scene: str, varies: list, sets=(), reference=None, jobs: int = 1, 
 
 
 # --------------------------------------------------------------------------- reporting
+def resolution(key: str, value: float):
+    """Mesh size h of a varied key for the observed order: the value of a spacing or time step
+    (``fluid.spacing``, ``*.dt``), 1 / value of an element count (``structures.N.elements``);
+    None for other keys."""
+    last = key.split(".")[-1]
+    if last in ("spacing", "dt"):
+        return float(value)
+    if last == "elements":
+        return 1.0 / float(value)
+    return None
+
+
 def convergence_orders(runs, varies) -> dict:
-    """Observed order p = ln(e_i / e_j) / ln(h_i / h_j) between consecutive spacings, when the
-    spacing is the only varied key ({run name: p} for the finer run of each pair)."""
-    if [k for k, _ in varies] != ["fluid.spacing"]:
+    """Observed order p = ln(e_a / e_b) / ln(h_a / h_b) between consecutive resolutions h
+    (:func:`resolution`) when one key is varied ({run name: p} for the finer run of each pair)."""
+    if len(varies) != 1:
         return {}
-    ok = [r for r in runs if r.status == "completed" and np.isfinite(r.metrics.get("error", np.nan))
-          and r.metrics.get("error", 0) > 0]
-    ok.sort(key=lambda r: -r.scene["fluid"]["spacing"])
-    out = {}
-    for a, b in zip(ok, ok[1:]):
-        ha, hb = a.scene["fluid"]["spacing"], b.scene["fluid"]["spacing"]
-        out[b.name] = math.log(a.metrics["error"] / b.metrics["error"]) / math.log(ha / hb)
-    return out
+    key = varies[0][0]
+    pts = []
+    for r in runs:
+        e = r.metrics.get("error", np.nan)
+        if r.status != "completed" or not np.isfinite(e) or e <= 0:
+            continue
+        try:
+            h = resolution(key, analysis_value(r.scene, key))
+        except (TypeError, ValueError, KeyError, IndexError, ZeroDivisionError):
+            return {}
+        if h is None or not h > 0:
+            return {}
+        pts.append((h, e, r.name))
+    pts.sort(reverse=True)
+    return {b[2]: math.log(a[1] / b[1]) / math.log(a[0] / b[0]) for a, b in zip(pts, pts[1:]) if a[0] != b[0]}
+
+
+def analysis_value(sc: dict, key: str):
+    """The value of a dotted key in a resolved scene (integers index arrays)."""
+    node = sc
+    for part in key.split("."):
+        node = node[int(part)] if isinstance(node, list) else node[part]
+    return node
 
 
 def headline(runs, kind, metric=None) -> str:
@@ -377,7 +404,8 @@ def markdown(runs, varies, ref_run, mode, kind, order, command="", metric=None) 
     if command:
         lines += [f"`{command}`", ""]
     lines += [f"Scene `{runs[0].scene['scene']['name']}` ({kind}); {ref_text}; error = {what}.", ""]
-    head = ["run"] + [f"`{k}`" for k in keys] + ["status", "wall [s]", "particles"] + mnames
+    parts = any(r.particles for r in runs)
+    head = ["run"] + [f"`{k}`" for k in keys] + ["status", "wall [s]"] + (["particles"] if parts else []) + mnames
     if order:
         head.append("order")
     lines.append("| " + " | ".join(head) + " |")
@@ -385,7 +413,7 @@ def markdown(runs, varies, ref_run, mode, kind, order, command="", metric=None) 
     for r in runs:
         vals = dict(r.assignments)
         name = r.name + (" (ref)" if mode == "finest" and r is ref_run else "")
-        row = [name] + [vals[k] for k in keys] + [r.status, _fmt(r.wall_time, 3), _fmt(r.particles)]
+        row = [name] + [vals[k] for k in keys] + [r.status, _fmt(r.wall_time, 3)] + ([_fmt(r.particles)] if parts else [])
         row += [_fmt(r.metrics.get(k), 3) for k in mnames]
         if order:
             row.append(_fmt(order.get(r.name), 2))
@@ -441,7 +469,8 @@ def write_pareto(path, runs, ref_run, mode, kind, metric=None):
     ref = "data" if mode == "data" else f"finest run {ref_run.name} (not shown)"
     ax.set_title(f"{runs[0].scene['scene']['name']}: error against cost; reference {ref}", fontsize=9)
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
+    if pts:
+        ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
