@@ -289,6 +289,10 @@ def run_study(scene: str, varies: list, sets=(), reference=None, jobs: int = 1, 
             except Exception as exc:  # a run whose results cannot be measured stays a row
                 r.metrics = {"error": float("nan")}
                 r.message = f"not measured: {exc}"
+        if r.status == "completed" and ref_ok and not r.message and not np.isfinite(r.metrics.get("error", np.nan)):
+            r.message = ("no error measured: nothing to compare" + (
+                f" (the front is compared for T in [{analysis.FRONT_WINDOW[0]}, {analysis.FRONT_WINDOW[1]}]: "
+                f"the run must reach T = {analysis.FRONT_WINDOW[0]})" if kind == "dam_break" else ""))
     order = convergence_orders(runs, varies)
     files = [write_csv(out / "study.csv", runs, varies, ref_run, mode, order)]
     md = markdown(runs, varies, ref_run, mode, kind, order, command, metric)
@@ -418,10 +422,10 @@ def markdown(runs, varies, ref_run, mode, kind, order, command="", metric=None) 
         if order:
             row.append(_fmt(order.get(r.name), 2))
         lines.append("| " + " | ".join(row) + " |")
-    bad = [r for r in runs if r.status != "completed"]
-    if bad:
+    noted = [r for r in runs if r.message]
+    if noted:
         lines.append("")
-        for r in bad:
+        for r in noted:
             lines.append(f"- {r.name}: {r.status}: {r.message}")
     return "\n".join(lines) + "\n"
 
