@@ -37,6 +37,9 @@ class MPSAdapter(Participant):
         sc = config["scene"]
         fl = sc["fluid"]
         self.sc = sc
+        # pyamg's spectral-radius estimate starts from np.random: seed it, and keep its state
+        # in saved states, so that runs, implicit iterations and restarts repeat bit for bit
+        np.random.seed(int(config.get("seed", 0)))
         self.dt = float(config["dt"])
         l0 = fl["spacing"]
         pos, vel, kind, _ = build_particles(sc)
@@ -148,9 +151,12 @@ class MPSAdapter(Participant):
                           "removed": self.solver.removed_total, "time": self.solver.time}}
 
     def _state(self):
-        return {"solver": self.solver, "kin": self.kin, "next_frame": self.next_frame}
+        return {"solver": self.solver, "kin": self.kin, "next_frame": self.next_frame,
+                "rng": np.random.get_state()}
 
     def _set_state(self, state):
         self.solver = state["solver"]
         self.kin = state["kin"]
         self.next_frame = state["next_frame"]
+        if "rng" in state:
+            np.random.set_state(state["rng"])

@@ -160,6 +160,19 @@ class RemoteHandle:
         return 0  # counted by the hub as a whole, see Coupling.traffic
 
 
+def _is_participant_failure(exc) -> bool:
+    """A participant answered a request with a failure (not a lost process or a bug here)."""
+    from adapters.base import AdapterError
+
+    if isinstance(exc, AdapterError):
+        return exc.code == "diverged"
+    try:
+        from .transport import RemoteError
+    except ImportError:  # pragma: no cover
+        return False
+    return isinstance(exc, RemoteError) and exc.code == "diverged"
+
+
 # --------------------------------------------------------------------------- vectors
 def _pack(kin: dict, names, scale) -> np.ndarray:
     """Interface displacement vector d of all structures: x (m) and theta times a length."""
@@ -418,13 +431,30 @@ class Coupling:
         self.acc.reset()
         wf = ws = 0.0
         res = math.inf
-        for it in range(1, s.max_iterations + 1):
+        last = None  # (d, d~) of the last iteration that both sides completed
+        fallbacks = 0
+        it = 0
+        while it < s.max_iterations:
+            it += 1
             if it > 1:
                 self.fluid.restore()
                 self.structure.restore()
             end = _unpack(d, self.names, self.sizes, self.scale)
-            fo = self.fluid.advance(w, t, dt, {"kinematics": start, "end": end})
-            so = self.structure.advance(w, t, dt, {"loads": fo["loads"]})
+            try:
+                fo = self.fluid.advance(w, t, dt, {"kinematics": start, "end": end})
+                so = self.structure.advance(w, t, dt, {"loads": fo["loads"]})
+            except Exception as exc:
+                if not _is_participant_failure(exc) or last is None or fallbacks >= 3:
+                    raise
+                # the iterate was too far off for a solver (e.g. the fluid diverged): forget the
+                # quasi-Newton model and step back towards the last completed iterate
+                fallbacks += 1
+                self.acc.reset()
+                if hasattr(self.acc, "history"):
+                    self.acc.history = []
+                d0, dt0 = last
+                d = d0 + 0.5 ** fallbacks * s.relaxation * (dt0 - d0)
+                continue
             wf += fo["stats"].get("wall", 0.0)
             ws += so["stats"].get("wall", 0.0)
             d_tilde = _pack(so["kinematics"], self.names, self.scale)
@@ -435,6 +465,7 @@ class Coupling:
                 raise CouplingError(f"implicit coupling: non-finite interface residual in window {w}")
             if res <= s.tolerance:
                 return fo, so, it, res, wf, ws
+            last = (d, d_tilde)
             d = self.acc.update(d, d_tilde)
         if s.stop_on_nonconvergence:
             raise CouplingError(f"implicit coupling did not converge in window {w} (t = {t:.6g} s): residual "

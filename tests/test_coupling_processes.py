@@ -39,7 +39,7 @@ def test_three_processes_match_single_process(tmp_path):
     tip1, _ = _tip(tmp_path / "one")
     assert attrs3["processes"] == "three" and attrs3["status"] == "completed"
     assert np.abs(tip1[:, 0]).max() > 1e-3  # the water reached the plate
-    assert np.abs(tip3 - tip1).max() < 1e-6 * np.abs(tip1).max() + 1e-9
+    assert np.array_equal(tip3, tip1)  # deterministic: bit for bit the same run
     with h5py.File(tmp_path / "three" / "results.h5") as f:
         b = f["coupling/windows/bytes"][()]
         assert len(b) == 30 and b.min() > 1000  # interface data and frames travelled
