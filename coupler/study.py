@@ -48,7 +48,14 @@ DATA_DESCRIPTION = {
     "hydrostatic": "rho g h at the bottom probe (mean over the last quarter of the run)",
     "structure": "elastica table (static tip force) or Euler-Bernoulli f1 (free vibration)",
 }
-HEADLINE = {  # what "error" is, per scene kind
+
+
+def data_description(kind: str, sc: dict) -> str:
+    if kind == "structure" and sc.get("structure"):
+        return ("the elastica table (tip at the full tip force), coupler/reference/elastica_tipload_table.csv"
+                if sc["structure"]["static"] else "the Euler-Bernoulli f1 of the clamped-free beam (free vibration)")
+    return DATA_DESCRIPTION[kind]
+HEADLINE = {  # what "error" is, per scene kind (structures with data: f1_error in free vibration)
     "dam_break": "front_error",
     "hydrostatic": "bottom_error",
     "structure": "tip_error",
@@ -83,6 +90,7 @@ class Run:
     particles: int | None = None
     metrics: dict = field(default_factory=dict)
     folder: Path | None = None
+    error_name: str = ""
 
 
 # --------------------------------------------------------------------------- input
@@ -233,12 +241,19 @@ def measure(run: Run, kind: str, ref_run, mode: str, metric=None) -> dict:
             m.update({k: v for k, v in analysis.probe_rms_errors(path, ref).items() if k != "error"})
     else:
         m = analysis.probe_rms_errors(path, ref)
-    if metric:
-        if metric not in m:
-            raise StudyError(f"--metric {metric}: not measured for this scene (measured: "
-                             f"{', '.join(k for k in m if k != 'error')})")
-        m["error"] = m[metric]
+    if metric and metric not in m:
+        raise StudyError(f"--metric {metric}: not measured for this scene (measured: "
+                         f"{', '.join(k for k in m if k != 'error')})")
+    run.error_name = metric or error_name(kind, mode, m)
+    m["error"] = m.get(run.error_name, float("nan"))
     return m
+
+
+def error_name(kind: str, mode: str, metrics: dict) -> str:
+    """The figure that is a run's headline error by default."""
+    if kind == "structure":
+        return "f1_error" if mode == "data" and "f1_error" in metrics else "tip_error"
+    return HEADLINE.get(kind, "error")
 
 
 def run_study(scene: str, varies: list, sets=(), reference=None, jobs: int = 1, out=None, timeout=None,
@@ -260,7 +275,7 @@ def run_study(scene: str, varies: list, sets=(), reference=None, jobs: int = 1, 
     out = Path(out) if out else Path("studies") / sc0["scene"]["name"]
     out.mkdir(parents=True, exist_ok=True)
     log(f"mpsfem study: {len(runs)} runs of {sc0['scene']['name']} ({kind}), {jobs} at a time, into {out}/; "
-        f"reference: {'data: ' + DATA_DESCRIPTION[kind] if mode == 'data' else 'finest run ' + ref_run.name}")
+        f"reference: {'data: ' + data_description(kind, sc0) if mode == 'data' else 'finest run ' + ref_run.name}")
     done = [0]
 
     def one(r):
@@ -356,10 +371,8 @@ def headline(runs, kind, metric=None) -> str:
     if metric:
         return metric
     for r in runs:
-        e = r.metrics.get("error")
-        for k, v in r.metrics.items():
-            if k != "error" and v is e:
-                return k
+        if r.error_name:
+            return r.error_name
     return HEADLINE.get(kind, "error")
 
 
@@ -402,7 +415,7 @@ def markdown(runs, varies, ref_run, mode, kind, order, command="", metric=None) 
     keys = [k for k, _ in varies]
     mnames = metric_names(runs)
     what = headline(runs, kind, metric)
-    ref_text = (f"reference data: {DATA_DESCRIPTION[kind]}" if mode == "data"
+    ref_text = (f"reference data: {data_description(kind, runs[0].scene)}" if mode == "data"
                 else f"reference: the finest run, {ref_run.name} ({', '.join(f'{k}={v}' for k, v in ref_run.assignments)})")
     lines = []
     if command:
