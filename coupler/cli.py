@@ -84,6 +84,8 @@ def _parser() -> argparse.ArgumentParser:
     st.add_argument("--out", help="study folder (default studies/<scene name>)")
     st.add_argument("--metric", help="the measured figure to use as the error (default: per kind of scene)")
     st.add_argument("--timeout", type=float, help="seconds after which a run is stopped (status timeout)")
+    st.add_argument("--reuse", action="store_true",
+                    help="keep runs already completed in DIR/run_XX with the same scene (measure again only)")
     return ap
 
 
@@ -272,7 +274,7 @@ def _study(args) -> int:
         varies = [parse_vary(v) for v in args.vary]
         command = "mpsfem study " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if sys.argv[1:2] == ["study"] else ""
         res = run_study(args.scene, varies, args.overrides, args.reference, args.jobs, args.out,
-                        timeout=args.timeout, metric=args.metric, command=command)
+                        timeout=args.timeout, metric=args.metric, command=command, reuse=args.reuse)
     except StudyError as exc:
         print(f"mpsfem study: {exc}", file=sys.stderr)
         return EXIT_SCENE

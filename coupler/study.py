@@ -21,6 +21,9 @@ keys), or, when the spacing is not varied, the one with the last value of the fi
 ``--vary`` key (the last values of the others). A run that diverges or fails is a row with
 its status and message; the study carries on.
 
+``--reuse`` keeps the runs already completed in ``DIR/run_XX`` with exactly the same resolved
+scene (to measure a sweep again, e.g. against another reference, without running it again).
+
 Writes ``DIR/study.csv``, ``DIR/study.md`` (the Markdown table, also printed) and
 ``DIR/pareto.png`` (error against wall time, the Pareto front highlighted; needs matplotlib).
 """
@@ -91,6 +94,7 @@ class Run:
     metrics: dict = field(default_factory=dict)
     folder: Path | None = None
     error_name: str = ""
+    reused: bool = False
 
 
 # --------------------------------------------------------------------------- input
@@ -185,12 +189,47 @@ def _env():
     return env
 
 
-def execute(scene: str, run: Run, out: Path, timeout=None) -> Run:
-    """Run one point of the sweep as ``python -m coupler.cli run ...`` and read its results."""
+def reusable(folder: Path, sc: dict) -> bool:
+    """Whether ``folder/results.h5`` is a completed run of exactly the scene ``sc``."""
+    import tomllib
+
     import h5py
 
+    from .scene import to_toml
+
+    try:
+        with h5py.File(folder / "results.h5", "r", locking=False) as f:
+            if f.attrs.get("status") != "completed":
+                return False
+            return tomllib.loads(f.attrs["scene"]) == tomllib.loads(to_toml(sc))
+    except (OSError, KeyError, ValueError):
+        return False
+
+
+def read_run(run: Run, h5: Path) -> str | None:
+    """Fill wall time, steps, particles and message of a run from its results.h5; return its status."""
+    import h5py
+
+    try:
+        with h5py.File(h5, "r", locking=False) as f:
+            run.wall_time = float(f.attrs.get("wall_time", float("nan")))
+            run.steps = int(f.attrs["steps"]) if "steps" in f.attrs else None
+            run.particles = int(f.attrs["n_particles"]) if "n_particles" in f.attrs else None
+            run.message = str(f.attrs.get("message", ""))
+            return str(f.attrs.get("status", ""))
+    except OSError:
+        return None
+
+
+def execute(scene: str, run: Run, out: Path, timeout=None, reuse: bool = False) -> Run:
+    """Run one point of the sweep as ``python -m coupler.cli run ...`` and read its results
+    (``reuse``: keep a completed run of the same scene already in its folder)."""
     folder = out / run.name
     run.folder = folder
+    if reuse and reusable(folder, run.scene):
+        read_run(run, folder / "results.h5")
+        run.status, run.reused = "completed", True
+        return run
     cmd = [sys.executable, "-m", "coupler.cli", "run", scene, "--out", str(folder), "--quiet"]
     for ov in run.overrides:
         cmd += ["--set", ov]
@@ -203,17 +242,7 @@ def execute(scene: str, run: Run, out: Path, timeout=None) -> Run:
     run.process_s = time.perf_counter() - t0
     lines = [ln for ln in (err or "").splitlines() if ln.strip()]
     h5 = folder / "results.h5"
-    status = None
-    if h5.is_file():
-        try:
-            with h5py.File(h5, "r", locking=False) as f:
-                status = str(f.attrs.get("status", ""))
-                run.wall_time = float(f.attrs.get("wall_time", float("nan")))
-                run.steps = int(f.attrs["steps"]) if "steps" in f.attrs else None
-                run.particles = int(f.attrs["n_particles"]) if "n_particles" in f.attrs else None
-                run.message = str(f.attrs.get("message", ""))
-        except OSError:
-            pass
+    status = read_run(run, h5) if h5.is_file() else None
     if rc is None:
         run.status, run.message = "timeout", f"stopped after {timeout:g} s (--timeout)"
     elif rc == 0 and status == "completed":
@@ -257,7 +286,7 @@ def error_name(kind: str, mode: str, metrics: dict) -> str:
 
 
 def run_study(scene: str, varies: list, sets=(), reference=None, jobs: int = 1, out=None, timeout=None,
-              metric=None, log=None, command: str = "") -> dict:
+              metric=None, log=None, command: str = "", reuse: bool = False) -> dict:
     """Plan, run and measure a study; write study.csv, study.md and pareto.png. Returns a summary
     dict with the runs, the reference run, the mode, the Markdown table and the files written."""
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
@@ -279,10 +308,11 @@ def run_study(scene: str, varies: list, sets=(), reference=None, jobs: int = 1, 
     done = [0]
 
     def one(r):
-        execute(scene, r, out, timeout)
+        execute(scene, r, out, timeout, reuse)
         done[0] += 1
         what = ", ".join(f"{k}={v}" for k, v in r.assignments)
         log(f"  [{done[0]}/{len(runs)}] {r.name} {what}: {r.status}, {r.wall_time:.1f} s"
+            + (" (reused)" if r.reused else "")
             + (f" ({r.message})" if r.status != "completed" and r.message else ""))
         return r
 
