@@ -68,6 +68,21 @@ class Participant:
             raise AdapterError(f"{self.role}: no saved state named {tag!r}", "no_state")
         self._set_state(copy.deepcopy(saved[tag]))
 
+    def export_state(self) -> bytes:
+        """The state as bytes, for a checkpoint on disk (restored into a freshly initialized participant)."""
+        import pickle
+
+        return pickle.dumps(self._state(), protocol=5)
+
+    def import_state(self, data: bytes) -> None:
+        import pickle
+
+        self._set_state(pickle.loads(data))
+
+    def checkpoint_exact(self) -> bool:
+        """True when a restart from :meth:`export_state` now repeats the run bit for bit."""
+        return True
+
     def finalize(self) -> dict:
         return {}
 

@@ -65,6 +65,12 @@ class ExternalAdapter(Participant):
     def restore_state(self, tag="window"):
         self._call("restore", {"tag": tag})
 
+    def export_state(self):
+        return self._call("save", {"tag": "checkpoint", "export": True}).get("state")
+
+    def import_state(self, data):
+        self._call("restore", {"tag": "checkpoint", "state": data})
+
     def finalize(self):
         stats = {}
         try:

@@ -148,11 +148,27 @@ class MPSAdapter(Participant):
                 "probes": {"time": np.asarray(probe_t, float),
                            "values": np.asarray(probe_v, float).reshape(len(probe_t), len(self.probes))},
                 "stats": {"steps": n_steps, "ppe_iterations": ppe_iters, "wall": time.perf_counter() - t0,
+                          "checkpoint_exact": self.checkpoint_exact(),
                           "removed": self.solver.removed_total, "time": self.solver.time}}
 
     def _state(self):
         return {"solver": self.solver, "kin": self.kin, "next_frame": self.next_frame,
                 "rng": np.random.get_state()}
+
+    def export_state(self) -> bytes:
+        """Pickled state without the AMG hierarchy (pyamg objects do not pickle; it is rebuilt)."""
+        import pickle
+
+        solver = copy.copy(self.solver)
+        solver.ppe = copy.copy(self.solver.ppe)
+        solver.ppe._ml = None
+        solver.ppe._M = None
+        state = dict(self._state(), solver=solver)
+        return pickle.dumps(state, protocol=5)
+
+    def checkpoint_exact(self) -> bool:
+        """The hierarchy is rebuilt at the next step anyway (just after a reordering)."""
+        return self.solver.ppe._ml is None
 
     def _set_state(self, state):
         self.solver = state["solver"]

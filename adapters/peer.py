@@ -8,7 +8,9 @@ says hello, and then answers the coupler's requests one at a time
   from its part of the scene (sent by the coupler: no shared files needed) and
   answers ``config {"interface": ...}``;
 * ``advance {"dt", "data"}`` -> ``result {"data": ...}``;
-* ``save`` / ``restore {"tag"}`` -> the same kind back;
+* ``save`` / ``restore {"tag"}`` -> the same kind back; ``save {"export": true}``
+  answers with the state as bytes (``"state"``, a checkpoint) and ``restore {"state"}``
+  loads such bytes (a restart);
 * ``finalize`` -> ``bye {"stats"}``, then the process exits 0.
 
 A request the adapter cannot do is answered with ``error`` (code from the
@@ -68,12 +70,20 @@ def serve(endpoint: str, role: str, *, timeout: float = 5.0, curve=None, stream=
                     link.reply(msg, "result", {"data": out})
                 elif kind == "save":
                     _need(adapter, role)
-                    adapter.save_state(body.get("tag", "window"))
-                    link.reply(msg, "save", {"tag": body.get("tag", "window")})
+                    tag = body.get("tag", "window")
+                    if body.get("export"):  # a checkpoint: the state travels to the coupler
+                        link.reply(msg, "save", {"tag": tag, "state": adapter.export_state()})
+                    else:
+                        adapter.save_state(tag)
+                        link.reply(msg, "save", {"tag": tag})
                 elif kind == "restore":
                     _need(adapter, role)
-                    adapter.restore_state(body.get("tag", "window"))
-                    link.reply(msg, "restore", {"tag": body.get("tag", "window")})
+                    tag = body.get("tag", "window")
+                    if "state" in body:
+                        adapter.import_state(body["state"])
+                    else:
+                        adapter.restore_state(tag)
+                    link.reply(msg, "restore", {"tag": tag})
                 elif kind == "finalize":
                     stats = adapter.finalize() if adapter is not None else {}
                     link.reply(msg, "bye", {"stats": stats or {}})

@@ -36,7 +36,8 @@ def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="mpsfem", description="MPS-FEM fluid-structure interaction with free surfaces")
     sub = ap.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run a scene (a TOML file or a built-in scene name)")
-    r.add_argument("scene")
+    r.add_argument("scene", nargs="?", help="scene file or built-in name (not with --restart)")
+    r.add_argument("--restart", metavar="DIR", help="coupled runs: continue the run in DIR from its newest checkpoint")
     r.add_argument("--out", help="output folder (default runs/<scene name>)")
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scene key by its dotted path (repeatable)")
@@ -44,7 +45,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--single-process", action="store_true",
                    help="coupled scenes: run coupler, fluid and structure in this process (no sockets)")
     c = sub.add_parser("coupler", help="the coupler process of a coupled run (binds, waits for fluid and structure)")
-    c.add_argument("scene")
+    c.add_argument("scene", nargs="?")
+    c.add_argument("--restart", metavar="DIR", help="continue the run in DIR from its newest checkpoint")
     c.add_argument("--bind", required=True, help="endpoint, e.g. tcp://0.0.0.0:5555 or ipc:///tmp/mpsfem.ipc")
     c.add_argument("--out", help="output folder (default runs/<scene name>)")
     c.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
@@ -133,10 +135,36 @@ def _run_coupled(sc: dict, out: Path, quiet: bool, args=None):
     return coupled_run.launch(args.scene, args.overrides, sc, out, quiet=quiet)
 
 
+def _restart(args) -> int:
+    """mpsfem run --restart DIR: the same processes as the first run, from the newest checkpoint."""
+    from . import coupled_run
+
+    out = Path(args.restart)
+    sc, path = coupled_run.restart_scene(out)
+    if args.single_process:
+        res = coupled_run.run_coupled(sc, out, quiet=args.quiet, restart=path)
+    else:
+        res = coupled_run.launch(None, [], sc, out, quiet=args.quiet, restart=True)
+    if res.status != "completed":
+        print(f"mpsfem: run {res.status}: {res.message}; results so far are in {out}/results.h5", file=sys.stderr)
+        return EXIT_DIVERGED if res.status == "diverged" else EXIT_INTERRUPTED
+    if not args.quiet:
+        print(f"mpsfem: completed to t = {res.time:.4g} s (restarted from {path.name}); results in "
+              f"{out}/results.h5", file=sys.stderr)
+    return 0
+
+
 def _coupler(args) -> int:
     from . import coupled_run
 
-    sc = load_scene(args.scene, args.overrides)
+    restart = None
+    if args.restart:
+        sc, restart = coupled_run.restart_scene(args.restart)
+        args.out = args.out or args.restart
+    elif not args.scene:
+        raise SceneError("", "give a scene (or --restart DIR)")
+    else:
+        sc = load_scene(args.scene, args.overrides)
     if "coupling" not in sc:
         raise SceneError("", f"scene {sc['scene']['name']!r} is not coupled (it needs a [fluid] and [[structures]])")
     out = Path(args.out) if args.out else Path("runs") / sc["scene"]["name"]
@@ -145,7 +173,7 @@ def _coupler(args) -> int:
         from .transport import CurveServer
 
         curve = CurveServer.from_files(args.curve_secret, args.curve_authorized)
-    res = coupled_run.run_coupler(sc, out, args.bind, quiet=args.quiet, curve=curve)
+    res = coupled_run.run_coupler(sc, out, args.bind, quiet=args.quiet, curve=curve, restart=restart)
     if res.status != "completed":
         print(f"mpsfem coupler: run {res.status}: {res.message}", file=sys.stderr)
         return EXIT_DIVERGED if res.status == "diverged" else EXIT_INTERRUPTED
@@ -167,6 +195,10 @@ def _peer(args) -> int:
 
 
 def _run(args) -> int:
+    if args.restart:
+        return _restart(args)
+    if not args.scene:
+        raise SceneError("", "give a scene (or --restart DIR)")
     sc = load_scene(args.scene, args.overrides)
     out = Path(args.out) if args.out else Path("runs") / sc["scene"]["name"]
     has_fluid, has_structures = "fluid" in sc, bool(sc.get("structures"))

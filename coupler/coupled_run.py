@@ -70,8 +70,9 @@ def participant_configs(sc: dict):
 class Recorder:
     """Writes a coupled run into results.h5 as the windows complete."""
 
-    def __init__(self, sc: dict, out: Path, mode: str):
+    def __init__(self, sc: dict, out: Path, mode: str, restarting: bool = False):
         self.sc = sc
+        self.restarting = restarting
         self.out = Path(out)
         self.writer = ResultsWriter(out, to_toml(sc), sc["scene"]["dim"], [p["name"] for p in sc["probes"]],
                                     write_xdmf=sc["output"]["xdmf"], extra_attrs={"run": "coupled", "processes": mode})
@@ -97,9 +98,40 @@ class Recorder:
             w.add_structure(st["name"], len(st["nodes"]), {
                 "kind": self.sc["structure"]["adapter"], "length": st["length"], "thickness": st["thickness"],
                 "elements": st["n_elements"], "root": np.asarray(st["root"]), "direction": np.asarray(st["direction"])})
+        if self.restarting:  # the samples come from the earlier file (replay)
+            return
         self._structure(s_desc.get("output", {}))
         self._frames(f_desc.get("frames", []))
         w.flush()
+
+    def replay(self, path, window: int, t: float):
+        """Copy what an earlier run wrote up to the checkpoint (time t, windows < window)."""
+        import h5py
+
+        eps = 1e-9 * max(1.0, abs(t))
+        with h5py.File(path, "r") as f:
+            if self.frames_on and "fluid/frames" in f:
+                for name in sorted(f["fluid/frames"]):
+                    g = f["fluid/frames"][name]
+                    if float(g.attrs["time"]) <= t + eps:
+                        self.writer.frame(float(g.attrs["time"]), g["position"][()], g["velocity"][()],
+                                          g["pressure"][()], g["kind"][()])
+            names = [p["name"] for p in self.sc["probes"]]
+            if names and all(f"probes/{n}" in f for n in names):
+                ts = f[f"probes/{names[0]}/time"][()]
+                vals = np.stack([f[f"probes/{n}/pressure"][()] for n in names], axis=1)
+                for k in np.flatnonzero(ts <= t + eps):
+                    self.writer.probe(float(ts[k]), vals[k])
+            for name in f.get("structure", {}):
+                g = f[f"structure/{name}"]
+                for k in np.flatnonzero(g["time"][()] <= t + eps):
+                    self.writer.structure(name, g["time"][k], g["nodes"][k], g["tip"][k], g["R"][k], g["theta"][k])
+                self.theta[name] = float(g["theta"][()][g["time"][()] <= t + eps][-1])
+            if "coupling/windows/window" in f:
+                cols = {k: f[f"coupling/windows/{k}"][()] for k in WindowRecord.FIELDS}
+                for k in np.flatnonzero(cols["window"] < window):
+                    self.buf.append(WindowRecord(*[cols[c][k].item() for c in WindowRecord.FIELDS]))
+        self.flush()
 
     def _frames(self, frames):
         if not self.frames_on:
@@ -144,11 +176,24 @@ class Recorder:
 
 
 # --------------------------------------------------------------------------- the schedule loop
-def _drive(sc, out, fluid, structure, quiet, mode, traffic=None) -> RunResult:
+def _drive(sc, out, fluid, structure, quiet, mode, traffic=None, restart=None) -> RunResult:
+    from . import checkpoint
+
     t_wall = time.perf_counter()
     st = settings(sc)
-    rec = Recorder(sc, out, mode)
+    ckpt, previous = None, None
+    if restart is not None:
+        ckpt = checkpoint.load(restart)
+        previous = Path(out) / "results.before_restart.h5"
+        if (Path(out) / "results.h5").exists():
+            os.replace(Path(out) / "results.h5", previous)
+    rec = Recorder(sc, out, mode, restarting=ckpt is not None)
     coupling = Coupling(st, fluid, structure, on_window=rec.on_window, on_start=rec.on_start, traffic=traffic)
+    cp = sc["coupling"]
+    if cp["checkpoint_interval"] > 0 or cp["checkpoint_windows"] > 0:
+        coupling.checkpointer = checkpoint.Checkpointer(out, cp["checkpoint_interval"], cp["checkpoint_windows"],
+                                                        cp["checkpoint_keep"], to_toml(sc),
+                                                        extra=lambda: {"theta": dict(rec.theta)})
     fcfg, scfg = participant_configs(sc)
     progress = Progress(sc["scene"]["t_end"], sc["scene"]["name"], quiet)
     status, message = "completed", ""
@@ -170,6 +215,16 @@ def _drive(sc, out, fluid, structure, quiet, mode, traffic=None) -> RunResult:
                  "dt_f %g s, dt_s %g s, scheme %s", sc["scene"]["name"], mode, f_desc.get("n_particles", 0),
                  f_desc.get("n_fluid", 0), f_desc.get("n_structure_particles", 0), len(s_desc.get("structures", [])),
                  st.k, st.dt_fluid, st.dt_structure, st.scheme)
+        if ckpt is not None:
+            coupling.import_state(ckpt)
+            if previous is not None and previous.exists():
+                rec.replay(previous, coupling.window, coupling.time)
+            rec.theta.update(ckpt.get("extra", {}).get("theta", {}))
+            totals["steps"] = sum(r.fluid_steps for r in coupling.records)
+            log.info("restarted from %s at window %d, t = %.6g s", restart, coupling.window, coupling.time)
+            if not quiet:
+                print(f"mpsfem: restarting from {restart} (window {coupling.window}, t = {coupling.time:.6g} s)",
+                      file=sys.stderr)
         coupling.run(progress=show)
     except AddedMassInstability as exc:
         status, message = "diverged", str(exc)
@@ -195,6 +250,9 @@ def _drive(sc, out, fluid, structure, quiet, mode, traffic=None) -> RunResult:
             log.error("%s: %s", status, message)
         stats = coupling.finalize()
         wall = time.perf_counter() - t_wall
+        if coupling.checkpointer is not None:
+            rec.writer.set_attr("checkpoints_written", len(coupling.checkpointer.written))
+            rec.writer.set_attr("seconds_checkpoints", coupling.checkpointer.seconds)
         rec.close(status, wall_time=wall, steps=sum(r.fluid_steps for r in coupling.records),
                   windows=len(coupling.records), message=message, seconds_fluid=totals["fluid"],
                   seconds_structure=totals["structure"])
@@ -205,18 +263,33 @@ def _drive(sc, out, fluid, structure, quiet, mode, traffic=None) -> RunResult:
                      {"fluid": totals["fluid"], "structure": totals["structure"]})
 
 
-def run_coupled(sc: dict, out, quiet: bool = False) -> RunResult:
-    """The whole coupled run in this process (participants as objects, no sockets)."""
+def run_coupled(sc: dict, out, quiet: bool = False, restart=None) -> RunResult:
+    """The whole coupled run in this process (participants as objects, no sockets).
+
+    ``restart``: a checkpoint file to continue from (see coupler/checkpoint.py)."""
     from adapters import create
 
     out = Path(out)
     setup_logging(out, quiet)
     fluid = LocalHandle("fluid", create("fluid", sc["fluid"]["adapter"]))
     structure = LocalHandle("structure", create("structure", sc["structure"]["adapter"]))
-    return _drive(sc, out, fluid, structure, quiet, "single")
+    return _drive(sc, out, fluid, structure, quiet, "single", restart=restart)
 
 
-def run_coupler(sc: dict, out, bind: str, quiet: bool = False, curve=None, ready_file=None) -> RunResult:
+def restart_scene(out) -> tuple[dict, Path]:
+    """The resolved scene and the newest checkpoint of an earlier run in ``out``."""
+    from . import checkpoint
+    from .scene import SceneError, parse_toml, resolve
+
+    path = checkpoint.latest(out)
+    if path is None:
+        raise SceneError("", f"{out} has no checkpoints (checkpoints/window_*.pkl) to restart from")
+    st = checkpoint.load(path)
+    return resolve(parse_toml(st["scene"], str(path))), path
+
+
+def run_coupler(sc: dict, out, bind: str, quiet: bool = False, curve=None, ready_file=None,
+                restart=None) -> RunResult:
     """The coupler process: bind, wait for both peers, run the schedule, write results."""
     from .transport import Hub, PeerLost, TransportTimeout
 
@@ -240,7 +313,7 @@ def run_coupler(sc: dict, out, bind: str, quiet: bool = False, curve=None, ready
             return sum(v.bytes_sent + v.bytes_received for v in c.values())
 
         return _drive(sc, out, RemoteHandle("fluid", hub), RemoteHandle("structure", hub), quiet, "three",
-                      traffic=traffic)
+                      traffic=traffic, restart=restart)
     finally:
         hub.close()
 
@@ -264,7 +337,8 @@ def _pump(name, stream, sink):
     stream.close()
 
 
-def launch(scene: str, overrides, sc: dict, out, quiet: bool = False, stream=sys.stderr) -> RunResult:
+def launch(scene: str, overrides, sc: dict, out, quiet: bool = False, stream=sys.stderr,
+           restart: bool = False) -> RunResult:
     """``mpsfem run`` of a coupled scene: three processes, one display, torn down together."""
     out = Path(out)
     t0 = time.perf_counter()
@@ -276,7 +350,8 @@ def launch(scene: str, overrides, sc: dict, out, quiet: bool = False, stream=sys
         endpoint = f"tcp://127.0.0.1:{_free_port()}"
     sets = [a for kv in overrides for a in ("--set", kv)]
     base = _mpsfem()
-    cmds = {"coupler": base + ["coupler", scene, "--bind", endpoint, "--out", str(out)] + sets
+    head = ["coupler", "--restart", str(out)] if restart else ["coupler", scene]
+    cmds = {"coupler": base + head + ["--bind", endpoint, "--out", str(out)] + sets
             + (["--quiet"] if quiet else [])}
     timeout = ["--timeout", str(cp["heartbeat_timeout"])]
     for role in ("fluid", "structure"):

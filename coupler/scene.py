@@ -118,6 +118,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "instability_windows": Key("int", 6, "", "... consecutive windows and is above instability_floor ...", positive=True),
         "instability_floor": Key("float", 1.0e-3, "h", "... (in units of the structure thickness), or above instability_limit.", minimum=0.0),
         "instability_limit": Key("float", 0.5, "h", "Explicit schemes: a window whose structure ends this many thicknesses away from where eq. 16 moved its particles stops the run.", positive=True),
+        "checkpoint_interval": Key("float", 30.0, "s", "Wall time between checkpoints of the coupler and both solvers in OUT/checkpoints/ (0 = none); `mpsfem run --restart OUT` resumes from the last.", minimum=0.0),
+        "checkpoint_windows": Key("int", 0, "windows", "Also checkpoint every this many windows (0 = by wall time only).", minimum=0),
+        "checkpoint_keep": Key("int", 2, "", "Checkpoints kept (the oldest are deleted).", positive=True),
     },
 }
 

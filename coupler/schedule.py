@@ -117,6 +117,12 @@ class LocalHandle:
     def take_bytes(self):
         return 0
 
+    def export(self):
+        return self.p.export_state()
+
+    def import_(self, data):
+        self.p.import_state(data)
+
 
 class RemoteHandle:
     """A participant behind the hub (another process, maybe another machine)."""
@@ -158,6 +164,12 @@ class RemoteHandle:
 
     def take_bytes(self):
         return 0  # counted by the hub as a whole, see Coupling.traffic
+
+    def export(self):
+        return self._request("save", {"tag": "checkpoint", "export": True}, *self._window).body.get("state")
+
+    def import_(self, data):
+        self._request("restore", {"tag": "checkpoint", "state": data}, *self._window)
 
 
 def _is_participant_failure(exc) -> bool:
@@ -305,6 +317,7 @@ class Coupling:
         self.residuals: list[float] = []
         self.window = 0
         self.time = 0.0
+        self.checkpointer = None
 
     # --------------------------------------------------------------- setup
     def initialize(self, fluid_config: dict, structure_config: dict):
@@ -369,7 +382,25 @@ class Coupling:
         self.on_window(rec, fo, so)
         if s.scheme != "implicit":
             self._check_instability(rec)
+        if self.checkpointer is not None:
+            self.checkpointer.after_window(self, bool(fo["stats"].get("checkpoint_exact", True)))
         return rec
+
+    # --------------------------------------------------------------- checkpoints
+    STATE = ("window", "time", "kin", "last_loads", "residuals", "acc", "records")
+
+    def export_state(self) -> dict:
+        """Everything needed to continue this run exactly: the coupler's and both participants' state."""
+        st = {k: getattr(self, k) for k in self.STATE}
+        st["fluid"] = self.fluid.export()
+        st["structure"] = self.structure.export()
+        return st
+
+    def import_state(self, st: dict) -> None:
+        for k in self.STATE:
+            setattr(self, k, st[k])
+        self.fluid.import_(st["fluid"])
+        self.structure.import_(st["structure"])
 
     def _explicit_residual(self, start, dt, so) -> float:
         """max |x_structure - x_eq16| / thickness at the window end (eq. 16 applied k times)."""

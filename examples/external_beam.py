@@ -23,6 +23,7 @@ node, global u_x, u_y, theta), consistent mass, Rayleigh damping C = a1 M + a2 K
     advance {"dt": T, "data": {"loads": {name: (nn, 3) nodal F_x, F_y, M}}}
          -> result {"data": {"kinematics": {...}, "output": {...}, "stats": {...}}}
     save / restore {"tag"} -> the same kind;  finalize -> bye {"stats"}
+    save {"tag", "export": true} -> save {"tag", "state": {...}}; restore {"tag", "state"} (checkpoints)
 """
 import math
 import os
@@ -257,12 +258,22 @@ def main(endpoint):
                     "output": {n: b.output() for n, b in beams.items()},
                     "stats": {"steps": n_sub, "iterations": 1, "wall": time.perf_counter() - t0}}})
             elif kind == "save":
-                saved[body.get("tag", "window")] = {n: b.state() for n, b in beams.items()}
-                link.reply(msg, "save", {"tag": body.get("tag", "window")})
+                tag = body.get("tag", "window")
+                if body.get("export"):  # a checkpoint: send the state itself
+                    state = {n: dict(zip(("t", "u", "v", "a"), b.state())) for n, b in beams.items()}
+                    link.reply(msg, "save", {"tag": tag, "state": state})
+                else:
+                    saved[tag] = {n: b.state() for n, b in beams.items()}
+                    link.reply(msg, "save", {"tag": tag})
             elif kind == "restore":
+                tag = body.get("tag", "window")
                 for n, b in beams.items():
-                    b.set_state(saved[body.get("tag", "window")][n])
-                link.reply(msg, "restore", {"tag": body.get("tag", "window")})
+                    if "state" in body:
+                        st = body["state"][n]
+                        b.set_state((float(st["t"]), st["u"], st["v"], st["a"]))
+                    else:
+                        b.set_state(saved[tag][n])
+                link.reply(msg, "restore", {"tag": tag})
             elif kind == "finalize":
                 link.reply(msg, "bye", {"stats": {"steps": steps}})
                 time.sleep(0.05)
