@@ -90,6 +90,14 @@ def test_elastica_element_study_against_data(tmp_path, capsys):
     e = [float(r["tip_error"]) for r in _rows(out)]
     assert e[0] > e[1] > e[2] > 0 and e[2] < 0.005  # against the elastica table at k = 10
     assert "elastica table" in stdout
+    # measured again against the finest run, without running again
+    rc, stdout, err = _cli(capsys, "study", "cantilever_elastica", "--vary", "structures.0.elements=2,4,8",
+                           "--reference", "finest", "--reuse", "--out", out)
+    assert rc == 0, err
+    assert err.count("(reused)") == 3
+    rows = _rows(out)
+    assert [r["reference"] for r in rows] == ["", "", "yes"] and float(rows[2]["tip_error"]) == 0.0
+    assert float(rows[0]["tip_error"]) > float(rows[1]["tip_error"]) > 0
 
 
 @pytest.mark.parametrize("argv, words", [
