@@ -270,6 +270,10 @@ STRUCTURE_CASES = {
 }
 CASES.update(STRUCTURE_CASES)
 
+from .verify_coupled import COUPLED_CASES  # noqa: E402  (imports row from this module)
+
+CASES.update(COUPLED_CASES)
+
 
 def run_cases(names):
     rows = []
