@@ -506,9 +506,20 @@ def write_pareto(path, runs, ref_run, mode, kind, metric=None):
         for r, (x, y) in zip(pts, xy):
             ax.annotate(r.name + ": " + ", ".join(f"{k.split('.')[-1]}={v}" for k, v in r.assignments), (x, y),
                         textcoords="offset points", xytext=(4, 4), fontsize=7)
+        from matplotlib import ticker
+
+        def plain(v, _pos, minor=False):
+            if v <= 0:
+                return ""
+            lead = round(v / 10 ** math.floor(math.log10(v) + 1e-9), 6)
+            return f"{v:g}" if not minor or lead in (2.0, 5.0) else ""
+
         for axis, vals in ((ax.xaxis, [p[0] for p in xy]), (ax.yaxis, [p[1] for p in xy])):
             if max(vals) > 10 * min(vals):  # log scales where the values span a decade
                 (ax.set_xscale if axis is ax.xaxis else ax.set_yscale)("log")
+                axis.set_major_formatter(ticker.FuncFormatter(plain))
+                axis.set_minor_formatter(ticker.FuncFormatter(lambda v, p: plain(v, p, True)))
+        ax.margins(0.12)
     else:
         ax.text(0.5, 0.5, "no run with a measured error", ha="center", va="center", transform=ax.transAxes)
     ax.set_xlabel("wall time of the run [s]")
