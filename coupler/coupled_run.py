@@ -367,8 +367,10 @@ def launch(scene: str, overrides, sc: dict, out, quiet: bool = False, stream=sys
     try:
         for name, cmd in cmds.items():
             pipe = None if name == "coupler" else subprocess.PIPE
+            # own sessions: a Ctrl-C reaches this launcher only, which then stops the coupler
+            # (which finalizes the peers) once, in order
             procs[name] = subprocess.Popen(cmd, stdout=pipe, stderr=subprocess.STDOUT if pipe else None,
-                                           stdin=subprocess.DEVNULL, text=True, env=env)
+                                           stdin=subprocess.DEVNULL, text=True, env=env, start_new_session=True)
             if pipe:
                 th = threading.Thread(target=_pump, args=(name, procs[name].stdout, stream), daemon=True)
                 th.start()
@@ -391,12 +393,12 @@ def launch(scene: str, overrides, sc: dict, out, quiet: bool = False, stream=sys
     except KeyboardInterrupt:
         status = "interrupted"
         stream.write("mpsfem: interrupted; stopping the coupler, fluid and structure\n")
-        for p in procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        _wait_all(procs, 10.0)
+        c = procs.get("coupler")
+        if c is not None and c.poll() is None:
+            c.send_signal(signal.SIGINT)
+        _wait_all(procs, cp["heartbeat_timeout"] + 10.0)
     finally:
-        _wait_all(procs, 10.0)
+        _wait_all(procs, cp["heartbeat_timeout"] + 10.0)
         for th in pumps:
             th.join(timeout=2.0)
         shutil.rmtree(tmp, ignore_errors=True)

@@ -115,3 +115,30 @@ def test_structure_adapter_swapped_by_configuration(tmp_path):
             assert f["structure/plate"].attrs["kind"] == adapter
     a, b = np.abs(tips["beam"][:, 0]).max(), np.abs(tips["skfem"][:, 0]).max()
     assert a > 3e-3 and abs(b - a) < 0.15 * a  # continuum (plane strain) is a little stiffer
+
+
+def test_ctrl_c_stops_all_three_processes(tmp_path):
+    out = tmp_path / "run"
+    p = subprocess.Popen(MPSFEM + ["run", "dam_break_plate", "--out", str(out), "--quiet", "--set", "scene.t_end=20"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        try:
+            with h5py.File(out / "results.h5", "r", locking=False) as f:
+                if f["structure/plate/time"].shape[0] > 5:
+                    break
+        except (OSError, KeyError):
+            pass
+        time.sleep(0.2)
+    kids = [int(c) for c in Path(f"/proc/{p.pid}/task/{p.pid}/children").read_text().split()]
+    assert len(kids) == 3
+    t0 = time.monotonic()
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130, err
+    assert time.monotonic() - t0 < 10.0
+    for k in kids:  # all gone (no zombies left: the launcher waited for them)
+        assert not Path(f"/proc/{k}").exists() or "Z" in Path(f"/proc/{k}/stat").read_text().split()[2]
+    with h5py.File(out / "results.h5") as f:
+        assert f.attrs["status"] == "interrupted"
+        assert f["coupling/windows/window"].shape[0] > 5
