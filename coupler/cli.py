@@ -255,6 +255,13 @@ def _validate(args) -> int:
         from .structure_run import structure_summary
 
         print(structure_summary(sc))
+    if "coupling" in sc:
+        cp, l0 = sc["coupling"], sc["fluid"]["spacing"]
+        parts = ", ".join(f"{st['name']} {int(round(st['length'] / l0)) * int(round(st['thickness'] / l0))} "
+                          f"({int(round(st['thickness'] / l0))} layers)" for st in sc["structures"])
+        print(f"  coupled: {cp['scheme']}, k {cp['k']}, fluid dt {sc['fluid']['dt']:g} s, structure dt "
+              f"{sc['structure']['dt']:g} s, fluid {sc['fluid']['adapter']}, structure {sc['structure']['adapter']}; "
+              f"structure particles: {parts}")
     return 0
 
 

@@ -470,6 +470,14 @@ def _resolve_coupling(raw: dict, sc: dict, dim: int) -> None:
         st["dt"] = k * fl["dt"]
     if st["static"]:
         raise SceneError("structure.static", "a coupled run is dynamic (static = true is for structure-only scenes)")
+    l0 = fl["spacing"]
+    for i, s_ in enumerate(sc["structures"]):
+        layers = int(round(s_["thickness"] / l0))
+        if layers < 2:
+            raise SceneError(f"structures.{i}.thickness",
+                             f"{s_['thickness']:g} m is less than two particle layers at fluid.spacing {l0:g} m "
+                             f"(the plate's particles need >= 2 layers: use fluid.spacing <= {s_['thickness'] / 2:g} m) "
+                             f"(structure \"{s_['name']}\")")
     for key, sec in (("fluid", fl), ("structure", st)):
         if sec["adapter"] == "external" and not sec["command"]:
             raise SceneError(f"{key}.command", f"{key}.adapter = \"external\" needs the program to start")

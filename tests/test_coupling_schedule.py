@@ -109,3 +109,9 @@ def test_parallel_explicit_lags_the_load_by_one_window():
     par.run()
     assert np.abs(ser.kin["plate"]["x"] - np.asarray(BEAM["root"])).max() > 0  # moved
     assert np.allclose(par.kin["plate"]["v"], 0.0)  # first window: structure saw no load yet
+
+
+def test_plate_thinner_than_two_layers_refused():
+    with pytest.raises(SceneError) as e:
+        load_scene("dam_break_plate", ["fluid.spacing=0.03"])
+    assert e.value.key == "structures.0.thickness" and "two particle layers" in e.value.reason
