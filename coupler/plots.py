@@ -2,7 +2,7 @@
 
 * ``snapshot_NN_t<time>.png`` and ``snapshots.png`` (all of them as panels): particles at the
   frames nearest to the requested times, fluid coloured by pressure on one colour scale, wall
-  and dummy particles grey, structure-surface particles dark red, and each structure's centre
+  and dummy particles grey, structure-surface particles magenta, and each structure's centre
   line (``/structure/<name>/nodes`` at the nearest saved time) drawn on top. Default times: the
   paper's Fig. 3 times (0.5, 0.75, 1, 1.5, 2.5, 3.75, 6.25, 10 s) for a coupled scene, those
   within the run (when at least three are); otherwise six frames evenly spaced over the run.
@@ -185,7 +185,7 @@ def parse_times(text) -> list:
 
 
 # --------------------------------------------------------------------------- drawing
-KIND_STYLE = {1: ("#b8b8b8", "wall"), 2: ("#7a7a7a", "dummy"), 3: ("#8b0000", "structure surface")}
+KIND_STYLE = {1: ("#b8b8b8", "wall"), 2: ("#7a7a7a", "dummy"), 3: ("#c000c0", "structure surface")}  # 3: not a colour of jet
 
 
 def _marker_area(ax, fig, spacing):
