@@ -79,6 +79,7 @@ def test_dead_peer_is_named_within_seconds(tmp_path):
         struct.wait(timeout=10)
     assert coupler.returncode == 130, err
     assert "fluid" in err and "lost" in err, err
+    print(f"dead peer named after {elapsed:.2f} s")
     assert elapsed < 6.0, elapsed  # timeout 2 s + teardown
     assert struct.returncode == 0  # the structure was told to finish
     with h5py.File(tmp_path / "results.h5") as f:
