@@ -463,6 +463,7 @@ class Coupling:
         wf = ws = 0.0
         res = math.inf
         last = None  # (d, d~) of the last iteration that both sides completed
+        best = None  # (|r|, d, d~) of the smallest residual so far
         fallbacks = 0
         it = 0
         while it < s.max_iterations:
@@ -497,6 +498,17 @@ class Coupling:
             if res <= s.tolerance:
                 return fo, so, it, res, wf, ws
             last = (d, d_tilde)
+            rn = float(np.linalg.norm(r))
+            if best is not None and rn > 2.0 * best[0]:
+                # the model (e.g. secants reused from earlier windows) sent the iterate the wrong
+                # way: forget it and relax from the best iterate of this window
+                self.acc.reset()
+                if hasattr(self.acc, "history"):
+                    self.acc.history = []
+                d = best[1] + s.relaxation * (best[2] - best[1])
+                continue
+            if best is None or rn < best[0]:
+                best = (rn, d, d_tilde)
             d = self.acc.update(d, d_tilde)
         if s.stop_on_nonconvergence:
             raise CouplingError(f"implicit coupling did not converge in window {w} (t = {t:.6g} s): residual "
