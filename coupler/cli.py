@@ -173,6 +173,8 @@ def _coupler(args) -> int:
         from .transport import CurveServer
 
         curve = CurveServer.from_files(args.curve_secret, args.curve_authorized)
+    elif sc["coupling"]["curve_keys"]:
+        curve = coupled_run.curve_server(sc["coupling"]["curve_keys"])
     res = coupled_run.run_coupler(sc, out, args.bind, quiet=args.quiet, curve=curve, restart=restart)
     if res.status != "completed":
         print(f"mpsfem coupler: run {res.status}: {res.message}", file=sys.stderr)

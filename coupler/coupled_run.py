@@ -318,6 +318,20 @@ def run_coupler(sc: dict, out, bind: str, quiet: bool = False, curve=None, ready
         hub.close()
 
 
+def curve_server(folder):
+    """CurveServer of the coupler from ``folder``: its own pair, authorising fluid.key and structure.key."""
+    from .scene import SceneError
+    from .transport import CurveServer, load_keypair
+
+    d = Path(folder)
+    try:
+        public, secret = load_keypair(d / "coupler.key_secret")
+        peers = frozenset(load_keypair(d / f"{r}.key")[0] for r in ("fluid", "structure"))
+    except (OSError, ValueError) as exc:
+        raise SceneError("coupling.curve_keys", f"cannot read the CURVE keys in {d}: {exc}") from None
+    return CurveServer(public, secret, peers)
+
+
 # --------------------------------------------------------------------------- launcher
 def _mpsfem():
     exe = shutil.which("mpsfem")
@@ -359,6 +373,10 @@ def launch(scene: str, overrides, sc: dict, out, quiet: bool = False, stream=sys
             cmds[role] = list(sc[role]["command"]) + [endpoint]
         else:
             cmds[role] = base + [role, "--connect", endpoint] + timeout
+            if cp["curve_keys"]:
+                keys = Path(cp["curve_keys"])
+                cmds[role] += ["--curve-secret", str(keys / f"{role}.key_secret"),
+                               "--curve-server", str(keys / "coupler.key")]
     procs = {}
     pumps = []
     env = dict(os.environ)

@@ -121,6 +121,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "checkpoint_interval": Key("float", 30.0, "s", "Wall time between checkpoints of the coupler and both solvers in OUT/checkpoints/ (0 = none); `mpsfem run --restart OUT` resumes from the last.", minimum=0.0),
         "checkpoint_windows": Key("int", 0, "windows", "Also checkpoint every this many windows (0 = by wall time only).", minimum=0),
         "checkpoint_keep": Key("int", 2, "", "Checkpoints kept (the oldest are deleted).", positive=True),
+        "curve_keys": Key("str", "", "", "Folder of CurveZMQ key files made by `mpsfem keygen DIR coupler|fluid|structure`: the coupler admits only the keys DIR/fluid.key and DIR/structure.key, and `mpsfem run` gives each peer its DIR/<role>.key_secret (\"\" = no encryption)."),
     },
 }
 

@@ -143,3 +143,29 @@ def test_ctrl_c_stops_all_three_processes(tmp_path):
     with h5py.File(out / "results.h5") as f:
         assert f.attrs["status"] == "interrupted"
         assert f["coupling/windows/window"].shape[0] > 5
+
+
+def test_curve_keys_from_the_scene(tmp_path):
+    keys = tmp_path / "keys"
+    for name in ("coupler", "fluid", "structure"):
+        subprocess.run(MPSFEM + ["keygen", str(keys), name], check=True, capture_output=True, cwd=ROOT)
+    sets = ["scene.t_end=0.05", "coupling.transport=tcp", f'coupling.curve_keys="{keys}"']
+    r = subprocess.run(MPSFEM + ["run", "dam_break_plate", "--out", str(tmp_path / "run"), "--quiet"] + _sets(sets),
+                       capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    # a peer with a key the coupler does not know is never admitted
+    subprocess.run(MPSFEM + ["keygen", str(tmp_path / "other"), "structure"], check=True, capture_output=True)
+    port = __import__("coupler.coupled_run", fromlist=["_free_port"])._free_port()
+    coupler = subprocess.Popen(MPSFEM + ["coupler", "dam_break_plate", "--bind", f"tcp://127.0.0.1:{port}", "--out",
+                                         str(tmp_path / "refused"), "--quiet"]
+                               + _sets(sets + ["coupling.start_timeout=4"]), stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    intruder = subprocess.Popen(MPSFEM + ["structure", "--connect", f"tcp://127.0.0.1:{port}", "--curve-secret",
+                                          str(tmp_path / "other" / "structure.key_secret"), "--curve-server",
+                                          str(keys / "coupler.key")], stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL, cwd=ROOT)
+    try:
+        _, err = coupler.communicate(timeout=60)
+    finally:
+        intruder.kill()
+        intruder.wait()
+    assert coupler.returncode == 130 and "did not connect" in err, err
