@@ -126,3 +126,12 @@ class BeamAdapter(Participant):
     def _set_state(self, state):
         for n, s in self.solvers.items():
             s.set_state(state[n])
+
+
+def warm_up() -> None:
+    """Compile (or load) the beam kernels on a tiny beam before a peer says hello."""
+    import structure_fem as sf
+
+    for geometry in ("corotational", "linear"):
+        s = sf.BeamSolver(sf.Beam(length=1.0, thickness=0.05, n_elements=2, geometry=geometry))
+        s.advance(1e-3, sf.NodalForces(np.ones(9)))

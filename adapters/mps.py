@@ -176,3 +176,29 @@ class MPSAdapter(Participant):
         self.next_frame = state["next_frame"]
         if "rng" in state:
             np.random.set_state(state["rng"])
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel of an MPS step on a tiny case.
+
+    A peer process calls this before it says hello: compiling holds the GIL, and a peer
+    that compiles for longer than the heartbeat timeout after its hello would be declared lost.
+    """
+    from fluid_mps import MPSParameters, MPSSolver, STRUCTURE
+    from fluid_mps import geometry
+
+    l0 = 0.1
+    lo, hi = np.zeros(2), np.array([1.0, 1.0])
+    boxes = geometry.tank_boxes((lo, hi), True, 3 * l0)
+    spos, skind = geometry.build_solids(boxes, l0, 3, lo, np.array([1.0, np.inf]))
+    fpos = geometry.build_fluid([(lo, np.array([0.4, 0.6]))], l0, boxes)
+    pos, vel, kind = geometry.assemble(fpos, spos, skind)
+    plate = np.array([[0.75, 0.05 + l0 * i] for i in range(3)] + [[0.85, 0.05 + l0 * i] for i in range(3)])
+    pos = np.concatenate([pos, plate])
+    vel = np.concatenate([vel, np.zeros_like(plate)])
+    kind = np.concatenate([kind, np.full(len(plate), STRUCTURE, np.int8)])
+    s = MPSSolver(pos, vel, kind, MPSParameters(spacing=l0), (lo - 0.3, np.array([1.3, 1.5])),
+                  geometry.dummy_parents(pos, kind))
+    s.set_structure_motion(plate, np.zeros_like(plate))
+    s.step(1e-3)
+    s.probe(np.array([[0.5, 0.0]]))

@@ -35,6 +35,7 @@ def serve(endpoint: str, role: str, *, timeout: float = 5.0, curve=None, stream=
     from coupler.protocol import error_body
     from coupler.transport import PeerLink, PeerLost, TransportTimeout
 
+    _warm_up(role)
     link = PeerLink(endpoint, role, hub_timeout=timeout, curve=curve)
     adapter = None
     try:
@@ -104,6 +105,18 @@ def serve(endpoint: str, role: str, *, timeout: float = 5.0, curve=None, stream=
         return 130
     finally:
         link.close()
+
+
+def _warm_up(role):
+    """Compile the numerical kernels before the heartbeat clock starts (compiling holds the GIL)."""
+    try:
+        if role == "fluid":
+            from .mps import warm_up
+        else:
+            from .beam import warm_up
+        warm_up()
+    except Exception as exc:  # never fatal: the run itself reports real problems
+        log.warning("%s: warm-up failed: %s", role, exc)
 
 
 def _need(adapter, role):
