@@ -149,6 +149,7 @@ class Recorder:
         self.last_out = outputs
 
     def on_window(self, rec: WindowRecord, fo: dict, so: dict):
+        self.removed = int(fo.get("stats", {}).get("removed", getattr(self, "removed", 0)))
         self._frames(fo.get("frames", []))
         pr = fo.get("probes")
         if pr is not None and len(self.sc["probes"]):
@@ -254,6 +255,7 @@ def _drive(sc, out, fluid, structure, quiet, mode, traffic=None, restart=None) -
             rec.writer.set_attr("checkpoints_written", len(coupling.checkpointer.written))
             rec.writer.set_attr("seconds_checkpoints", coupling.checkpointer.seconds)
         rec.close(status, wall_time=wall, steps=sum(r.fluid_steps for r in coupling.records),
+                  removed_particles=getattr(rec, "removed", 0),
                   windows=len(coupling.records), message=message, seconds_fluid=totals["fluid"],
                   seconds_structure=totals["structure"])
         log.info("status %s after %d windows, t = %.6g s, wall %.2f s (fluid %.2f s, structure %.2f s); %s",
