@@ -46,7 +46,9 @@ def test_three_processes_match_single_process(tmp_path):
         assert len(f["fluid/frames"]) == 16
 
 
-def test_dead_peer_is_named_within_seconds(tmp_path):
+@pytest.mark.parametrize("victim,sig", [("fluid", signal.SIGKILL), ("structure", signal.SIGSTOP)])
+def test_dead_peer_is_named_within_seconds(tmp_path, victim, sig):
+    """A peer that dies (SIGKILL) or stops answering (SIGSTOP) is named by the coupler."""
     ep = f"ipc://{tmp_path}/c.ipc"
     sets = _sets(["scene.t_end=5.0", "coupling.heartbeat_timeout=2.0"])
     coupler = subprocess.Popen(MPSFEM + ["coupler", "dam_break_plate", "--bind", ep, "--out", str(tmp_path)] + sets,
@@ -68,20 +70,22 @@ def test_dead_peer_is_named_within_seconds(tmp_path):
             time.sleep(0.2)
         time.sleep(1.0)
         t_kill = time.monotonic()
-        fluid.send_signal(signal.SIGKILL)
+        procs = {"fluid": fluid, "structure": struct}
+        procs[victim].send_signal(sig)
         _, err = coupler.communicate(timeout=30)
         elapsed = time.monotonic() - t_kill
-        struct.wait(timeout=15)
+        survivor = procs["structure" if victim == "fluid" else "fluid"]
+        survivor.wait(timeout=15)
     finally:
         for p in (coupler, fluid, struct):
             if p.poll() is None:
                 p.kill()
-        struct.wait(timeout=10)
+            p.wait(timeout=10)
     assert coupler.returncode == 130, err
-    assert "fluid" in err and "lost" in err, err
-    print(f"dead peer named after {elapsed:.2f} s")
+    assert f"the {victim} process was lost" in err, err
+    print(f"{victim} ({sig.name}) named after {elapsed:.2f} s")
     assert elapsed < 6.0, elapsed  # timeout 2 s + teardown
-    assert struct.returncode == 0  # the structure was told to finish
+    assert survivor.returncode == 0  # the other peer was told to finish
     with h5py.File(tmp_path / "results.h5") as f:
         assert f.attrs["status"] == "interrupted"
         assert f["coupling/windows/window"].shape[0] > 0  # what was written is kept
