@@ -173,3 +173,20 @@ def test_curve_keys_from_the_scene(tmp_path):
         intruder.kill()
         intruder.wait()
     assert coupler.returncode == 130 and "did not connect" in err, err
+
+
+@pytest.mark.parametrize("scheme", ["parallel-explicit", "implicit"])
+def test_schemes_over_sockets_match_one_process(tmp_path, scheme):
+    """parallel-explicit (concurrent advance) and implicit (save/restore over the wire) in three processes."""
+    sets = ["scene.t_end=0.3", f"coupling.scheme={scheme}"]
+    r = subprocess.run(MPSFEM + ["run", "dam_break_plate", "--out", str(tmp_path / "three"), "--quiet"] + _sets(sets),
+                       capture_output=True, text=True, timeout=180, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    assert run_coupled(load_scene("dam_break_plate", sets), tmp_path / "one", quiet=True).status == "completed"
+    tip3, _ = _tip(tmp_path / "three")
+    tip1, _ = _tip(tmp_path / "one")
+    assert np.abs(tip1[:, 0]).max() > 1e-3
+    assert np.array_equal(tip3, tip1)
+    with h5py.File(tmp_path / "three" / "results.h5") as f:
+        its = f["coupling/windows/iterations"][()]
+    assert (its.max() > 1) == (scheme == "implicit")
