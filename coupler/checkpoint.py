@@ -5,7 +5,7 @@ time have passed since the last one (or every ``checkpoint_windows`` windows). I
 schedule's state (window, time, last kinematics and loads, residual history, the quasi-Newton
 model, the window records) and each participant's state as the participant exported it
 (``Participant.export_state``; over the wire ``save {"export": true}``). The fluid's state is
-exported without its AMG hierarchy, which pyamg cannot pickle; the checkpoint waits (up to 10
+exported without its AMG hierarchy, which pyamg cannot pickle; the checkpoint waits (up to 25
 windows) for a window after which the fluid would rebuild the hierarchy anyway, so a restart
 repeats the uninterrupted run bit for bit. Files are written to a temporary name and renamed, so
 a run killed while writing leaves the previous checkpoint intact; the newest
@@ -46,7 +46,7 @@ class Checkpointer:
         if not exact:
             if self.pending_since is None:
                 self.pending_since = coupling.window
-            if coupling.window - self.pending_since < 10:
+            if coupling.window - self.pending_since < 25:
                 return
         self.write(coupling)
 
