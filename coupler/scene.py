@@ -65,7 +65,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "surface_beta_low": Key("float", 0.8, "", "Particles with n < surface_beta_low n0 are always free-surface particles.", positive=True, maximum=1.0),
         "gradient": Key("str", "sum", "", "Pressure gradient model: \"sum\" (eq. 3, (P_i + P_j)) or \"min\" (Koshizuka 1998, P_j - P_min).", choices=("sum", "min")),
         "negative_pressure": Key("str", "clamp", "", "\"clamp\" sets negative PPE pressures to 0 (no tension in free-surface flow); \"keep\" keeps them.", choices=("clamp", "keep")),
-        "compressibility": Key("float", 0.0, "1/Pa", "Quasi-compressibility alpha of the PPE diagonal (Ikeda et al. 2001); 0 = off.", minimum=0.0),
+        "compressibility": Key("float", 1.0e-8, "1/Pa", "Quasi-compressibility alpha of the PPE diagonal (Ikeda et al. 2001): -alpha rho/dt^2 P on the left of eq. 8; damps the pressure spikes that break dam breaks at fine spacing (docs/validation.md); 0 = off.", minimum=0.0),
         "wall_neumann": Key("bool", False, "", "Dummy particles enter the PPE rows as P_i + rho g.dr (hydrostatic Neumann wall) instead of being left out."),
         "collision": Key("bool", True, "", "Collision model of Lee et al. (2011) against particle clustering."),
         "collision_distance": Key("float", 0.85, "l0", "Pairs closer than this (in spacings) that approach are corrected.", positive=True, maximum=1.0),

@@ -274,7 +274,7 @@ class PPESolver:
     METHODS = ("amg", "ic0", "jacobi", "direct")
 
     def __init__(self, method="amg", tol=1e-8, maxiter=2000, warm_start=True,
-                 rebuild_interval=20, rebuild_growth=1.5):
+                 rebuild_interval=20, rebuild_growth=3.0):
         if method not in self.METHODS:
             raise ValueError(f"unknown PPE method {method!r}")
         self.method = method
@@ -315,37 +315,65 @@ class PPESolver:
             return x, it, res
         return self._solve_amg(A, b, x)
 
-    def _solve_amg(self, A, b, x):
+    # symmetric pair of Gauss-Seidel sweeps: the V-cycle stays a symmetric preconditioner for CG
+    # at half the smoothing cost of pyamg's default symmetric sweeps (docs/performance.md)
+    AMG_OPTIONS = dict(symmetry="symmetric", max_coarse=300,
+                       presmoother=("gauss_seidel", {"sweep": "forward"}),
+                       postsmoother=("gauss_seidel", {"sweep": "backward"}))
+
+    def _rebuild(self, A):
         import pyamg
 
-        m = b.size
-        need = (self._ml is None or self._ml_size != m or self._ml_age >= self.rebuild_interval)
-        if need:
-            t0 = time.perf_counter()
-            A.sort_indices()
-            self._ml = pyamg.smoothed_aggregation_solver(A, symmetry="symmetric", max_coarse=200)
-            self._M = self._ml.aspreconditioner(cycle="V")
-            self._ml_size = m
-            self._ml_age = 0
-            self._ml_iters = None
-            self.rebuilds += 1
-            self.setup_time += time.perf_counter() - t0
-        self._ml_age += 1
-        bnorm = np.linalg.norm(b)
-        if bnorm == 0.0:
-            return np.zeros(m), 0, 0.0
+        t0 = time.perf_counter()
+        A.sort_indices()
+        self._ml = pyamg.smoothed_aggregation_solver(A, **self.AMG_OPTIONS)
+        self._M = self._ml.aspreconditioner(cycle="V")
+        self._ml_size = A.shape[0]
+        self._ml_age = 0
+        self._ml_iters = None
+        self.rebuilds += 1
+        self.setup_time += time.perf_counter() - t0
+
+    def _cg(self, A, b, x, maxiter):
         count = [0]
 
         def cb(_):
             count[0] += 1
 
-        x, info = spla.cg(A, b, x0=x, rtol=self.tol, atol=0.0, maxiter=self.maxiter, M=self._M, callback=cb)
-        it = count[0]
-        res = np.linalg.norm(b - A @ x) / bnorm
-        if self._ml_iters is None:
+        x, info = spla.cg(A, b, x0=x, rtol=self.tol, atol=0.0, maxiter=maxiter, M=self._M, callback=cb)
+        return x, count[0], info
+
+    def _solve_amg(self, A, b, x):
+        """CG with a reused AMG hierarchy.
+
+        A hierarchy built for an earlier matrix stays a good preconditioner
+        while the particle arrangement changes little, but when rows switch
+        between free-surface (identity) and interior it can degrade abruptly
+        (measured: 10 -> 150 iterations from one step to the next). So CG on
+        a stale hierarchy is given at most ``rebuild_growth`` times the
+        iterations it needed right after its last rebuild (plus 5); past
+        that the hierarchy is rebuilt for the current matrix and CG goes on
+        from where it stopped.
+        """
+        m = b.size
+        if self._ml is None or self._ml_size != m or self._ml_age >= self.rebuild_interval:
+            self._rebuild(A)
+        self._ml_age += 1
+        bnorm = np.linalg.norm(b)
+        if bnorm == 0.0:
+            return np.zeros(m), 0, 0.0
+        fresh = self._ml_iters is None
+        limit = self.maxiter if fresh else min(self.maxiter, int(self.rebuild_growth * self._ml_iters) + 5)
+        x, it, info = self._cg(A, b, x, limit)
+        if info > 0 and not fresh:
+            self._rebuild(A)
+            self._ml_age = 1
+            x, it2, info = self._cg(A, b, x, self.maxiter)
+            it += it2
+            self._ml_iters = max(it2, 1)
+        elif fresh:
             self._ml_iters = max(it, 1)
-        elif it > self.rebuild_growth * self._ml_iters + 2:
-            self._ml = None  # rebuild next step
+        res = np.linalg.norm(b - A @ x) / bnorm
         return x, it, res
 
 

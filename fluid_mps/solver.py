@@ -49,7 +49,7 @@ class MPSParameters:
     surface_beta_low: float = 0.8
     gradient: str = "sum"  # "sum" (eq. 3) | "min" (Koshizuka 1998)
     negative_pressure: str = "clamp"  # "clamp" | "keep"
-    compressibility: float = 0.0  # alpha [1/Pa] of the quasi-compressible PPE
+    compressibility: float = 1.0e-8  # alpha [1/Pa] of the quasi-compressible PPE (Ikeda et al. 2001)
     wall_neumann: bool = False  # dummy neighbours enter the PPE as P_i + rho g.dr
     collision: bool = True
     collision_distance: float = 0.85  # in units of the spacing
