@@ -270,7 +270,7 @@ STRUCTURE_CASES = {
 }
 CASES.update(STRUCTURE_CASES)
 
-from .verify_coupled import COUPLED_CASES  # noqa: E402  (imports row from this module)
+from .verify_coupled import COUPLED_CASES  # noqa: E402
 
 CASES.update(COUPLED_CASES)
 

@@ -14,8 +14,6 @@ import tempfile
 
 import numpy as np
 
-from .verify import row
-
 
 def walhorn_reference():
     path = resources.files("coupler") / "reference" / "walhorn2005_meduri_ryzhakov.tsv"
@@ -29,6 +27,7 @@ def case_walhorn_obstacle(overrides=()):
 
     from .coupled_run import run_coupled
     from .scene import load_scene
+    from .verify import row
 
     sc = load_scene("walhorn_obstacle", overrides)
     out = Path(tempfile.mkdtemp(prefix="mpsfem-verify-walhorn-"))
