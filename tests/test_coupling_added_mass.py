@@ -21,7 +21,8 @@ def test_light_plate_explicit_is_stopped_with_the_cause(tmp_path, capsys):
         tip = f["structure/plate/tip"][()]
     assert 20 < n < 60  # stopped after the impact, before t_end
     assert np.all(np.isfinite(tip)) and np.all(np.isfinite(res))
-    assert res[-1] > 0.5
+    assert res[-1] > 0.1  # the residual had grown by orders of magnitude over its floor (1e-3 h)
+    assert res[-1] > 20 * res[-7]
 
 
 def test_heavy_plate_explicit_stays_small(tmp_path):

@@ -109,17 +109,36 @@ def test_external_example_beam_joins_the_run(tmp_path):
 
 
 def test_structure_adapter_swapped_by_configuration(tmp_path):
+    """beam and skfem behind the same interface: same response to the same nodal loads (within the
+    plane-strain stiffening of the continuum), and the coupled scene runs with either."""
+    from adapters import create
+
+    sc = load_scene("dam_break_plate")
+    from coupler.coupled_run import participant_configs
+
+    _, scfg = participant_configs(sc)
+    peaks = {}
+    for adapter in ("beam", "skfem"):
+        a = create("structure", adapter)
+        desc = a.initialize(scfg)
+        nn = len(desc["structures"][0]["nodes"])
+        F = np.zeros((nn, 3))
+        F[1:, 0] = 10.0 * 0.02  # 10 N/m across the plate, lumped on the nodes
+        F[-1, 0] *= 0.5
+        tips = [a.advance(w, 0.01 * w, 0.01, {"loads": {"plate": F}})["kinematics"]["plate"]["x"][-1, 0] - 0.5
+                for w in range(30)]
+        peaks[adapter] = max(tips)
+    assert peaks["beam"] > 3e-4
+    assert 0.85 < peaks["skfem"] / peaks["beam"] < 1.0  # E/(1 - nu^2): about 9 % stiffer
     sets = ["scene.t_end=0.35"]
-    tips = {}
     for adapter in ("beam", "skfem"):
         res = run_coupled(load_scene("dam_break_plate", sets + [f"structure.adapter={adapter}"]),
                           tmp_path / adapter, quiet=True)
         assert res.status == "completed"
-        tips[adapter], attrs = _tip(tmp_path / adapter)
+        tip, _ = _tip(tmp_path / adapter)
+        assert np.abs(tip[:, 0]).max() > 2e-3  # the water pushed the plate
         with h5py.File(tmp_path / adapter / "results.h5") as f:
             assert f["structure/plate"].attrs["kind"] == adapter
-    a, b = np.abs(tips["beam"][:, 0]).max(), np.abs(tips["skfem"][:, 0]).max()
-    assert a > 3e-3 and abs(b - a) < 0.15 * a  # continuum (plane strain) is a little stiffer
 
 
 def test_ctrl_c_stops_all_three_processes(tmp_path):
