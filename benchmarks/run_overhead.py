@@ -1,0 +1,97 @@
+"""What `mpsfem run` of a fluid-only scene costs on top of the bare solver loop.
+
+    python benchmarks/run_overhead.py                       # dam_break at its own spacing (0.005 m), to t_end
+    python benchmarks/run_overhead.py --t-end 0.2 --repeats 5
+    python benchmarks/run_overhead.py --set fluid.spacing=0.01
+
+(a) the bare loop: ``build_solver(scene)`` and ``solver.step(min(solver.stable_dt(courant),
+t_end - t))`` until t_end, nothing written;
+(b) ``run_fluid(scene, out)``, what ``mpsfem run`` calls for a scene without structures: the
+same loop plus logging, the progress display (off, as with --quiet), probes every step, particle
+frames every ``scene.output_interval`` into results.h5 and results.xdmf (the scene's default output).
+
+The runs alternate a, b, a, b, ... (``--repeats`` of each) after one short untimed warm-up run
+(numba kernels loaded from the cache); each is timed by wall clock and by this process's CPU
+time (user + system, which other processes on a shared machine do not inflate). Prints every
+run, the medians and the ratios b / a.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import tempfile
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from coupler.fluid_run import build_solver, run_fluid  # noqa: E402
+from coupler.scene import load_scene  # noqa: E402
+
+
+def bare_loop(sc: dict) -> int:
+    solver = build_solver(sc)
+    t_end, courant = sc["scene"]["t_end"], sc["fluid"]["courant"]
+    fixed = sc["fluid"]["dt"]
+    eps = 1e-9 * t_end
+    while solver.time < t_end - eps:
+        dt = solver.stable_dt(courant) if fixed == "auto" else fixed
+        solver.step(min(dt, t_end - solver.time))
+    return solver.steps
+
+
+def full_run(sc: dict, out: str) -> int:
+    res = run_fluid(sc, out, quiet=True)
+    if res.status != "completed":
+        raise SystemExit(f"run_fluid {res.status}: {res.message}")
+    return res.steps
+
+
+def timed(fn, *args):
+    w0, c0 = time.perf_counter(), time.process_time()
+    steps = fn(*args)
+    return time.perf_counter() - w0, time.process_time() - c0, steps
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scene", default="dam_break")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--t-end", type=float, help="override scene.t_end")
+    ap.add_argument("--repeats", type=int, default=3, help="timed runs of each kind (default 3)")
+    args = ap.parse_args(argv)
+    overrides = list(args.overrides) + ([f"scene.t_end={args.t_end!r}"] if args.t_end else [])
+    sc = load_scene(args.scene, overrides)
+    if sc.get("structures"):
+        raise SystemExit("run_overhead measures fluid-only scenes")
+    fl = sc["fluid"]
+    print(f"scene {sc['scene']['name']}: spacing {fl['spacing']} m, dt {fl['dt']!r} (courant {fl['courant']}), "
+          f"t_end {sc['scene']['t_end']} s, frames every {sc['scene']['output_interval']} s "
+          f"(frames {sc['output']['frames']}, xdmf {sc['output']['xdmf']}), probes {len(sc['probes'])}; "
+          f"python {sys.version.split()[0]}, load average {os.getloadavg()[0]:.1f}", flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        warm = load_scene(args.scene, overrides + ["scene.t_end=0.005"])
+        bare_loop(warm)
+        full_run(warm, os.path.join(tmp, "warm"))
+        rows = {"a": [], "b": []}
+        for i in range(args.repeats):
+            for kind in ("a", "b"):
+                if kind == "a":
+                    w, c, n = timed(bare_loop, sc)
+                else:
+                    w, c, n = timed(full_run, sc, os.path.join(tmp, f"run_{i}"))
+                rows[kind].append((w, c))
+                label = "bare loop" if kind == "a" else "run_fluid"
+                print(f"  {i + 1}{kind} {label:9s}: wall {w:8.2f} s, cpu {c:8.2f} s, {n} steps, "
+                      f"load average {os.getloadavg()[0]:.1f}", flush=True)
+    med = {k: (statistics.median(r[0] for r in v), statistics.median(r[1] for r in v)) for k, v in rows.items()}
+    print(f"median (a) bare loop: wall {med['a'][0]:.2f} s, cpu {med['a'][1]:.2f} s")
+    print(f"median (b) run_fluid: wall {med['b'][0]:.2f} s, cpu {med['b'][1]:.2f} s")
+    print(f"ratio b/a: wall {med['b'][0] / med['a'][0]:.4f}, cpu {med['b'][1] / med['a'][1]:.4f}")
+    pairs = [rb[1] / ra[1] for ra, rb in zip(rows["a"], rows["b"])]
+    print("cpu ratio of each pair: " + ", ".join(f"{p:.4f}" for p in pairs))
+
+
+if __name__ == "__main__":
+    main()
