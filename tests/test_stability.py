@@ -231,6 +231,25 @@ def test_fixed_dt_just_below_a_limit_runs_or_is_diagnosed(tmp_path, overrides):
             assert dam_break_errors(out / "results.h5")["front_error"] < 0.2
 
 
+def test_dt_far_beyond_the_limit_that_slipped_past_the_scene_check_is_diagnosed(tmp_path):
+    """The scene refuses dt = 0.01 s (Courant 1.4); set behind its back (as a limit computed from
+    an underestimated speed would let through), the run blows up within 0.1 s and is stopped:
+    status "diverged", the message names the speed and the step, the frames so far are kept, finite."""
+    sc = load_scene("dam_break", ["fluid.spacing=0.02", "scene.t_end=0.36", "scene.output_interval=0.02", NO_XDMF])
+    sc["fluid"]["dt"] = 0.01
+    res = run_fluid(sc, tmp_path, quiet=True)
+    assert res.status == "diverged"
+    assert "exceeds the physical bound" in res.message and "dt = 0.01 s may be too large" in res.message
+    assert res.time < 0.15
+    with h5py.File(tmp_path / "results.h5") as f:
+        assert f.attrs["status"] == "diverged"
+        frames = list(f["fluid/frames"].values())
+        assert len(frames) >= 2
+        for g in frames:
+            for d in ("position", "velocity", "pressure"):
+                assert np.isfinite(g[d][()]).all()
+
+
 @pytest.mark.parametrize("scene, overrides, key, reason", [
     ("dam_break", ["fluid.spacing=0.02", "fluid.dt=0.004"], "fluid.dt", "Courant number 0.56 > 0.5"),
     ("dam_break", ["fluid.spacing=0.02", "fluid.viscosity=0.05", "fluid.dt=0.0017"], "fluid.dt", "viscous limit"),
