@@ -109,6 +109,9 @@ class MPSSolver:
         self.kind = np.asarray(kind, dtype=np.int8).copy()
         self.ids = np.arange(n, dtype=np.int64)
         self.pressure = np.zeros(n)
+        # the PPE solution before clamping and surface zeroing: the warm start of the next solve
+        # (about 10 % fewer CG iterations than starting from the clamped pressure; docs/performance.md)
+        self.pressure_raw = np.zeros(n)
         self.surface = np.zeros(n, dtype=bool)
         self.number_density = np.zeros(n)
         parent = np.full(n, -1, np.int64) if parent is None else np.asarray(parent, np.int64)
@@ -139,7 +142,7 @@ class MPSSolver:
         """Sort particles by (is dummy, cell) for cache-friendly gathers."""
         group = (self.kind == ops.DUMMY).astype(np.int64)
         perm = cell_order(self.pos, self.grid, group)
-        for name in ("pos", "vel", "kind", "ids", "pressure", "surface", "number_density", "_parent_id"):
+        for name in ("pos", "vel", "kind", "ids", "pressure", "pressure_raw", "surface", "number_density", "_parent_id"):
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[perm]))
         self._m = int(np.count_nonzero(self.kind != ops.DUMMY))
         # map parent ids to current indices
@@ -210,14 +213,15 @@ class MPSSolver:
             self.g if p.wall_neumann else None)
         t4 = time.perf_counter()
         tm["ppe_assembly"] = t4 - t3
-        x, iters, res = self.ppe.solve(indptr, indices, data, b, self.pressure[:m])
+        x, iters, res = self.ppe.solve(indptr, indices, data, b, self.pressure_raw[:m])
         t5 = time.perf_counter()
         tm["ppe_solve"] = t5 - t4
         if not np.isfinite(res) or res > max(1e3 * p.ppe_tolerance, 1e-5):
             raise Divergence(f"pressure Poisson equation did not converge at t = {self.time + dt:.6g} s "
                              f"(relative residual {res:.3g} after {iters} iterations)")
-        pressure = np.zeros(len(pos))
-        pressure[:m] = x
+        raw = np.zeros(len(pos))
+        raw[:m] = x
+        pressure = raw.copy()
         pressure[:m][~active] = 0.0
         if p.negative_pressure == "clamp":
             np.maximum(pressure, 0.0, out=pressure)
@@ -230,6 +234,7 @@ class MPSSolver:
         self.vel = vel
         self.pos = pos
         self.pressure = pressure
+        self.pressure_raw = raw
         self.surface = surface
         self.number_density = nd
         self.time += dt
@@ -269,7 +274,7 @@ class MPSSolver:
         k = int(np.count_nonzero(out))
         if k:
             keep = ~out
-            for name in ("pos", "vel", "kind", "ids", "pressure", "surface", "number_density", "_parent_id"):
+            for name in ("pos", "vel", "kind", "ids", "pressure", "pressure_raw", "surface", "number_density", "_parent_id"):
                 setattr(self, name, np.ascontiguousarray(getattr(self, name)[keep]))
             self.removed_total += k
             self._reorder()
