@@ -65,6 +65,9 @@ def seed_summary(target, name: str | None = None) -> dict:
         "n_structure_particles": attrs.get("n_structure_particles"),
         "t_reached": float(t[-1]) if len(t) else 0.0,
         "wall_time": float(attrs.get("wall_time", np.nan)),
+        "seconds_fluid": float(attrs.get("seconds_fluid", np.nan)),
+        "seconds_structure": float(attrs.get("seconds_structure", np.nan)),
+        "removed_particles": attrs.get("removed_particles"),
     }
     if not len(t):
         return out
@@ -130,8 +133,10 @@ def markdown(rows) -> str:
         lambda r: _f(r.get("settle_mean_tip_abs"), ".3f") + ", " + _f(r.get("settle_tip_x_range"), ".3f"))
     row("from 6.5 s: theta mean / range [deg]", "settles",
         lambda r: _f(r.get("settle_theta_mean"), ".1f") + " / " + _f(r.get("settle_theta_range"), ".1f"))
-    row("wall time [s] (wall s per simulated s)", "-",
-        lambda r: _f(r.get("wall_time"), ".0f") + " (" + _f(r.get("wall_per_sim_s"), ".0f") + ")")
+    row("wall time [s] (in the fluid solver; wall s per simulated s)", "-",
+        lambda r: _f(r.get("wall_time"), ".0f") + " (" + _f(r.get("seconds_fluid"), ".0f") + "; "
+        + _f(r.get("wall_per_sim_s"), ".0f") + ")")
+    row("fluid particles removed (left the open top)", "-", lambda r: str(r.get("removed_particles", "-")))
     return "\n".join(lines)
 
 
