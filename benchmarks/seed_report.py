@@ -14,6 +14,7 @@ the samples written so far). Quantities, all from /structure/<name>/{time, tip, 
   tip distance R in % of its rest value (the paper: 4.54 % and 54.81 deg at t = 1.0 s);
 * return: the smallest |tip| between 3 and 5 s, and at what time, in % of the peak (the paper:
   close to the initial position near t = 4 s);
+* the largest |tip| between that return and 6.5 s (a second push of the sloshing water);
 * settling: from 6.5 s to the end, the mean of |tip|, the range (max - min) of tip x and of theta;
 * cost: particle counts, the simulated time reached, the wall time (the file's wall_time and the
   sum of the coupling windows' wall times) and wall seconds per simulated second, overall and per
@@ -84,6 +85,11 @@ def seed_summary(target, name: str | None = None) -> dict:
         j = np.flatnonzero(sel)[np.argmin(mag[sel])]
         out.update(t_return=float(t[j]), return_tip_abs=float(mag[j]), return_theta=float(theta[j]),
                    return_pct_of_peak=float(100.0 * mag[j] / mag[i_mag]) if mag[i_mag] > 0 else np.nan)
+        after = (t > t[j]) & (t < SETTLE_FROM)
+        if after.any():
+            k = np.flatnonzero(after)[np.argmax(mag[after])]
+            out.update(t_second_peak=float(t[k]), second_peak_tip_abs=float(mag[k]),
+                       second_peak_theta=float(theta[k]))
     sel = t >= SETTLE_FROM
     if sel.sum() > 1:
         out.update(settle_mean_tip_abs=float(mag[sel].mean()),
@@ -129,6 +135,9 @@ def markdown(rows) -> str:
         lambda r: _f(r.get("return_tip_abs"), ".3f") + " (" + _f(r.get("t_return"), ".2f") + ", "
         + _f(r.get("return_pct_of_peak"), ".0f") + " %)")
     row("theta at the return [deg]", "near 90", lambda r: _f(r.get("return_theta"), ".1f"))
+    row("largest \\|tip\\| between the return and 6.5 s [m] (at t [s], theta [deg])", "-",
+        lambda r: _f(r.get("second_peak_tip_abs"), ".3f") + " (" + _f(r.get("t_second_peak"), ".2f") + ", "
+        + _f(r.get("second_peak_theta"), ".1f") + ")")
     row("from 6.5 s: mean \\|tip\\| [m], range of tip x [m]", "settles",
         lambda r: _f(r.get("settle_mean_tip_abs"), ".3f") + ", " + _f(r.get("settle_tip_x_range"), ".3f"))
     row("from 6.5 s: theta mean / range [deg]", "settles",
