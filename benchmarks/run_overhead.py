@@ -11,9 +11,12 @@ same loop plus logging, the progress display (off, as with --quiet), probes ever
 frames every ``scene.output_interval`` into results.h5 and results.xdmf (the scene's default output).
 
 The runs alternate a, b, a, b, ... (``--repeats`` of each) after one short untimed warm-up run
-(numba kernels loaded from the cache); each is timed by wall clock and by this process's CPU
+(numba kernels loaded from the cache), each from the same seed of numpy's generator (which
+pyamg's set-up draws from), so a and b take the same steps; each is timed by wall clock and by this process's CPU
 time (user + system, which other processes on a shared machine do not inflate). Prints every
-run, the medians and the ratios b / a.
+run, the medians and the ratios b / a, and then the cpu time of the extra work of b (probes and
+frames) timed alone on the initial state, as a share of the bare loop: on a shared machine the
+a/b ratio scatters by several per cent, this share does not.
 """
 from __future__ import annotations
 
@@ -26,8 +29,11 @@ import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+import numpy as np  # noqa: E402
+
 from coupler.fluid_run import build_solver, run_fluid  # noqa: E402
-from coupler.scene import load_scene  # noqa: E402
+from coupler.output import ResultsWriter  # noqa: E402
+from coupler.scene import load_scene, to_toml  # noqa: E402
 
 
 def bare_loop(sc: dict) -> int:
@@ -49,9 +55,32 @@ def full_run(sc: dict, out: str) -> int:
 
 
 def timed(fn, *args):
+    np.random.seed(0)  # pyamg's set-up draws from numpy's generator: the same steps in a and b
     w0, c0 = time.perf_counter(), time.process_time()
     steps = fn(*args)
     return time.perf_counter() - w0, time.process_time() - c0, steps
+
+
+def extra_work(sc: dict, folder: str, steps: int) -> tuple[float, float]:
+    """CPU seconds of what run_fluid adds per run, timed on the initial state: the probes read
+    after every step and the particle frames (results.h5 and the rewritten results.xdmf)."""
+    solver = build_solver(sc)
+    pts = np.array([p["position"] for p in sc["probes"]], float).reshape(-1, sc["scene"]["dim"])
+    writer = ResultsWriter(folder, to_toml(sc), sc["scene"]["dim"], [p["name"] for p in sc["probes"]],
+                           write_xdmf=sc["output"]["xdmf"])
+    n = 200
+    c0 = time.process_time()
+    for i in range(n):
+        if len(pts):
+            writer.probe(float(i), solver.probe(pts))
+    probe = (time.process_time() - c0) / n
+    n_frames = int(sc["scene"]["t_end"] / sc["scene"]["output_interval"] + 1.5) if sc["output"]["frames"] else 0
+    c0 = time.process_time()
+    for i in range(n_frames):
+        writer.frame(float(i), solver.pos, solver.vel, solver.pressure, solver.kind)
+    frames = time.process_time() - c0
+    writer.close("completed")
+    return probe * steps, frames
 
 
 def main(argv=None):
@@ -91,6 +120,10 @@ def main(argv=None):
     print(f"ratio b/a: wall {med['b'][0] / med['a'][0]:.4f}, cpu {med['b'][1] / med['a'][1]:.4f}")
     pairs = [rb[1] / ra[1] for ra, rb in zip(rows["a"], rows["b"])]
     print("cpu ratio of each pair: " + ", ".join(f"{p:.4f}" for p in pairs))
+    with tempfile.TemporaryDirectory() as tmp:
+        probes, frames = extra_work(sc, tmp, n)
+    print(f"extra work of run_fluid timed alone: probes {probes:.2f} s ({n} steps), frames {frames:.2f} s; "
+          f"{100 * (probes + frames) / med['a'][1]:.2f} % of the bare loop's median cpu")
 
 
 if __name__ == "__main__":
