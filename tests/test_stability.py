@@ -94,7 +94,7 @@ def test_implicit_iqn_ils_converges_every_window_at_ratio_0_1(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("ratio, converged", [(0.03, True), (0.01, False)])
 def test_implicit_iqn_ils_lowest_ratios(tmp_path, ratio, converged):
-    """Full run (0.6 s, 25-35 s each): 0.03 converges every window; 0.01 completes with one of
+    """Full run (0.6 s; 15-35 s each): 0.03 converges every window; 0.01 completes with one of
     60 windows at the 30-iteration cap (accepted, residual recorded)."""
     res, d = _coupled(tmp_path, f"im_{ratio}", f"structures.0.density={ratio * RHO_F}", "coupling.scheme=implicit")
     assert res.status == "completed", res.message
