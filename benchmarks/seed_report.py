@@ -27,6 +27,8 @@ import json
 import sys
 from pathlib import Path
 
+import tomllib
+
 import h5py
 import numpy as np
 
@@ -51,6 +53,10 @@ def seed_summary(target, name: str | None = None) -> dict:
     path = results_file(target)
     with h5py.File(path, "r", locking=False) as f:
         attrs = {k: (v.item() if hasattr(v, "item") else v) for k, v in f.attrs.items() if k != "scene"}
+        try:
+            spacing = float(tomllib.loads(f.attrs["scene"])["fluid"]["spacing"])
+        except (KeyError, ValueError, TypeError, tomllib.TOMLDecodeError):
+            spacing = float("nan")
         grp = f["structure"]
         name = name or next(iter(grp))
         s = _cut(grp[name], ("time", "tip", "R", "theta"))
@@ -60,6 +66,7 @@ def seed_summary(target, name: str | None = None) -> dict:
     out = {
         "run": str(path.parent),
         "structure": name,
+        "spacing": spacing,
         "status": attrs.get("status"),
         "n_particles": attrs.get("n_particles"),
         "n_fluid": attrs.get("n_fluid"),
@@ -121,8 +128,8 @@ def markdown(rows) -> str:
     def row(label, paper, fn):
         lines.append("| " + " | ".join([label, paper] + [fn(r) for r in rows]) + " |")
 
-    row("spacing / particles (fluid)", "0.05 m / -",
-        lambda r: f"{r.get('n_particles')} ({r.get('n_fluid')})")
+    row("particle spacing [m]", "0.05", lambda r: _f(r.get("spacing"), "g"))
+    row("particles (fluid)", "-", lambda r: f"{r.get('n_particles')} ({r.get('n_fluid')})")
     row("simulated time reached [s]", "10", lambda r: _f(r.get("t_reached"), ".2f") + f" ({r.get('status')})")
     row("time of the largest tip displacement [s]", "1.0", lambda r: _f(r.get("t_peak_tip"), ".3f"))
     row("largest tip displacement (x, y) [m]", "-",
