@@ -75,7 +75,7 @@ class Recorder:
         self.restarting = restarting
         self.out = Path(out)
         self.writer = ResultsWriter(out, to_toml(sc), sc["scene"]["dim"], [p["name"] for p in sc["probes"]],
-                                    write_xdmf=sc["output"]["xdmf"], extra_attrs={"run": "coupled", "processes": mode})
+                                    write_xdmf=sc["output"]["xdmf"] and sc["output"]["frames"], extra_attrs={"run": "coupled", "processes": mode})
         self.writer.structure_xdmf = sc["output"]["xdmf"]
         self.writer.structure_xdmf_interval = sc["scene"]["output_interval"]
         g = self.writer.f.create_group("coupling/windows")

@@ -96,7 +96,7 @@ def run_fluid(sc: dict, out, quiet: bool = False) -> RunResult:
     probes = sc["probes"]
     probe_pos = np.array([p["position"] for p in probes], float).reshape(-1, sc["scene"]["dim"])
     writer = ResultsWriter(out, to_toml(sc), sc["scene"]["dim"], [p["name"] for p in probes],
-                           write_xdmf=sc["output"]["xdmf"],
+                           write_xdmf=sc["output"]["xdmf"] and sc["output"]["frames"],
                            extra_attrs={"n_particles": len(solver.pos), "n_fluid": solver.n_fluid})
     log.info("scene %s: %d particles (%d fluid), spacing %g m, re/l0 %g, n0 %.4f, lambda/l0^2 %.4f, |F|0 %.4f",
              sc["scene"]["name"], len(solver.pos), solver.n_fluid, fl["spacing"], fl["re_ratio"],
