@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from .base import AdapterError, Participant
+from .base import AdapterError, Participant, structure_settings
 
 
 def beam_from_entry(st: dict, i: int = 0):
@@ -54,12 +54,7 @@ class BeamAdapter(Participant):
     def initialize(self, config: dict) -> dict:
         import structure_fem as sf
 
-        sc = config["scene"]
-        self.settings = dict(sc.get("structure", {}))
-        self.dt = float(config.get("dt") or self.settings.get("dt", 0.002))
-        entries = sc.get("structures", [])
-        if not entries:
-            raise AdapterError("the scene has no [[structures]]", "bad_config")
+        self.settings, self.dt, entries = structure_settings(config)
         self.entries = entries
         from coupler.scene import SceneError
         from coupler.structure_run import build_load

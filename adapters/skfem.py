@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from .base import AdapterError, Participant
+from .base import AdapterError, Participant, structure_settings
 from .beam import interface_entry
 
 
@@ -93,12 +93,7 @@ class SkfemAdapter(Participant):
     def initialize(self, config):
         from structure_fem import StructureInputError
 
-        sc = config["scene"]
-        self.settings = dict(sc.get("structure", {}))
-        self.dt = float(config.get("dt") or self.settings.get("dt", 0.002))
-        entries = sc.get("structures", [])
-        if not entries:
-            raise AdapterError("the scene has no [[structures]]", "bad_config")
+        self.settings, self.dt, entries = structure_settings(config)
         try:
             self.plates = {st["name"]: _Plate(st, self.settings) for st in entries}
         except (StructureInputError, ImportError) as exc:
