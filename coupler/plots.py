@@ -254,31 +254,10 @@ def _time_label(d):
 def plot_structures(structs, outdir, files):
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
-    for name, d in structs.items():
-        axes[0].plot(d["time"], d["tip"][:, 0], label=name)
-        axes[1].plot(d["time"], d["tip"][:, 1], label=name)
-    axes[0].set_ylabel("tip x displacement [m]")
-    axes[1].set_ylabel("tip y displacement [m]")
-    axes[1].set_xlabel(_time_label(next(iter(structs.values()))))
-    for ax in axes:
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
-    files.append(_save(fig, outdir / "tip_displacement.png"))
-
-    fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
-    for name, d in structs.items():
-        axes[0].plot(d["time"], d["R"], label=name)
-        axes[1].plot(d["time"], d["theta"], label=name)
-    axes[0].set_ylabel("R [m] (root to tip)")
-    axes[1].set_ylabel("theta [deg]")
-    axes[1].set_xlabel(_time_label(next(iter(structs.values()))))
-    for ax in axes:
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
-    files.append(_save(fig, outdir / "R_theta.png"))
+    files.append(_two_panels(structs, (lambda d: d["tip"][:, 0], "tip x displacement [m]"),
+                             (lambda d: d["tip"][:, 1], "tip y displacement [m]"), outdir / "tip_displacement.png"))
+    files.append(_two_panels(structs, (lambda d: d["R"], "R [m] (root to tip)"),
+                             (lambda d: d["theta"], "theta [deg]"), outdir / "R_theta.png"))
 
     fig, ax = plt.subplots(figsize=(5.5, 5))
     for name, d in structs.items():
@@ -355,6 +334,22 @@ def plot_surge_front(f, sc, index, outdir, files):
     ax.legend(fontsize=8)
     fig.tight_layout()
     files.append(_save(fig, outdir / "surge_front.png"))
+
+
+def _two_panels(structs, top, bottom, path):
+    """Two stacked time series (``(value of structure data, y label)`` each) of every structure."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    for ax, (value, label) in zip(axes, (top, bottom)):
+        for name, d in structs.items():
+            ax.plot(d["time"], value(d), label=name)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[1].set_xlabel(_time_label(next(iter(structs.values()))))
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
 
 
 def _save(fig, path):
