@@ -70,7 +70,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "collision": Key("bool", True, "", "Collision model of Lee et al. (2011) against particle clustering."),
         "collision_distance": Key("float", 0.85, "l0", "Pairs closer than this (in spacings) that approach are corrected.", positive=True, maximum=1.0),
         "restitution": Key("float", 0.2, "", "Restitution coefficient of the collision model.", minimum=0.0, maximum=1.0),
-        "ppe_method": Key("str", "amg", "", "PPE solver: \"amg\" (CG + reused smoothed-aggregation AMG), \"ic0\", \"jacobi\", \"direct\".", choices=("amg", "ic0", "jacobi", "direct")),
+        "ppe_method": Key("str", "amg", "", "PPE solver: \"amg\" (CG + reused smoothed-aggregation AMG, numba), \"pyamg\" (the same with pyamg and scipy's CG), \"ic0\", \"jacobi\", \"direct\".", choices=("amg", "pyamg", "ic0", "jacobi", "direct")),
         "ppe_tolerance": Key("float", 1.0e-8, "", "Relative residual at which the PPE iteration stops.", positive=True, maximum=1e-2),
         "ppe_maxiter": Key("int", 2000, "", "Iteration limit of the PPE solver.", positive=True),
         "warm_start": Key("bool", True, "", "Start the PPE iteration from the previous pressure."),

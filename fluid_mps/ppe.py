@@ -28,6 +28,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numba import njit
 
+from .amg import Hierarchy
 from .kernel import weight
 from .operators import DUMMY, FLUID
 
@@ -259,19 +260,23 @@ class PPESolver:
     """Solves the PPE system, keeping what can be reused between steps.
 
     method:
-      ``"amg"``    CG preconditioned by a smoothed-aggregation AMG hierarchy
-                   (pyamg), rebuilt every ``rebuild_interval`` steps, when the
-                   system size changes, or when the iteration count has grown
-                   past ``rebuild_growth`` times the count right after the
-                   last rebuild; otherwise the old hierarchy preconditions the
-                   new matrix.
+      ``"amg"``    CG preconditioned by the smoothed-aggregation AMG of
+                   :mod:`fluid_mps.amg` (numba; the whole solve is one
+                   compiled call). The hierarchy is rebuilt every
+                   ``rebuild_interval`` steps, when the system size changes,
+                   or when the iteration count has grown past
+                   ``rebuild_growth`` times the count right after the last
+                   rebuild; in between its coarse levels precondition the new
+                   matrix while the fine smoother uses the new matrix itself.
+      ``"pyamg"``  the same scheme with pyamg's hierarchy and scipy's CG
+                   (optional; kept for comparison, docs/performance.md).
       ``"ic0"``    CG preconditioned by IC(0), factorised every step (numba).
       ``"jacobi"`` CG with the diagonal preconditioner (numba).
       ``"direct"`` sparse LU (scipy; small systems and tests only).
     ``warm_start`` starts CG from the previous pressure.
     """
 
-    METHODS = ("amg", "ic0", "jacobi", "direct")
+    METHODS = ("amg", "pyamg", "ic0", "jacobi", "direct")
 
     def __init__(self, method="amg", tol=1e-8, maxiter=2000, warm_start=True,
                  rebuild_interval=20, rebuild_growth=3.0):
@@ -303,6 +308,8 @@ class PPESolver:
         if self.method == "jacobi":
             it, res = _jacobi_pcg(indptr, indices, data, b, x, self.tol, self.maxiter)
             return x, it, res
+        if self.method == "amg":
+            return self._solve_amg(indptr, indices, data, b, x)
         A = sp.csr_matrix((data, indices, indptr), shape=(m, m))
         if self.method == "direct":
             x = spla.spsolve(A.tocsc(), b)
@@ -313,7 +320,49 @@ class PPESolver:
             lp, li, lv = _ic0(A.indptr, A.indices, A.data)
             it, res = _ic0_pcg(A.indptr, A.indices, A.data, lp, li, lv, b, x, self.tol, self.maxiter)
             return x, it, res
-        return self._solve_amg(A, b, x)
+        return self._solve_pyamg(A, b, x)
+
+    def _rebuild(self, indptr, indices, data):
+        t0 = time.perf_counter()
+        self._ml = Hierarchy(indptr, indices, data)
+        self._ml_size = indptr.size - 1
+        self._ml_age = 0
+        self._ml_iters = None
+        self.rebuilds += 1
+        self.setup_time += time.perf_counter() - t0
+
+    def _stale_limit(self):
+        fresh = self._ml_iters is None
+        return fresh, (self.maxiter if fresh else min(self.maxiter, int(self.rebuild_growth * self._ml_iters) + 5))
+
+    def _solve_amg(self, indptr, indices, data, b, x):
+        """CG with a reused AMG hierarchy.
+
+        A hierarchy built for an earlier matrix stays a good preconditioner
+        while the particle arrangement changes little, but when rows switch
+        between free-surface (identity) and interior it can degrade abruptly
+        (measured with pyamg: 10 -> 150 iterations from one step to the next).
+        So CG on a stale hierarchy is given at most ``rebuild_growth`` times
+        the iterations it needed right after its last rebuild (plus 5); past
+        that the hierarchy is rebuilt for the current matrix and CG goes on
+        from where it stopped.
+        """
+        m = b.size
+        if self._ml is None or self._ml_size != m or self._ml_age >= self.rebuild_interval:
+            self._rebuild(indptr, indices, data)
+        self._ml_age += 1
+        fresh, limit = self._stale_limit()
+        it, res = self._ml.solve(indptr, indices, data, b, x, self.tol, limit)
+        if res > self.tol and it >= limit and not fresh:
+            self._rebuild(indptr, indices, data)
+            self._ml_age = 1
+            it2, res = self._ml.solve(indptr, indices, data, b, x, self.tol, self.maxiter)
+            it += it2
+            self._ml_iters = max(it2, 1)
+        elif fresh:
+            self._ml_iters = max(it, 1)
+        res = _relative_residual(indptr, indices, data, b, x)
+        return x, it, res
 
     # symmetric pair of Gauss-Seidel sweeps: the V-cycle stays a symmetric preconditioner for CG
     # at half the smoothing cost of pyamg's default symmetric sweeps (docs/performance.md)
@@ -321,7 +370,7 @@ class PPESolver:
                        presmoother=("gauss_seidel", {"sweep": "forward"}),
                        postsmoother=("gauss_seidel", {"sweep": "backward"}))
 
-    def _rebuild(self, A):
+    def _rebuild_pyamg(self, A):
         import pyamg
 
         t0 = time.perf_counter()
@@ -343,30 +392,19 @@ class PPESolver:
         x, info = spla.cg(A, b, x0=x, rtol=self.tol, atol=0.0, maxiter=maxiter, M=self._M, callback=cb)
         return x, count[0], info
 
-    def _solve_amg(self, A, b, x):
-        """CG with a reused AMG hierarchy.
-
-        A hierarchy built for an earlier matrix stays a good preconditioner
-        while the particle arrangement changes little, but when rows switch
-        between free-surface (identity) and interior it can degrade abruptly
-        (measured: 10 -> 150 iterations from one step to the next). So CG on
-        a stale hierarchy is given at most ``rebuild_growth`` times the
-        iterations it needed right after its last rebuild (plus 5); past
-        that the hierarchy is rebuilt for the current matrix and CG goes on
-        from where it stopped.
-        """
+    def _solve_pyamg(self, A, b, x):
+        """As :meth:`_solve_amg`, with pyamg's hierarchy (fine level included, stale) and scipy's CG."""
         m = b.size
         if self._ml is None or self._ml_size != m or self._ml_age >= self.rebuild_interval:
-            self._rebuild(A)
+            self._rebuild_pyamg(A)
         self._ml_age += 1
         bnorm = np.linalg.norm(b)
         if bnorm == 0.0:
             return np.zeros(m), 0, 0.0
-        fresh = self._ml_iters is None
-        limit = self.maxiter if fresh else min(self.maxiter, int(self.rebuild_growth * self._ml_iters) + 5)
+        fresh, limit = self._stale_limit()
         x, it, info = self._cg(A, b, x, limit)
         if info > 0 and not fresh:
-            self._rebuild(A)
+            self._rebuild_pyamg(A)
             self._ml_age = 1
             x, it2, info = self._cg(A, b, x, self.maxiter)
             it += it2
@@ -375,6 +413,20 @@ class PPESolver:
             self._ml_iters = max(it, 1)
         res = np.linalg.norm(b - A @ x) / bnorm
         return x, it, res
+
+
+@njit(cache=True)
+def _relative_residual(indptr, indices, data, b, x):
+    """|b - A x| / |b| (0 when b = 0)."""
+    rr = 0.0
+    bb = 0.0
+    for i in range(b.size):
+        s = b[i]
+        for k in range(indptr[i], indptr[i + 1]):
+            s -= data[k] * x[indices[k]]
+        rr += s * s
+        bb += b[i] * b[i]
+    return np.sqrt(rr / bb) if bb > 0.0 else 0.0
 
 
 @njit(cache=True)

@@ -1,0 +1,543 @@
+"""Smoothed-aggregation algebraic multigrid and AMG-preconditioned CG, in numba.
+
+The PPE of eq. (8) is a weighted graph Laplacian plus a small diagonal shift
+(:mod:`fluid_mps.ppe`), the textbook case for smoothed aggregation (Vanek,
+Mandel & Brezina 1996):
+
+* aggregation: the greedy three-pass scheme of Vanek et al. on the matrix
+  graph, every off-diagonal connection counted as strong (the graph is the
+  particle neighbourhood, so all couplings are of one kind); rows without
+  off-diagonal entries (free-surface and dry-wall identity rows) are left out
+  of every aggregate, since Gauss-Seidel solves them exactly;
+* tentative prolongator T: column a is 1/sqrt(|a|) on the nodes of aggregate a
+  (the constant near-null space of the Laplacian);
+* smoothed prolongator P = (I - omega D^-1 A) T with omega = 4/3 / rho, rho
+  the spectral radius of D^-1 A estimated by 12 Lanczos steps from a fixed
+  start vector, so that the set-up is deterministic (no random numbers);
+* Galerkin coarse operators A_c = P^T A P, down to at most ``max_coarse``
+  unknowns, which are solved with a dense inverse;
+* V(1,1) cycle: one forward Gauss-Seidel sweep before the coarse correction
+  and one backward sweep after it, so the cycle is a symmetric positive
+  definite preconditioner, as conjugate gradients needs.
+
+Everything per node runs in numba; one call of :func:`pcg` performs a whole
+CG solve with no Python in the loop. A hierarchy keeps its prolongators when
+the fine matrix changes (the particles move little in one step): the fine
+smoother always uses the current matrix, and :meth:`Hierarchy.refresh`
+recomputes the coarse operators from it.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+# ----------------------------------------------------------------- CSR algebra
+@njit(cache=True)
+def csr_matvec(indptr, indices, data, x, y):
+    """y = A x."""
+    for i in range(indptr.size - 1):
+        s = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            s += data[k] * x[indices[k]]
+        y[i] = s
+
+
+@njit(cache=True)
+def csr_transpose(indptr, indices, data, ncol):
+    """CSR arrays of A^T for an (n x ncol) CSR matrix A (column indices come out sorted)."""
+    n = indptr.size - 1
+    tp = np.zeros(ncol + 1, dtype=np.int32)
+    for k in range(indptr[n]):
+        tp[indices[k] + 1] += 1
+    for j in range(ncol):
+        tp[j + 1] += tp[j]
+    fill = tp[:-1].copy()
+    ti = np.empty(indptr[n], dtype=np.int32)
+    td = np.empty(indptr[n])
+    for i in range(n):
+        for k in range(indptr[i], indptr[i + 1]):
+            j = indices[k]
+            q = fill[j]
+            ti[q] = i
+            td[q] = data[k]
+            fill[j] = q + 1
+    return tp, ti, td
+
+
+@njit(cache=True)
+def csr_matmat(ap, ai, ad, bp, bi, bd, ncol):
+    """CSR arrays of C = A B (Gustavson's row-by-row product, two passes)."""
+    n = ap.size - 1
+    mark = np.full(ncol, -1, dtype=np.int64)
+    cp = np.zeros(n + 1, dtype=np.int32)
+    for i in range(n):
+        c = 0
+        for k in range(ap[i], ap[i + 1]):
+            j = ai[k]
+            for q in range(bp[j], bp[j + 1]):
+                col = bi[q]
+                if mark[col] != i:
+                    mark[col] = i
+                    c += 1
+        cp[i + 1] = cp[i] + c
+    ci = np.empty(cp[n], dtype=np.int32)
+    cd = np.zeros(cp[n])
+    slot = np.full(ncol, -1, dtype=np.int64)
+    for i in range(n):
+        s = cp[i]
+        for k in range(ap[i], ap[i + 1]):
+            j = ai[k]
+            a = ad[k]
+            for q in range(bp[j], bp[j + 1]):
+                col = bi[q]
+                t = slot[col]
+                if t < cp[i]:
+                    slot[col] = s
+                    ci[s] = col
+                    cd[s] = a * bd[q]
+                    s += 1
+                else:
+                    cd[t] += a * bd[q]
+    return cp, ci, cd
+
+
+# ------------------------------------------------------------------- set-up
+@njit(cache=True)
+def aggregate(indptr, indices):
+    """Aggregate index of every node (-1: isolated node), and the number of aggregates.
+
+    Pass 1 makes an aggregate of every node whose neighbours are all still
+    free, together with them; pass 2 attaches each remaining node to an
+    aggregate of pass 1 next to it; pass 3 groups whatever is left with its
+    free neighbours.
+    """
+    n = indptr.size - 1
+    agg = np.full(n, -1, dtype=np.int64)
+    na = 0
+    for i in range(n):
+        if agg[i] >= 0:
+            continue
+        deg = 0
+        free = True
+        for k in range(indptr[i], indptr[i + 1]):
+            j = indices[k]
+            if j == i:
+                continue
+            deg += 1
+            if agg[j] >= 0:
+                free = False
+                break
+        if deg == 0 or not free:
+            continue
+        agg[i] = na
+        for k in range(indptr[i], indptr[i + 1]):
+            agg[indices[k]] = na
+        na += 1
+    first = agg.copy()
+    for i in range(n):
+        if agg[i] >= 0:
+            continue
+        for k in range(indptr[i], indptr[i + 1]):
+            j = indices[k]
+            if j != i and first[j] >= 0:
+                agg[i] = first[j]
+                break
+    for i in range(n):
+        if agg[i] >= 0:
+            continue
+        deg = 0
+        for k in range(indptr[i], indptr[i + 1]):
+            if indices[k] != i:
+                deg += 1
+        if deg == 0:
+            continue
+        agg[i] = na
+        for k in range(indptr[i], indptr[i + 1]):
+            j = indices[k]
+            if agg[j] < 0:
+                agg[j] = na
+        na += 1
+    return agg, na
+
+
+@njit(cache=True)
+def _lanczos(indptr, indices, data, steps):
+    """Tridiagonal (alpha, beta) of ``steps`` Lanczos steps on S = D^-1/2 A D^-1/2.
+
+    S has the spectrum of D^-1 A. The start vector is a fixed pattern, so the
+    estimate is deterministic (no random numbers).
+    """
+    n = indptr.size - 1
+    dh = np.empty(n)
+    for i in range(n):
+        d = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            if indices[k] == i:
+                d += data[k]
+        dh[i] = 1.0 / np.sqrt(d) if d > 0.0 else 0.0
+    v = np.empty(n)
+    for i in range(n):
+        v[i] = (0.6180339887498949 * i) % 1.0 - 0.5  # rough, equidistributed, reproducible
+    v /= np.sqrt(np.dot(v, v))
+    vold = np.zeros(n)
+    w = np.empty(n)
+    u = np.empty(n)
+    alpha = np.zeros(steps)
+    beta = np.zeros(steps)
+    b = 0.0
+    k_done = 0
+    for s in range(steps):
+        for i in range(n):
+            u[i] = dh[i] * v[i]
+        for i in range(n):
+            acc = 0.0
+            for k in range(indptr[i], indptr[i + 1]):
+                acc += data[k] * u[indices[k]]
+            w[i] = dh[i] * acc - b * vold[i]
+        a = np.dot(w, v)
+        for i in range(n):
+            w[i] -= a * v[i]
+        alpha[s] = a
+        k_done = s + 1
+        b = np.sqrt(np.dot(w, w))
+        beta[s] = b
+        if b < 1e-12:
+            break
+        for i in range(n):
+            vold[i] = v[i]
+            v[i] = w[i] / b
+    return alpha[:k_done], beta[:k_done]
+
+
+def spectral_radius(indptr, indices, data, steps=12):
+    """Largest eigenvalue of D^-1 A (A symmetric with positive diagonal), by Lanczos.
+
+    Never above the true value, and within 2 % of it after 12 steps
+    (measured on a 21k-row PPE system: 1.455 after 12 steps, 1.473 after 40,
+    pyamg's estimate 1.471; on a 1600-node Poisson matrix 1.961 against 1.995).
+    """
+    steps = max(1, min(steps, indptr.size - 1))
+    alpha, beta = _lanczos(indptr, indices, data, steps)
+    T = np.diag(alpha) + np.diag(beta[:-1], 1) + np.diag(beta[:-1], -1)
+    return float(np.linalg.eigvalsh(T)[-1])
+
+
+@njit(cache=True)
+def smoothed_prolongator(indptr, indices, data, agg, na, omega):
+    """CSR arrays of P = (I - omega D^-1 A) T, T the tentative prolongator of ``agg``."""
+    n = indptr.size - 1
+    size = np.zeros(na, dtype=np.int64)
+    for i in range(n):
+        if agg[i] >= 0:
+            size[agg[i]] += 1
+    t = np.zeros(n)
+    for i in range(n):
+        if agg[i] >= 0:
+            t[i] = 1.0 / np.sqrt(size[agg[i]])
+    diag = np.zeros(n)
+    for i in range(n):
+        for k in range(indptr[i], indptr[i + 1]):
+            if indices[k] == i:
+                diag[i] += data[k]
+    mark = np.full(na, -1, dtype=np.int64)
+    pp = np.zeros(n + 1, dtype=np.int32)
+    for i in range(n):
+        c = 0
+        if agg[i] >= 0:
+            mark[agg[i]] = i
+            c += 1
+        for k in range(indptr[i], indptr[i + 1]):
+            a = agg[indices[k]]
+            if a >= 0 and mark[a] != i:
+                mark[a] = i
+                c += 1
+        pp[i + 1] = pp[i] + c
+    pi = np.empty(pp[n], dtype=np.int32)
+    pd = np.zeros(pp[n])
+    slot = np.full(na, -1, dtype=np.int64)
+    for i in range(n):
+        s = pp[i]
+        if agg[i] >= 0:
+            slot[agg[i]] = s
+            pi[s] = agg[i]
+            pd[s] = t[i]
+            s += 1
+        scale = omega / diag[i] if diag[i] != 0.0 else 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            j = indices[k]
+            a = agg[j]
+            if a < 0:
+                continue
+            q = slot[a]
+            if q < pp[i]:
+                slot[a] = s
+                pi[s] = a
+                pd[s] = 0.0
+                q = s
+                s += 1
+            pd[q] -= scale * data[k] * t[j]
+    return pp, pi, pd
+
+
+@njit(cache=True)
+def _inverse_diagonal(indptr, indices, data, out, off):
+    """out[off + i] = 1 / a_ii (0 where the diagonal is missing or zero)."""
+    for i in range(indptr.size - 1):
+        d = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            if indices[k] == i:
+                d += data[k]
+        out[off + i] = 1.0 / d if d != 0.0 else 0.0
+
+
+@njit(cache=True)
+def csr_to_dense(indptr, indices, data, n):
+    out = np.zeros((n, n))
+    for i in range(n):
+        for k in range(indptr[i], indptr[i + 1]):
+            out[i, indices[k]] += data[k]
+    return out
+
+
+# ------------------------------------------------------------------ cycling
+@njit(cache=True)
+def _gauss_seidel(indptr, indices, data, dinv, b, x, off, forward):
+    """One Gauss-Seidel sweep on A x = b (x, b at offset ``off`` of their arrays).
+
+    x_i += (b_i - sum_j a_ij x_j) / a_ii over the whole row, diagonal
+    included, which needs no branch in the inner loop.
+    """
+    n = indptr.size - 1
+    for s in range(n):
+        i = s if forward else n - 1 - s
+        acc = b[off + i]
+        for k in range(indptr[i], indptr[i + 1]):
+            acc -= data[k] * x[off + indices[k]]
+        x[off + i] += acc * dinv[i]
+
+
+@njit(cache=True, inline="always")
+def _level(lev, fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, dinv, v_off):
+    """Views of level lev's CSR arrays and inverse diagonal: the fine matrix, or a stacked coarse one."""
+    dv = dinv[v_off[lev]:v_off[lev + 1]]
+    if lev == 0:
+        return fp[0:fp.size], fi[0:fi.size], fd[0:fd.size], dv
+    k = lev - 1
+    return a_p[ap_off[k]:ap_off[k + 1]], a_i[an_off[k]:an_off[k + 1]], a_d[an_off[k]:an_off[k + 1]], dv
+
+
+@njit(cache=True)
+def _vcycle(fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn_off,
+            r_p, r_i, r_d, rp_off, rn_off, dinv, coarse_inv, sizes, v_off, b, x, res):
+    """x = V(b): the V(1,1) cycle over the stacked level arrays (see :class:`Hierarchy`).
+
+    (fp, fi, fd) is the fine matrix; coarse matrix k (level k + 1) is
+    a_p[ap_off[k]:ap_off[k+1]] etc., and prolongator/restriction k maps level
+    k + 1 to level k and back. b, x and res are stacked level vectors with
+    level l at v_off[l]; b[0:n_0] holds the fine right-hand side on entry.
+    """
+    nlev = sizes.size
+    for lev in range(nlev - 1):
+        n = sizes[lev]
+        o = v_off[lev]
+        A_p, A_i, A_d, D = _level(lev, fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, dinv, v_off)
+        for i in range(n):
+            x[o + i] = 0.0
+        _gauss_seidel(A_p, A_i, A_d, D, b, x, o, True)
+        # residual and restriction b_{l+1} = R (b - A x)
+        for i in range(n):
+            s = b[o + i]
+            for k in range(A_p[i], A_p[i + 1]):
+                s -= A_d[k] * x[o + A_i[k]]
+            res[o + i] = s
+        nc = sizes[lev + 1]
+        oc = v_off[lev + 1]
+        R_p = r_p[rp_off[lev]:rp_off[lev + 1]]
+        R_i = r_i[rn_off[lev]:rn_off[lev + 1]]
+        R_d = r_d[rn_off[lev]:rn_off[lev + 1]]
+        for i in range(nc):
+            s = 0.0
+            for k in range(R_p[i], R_p[i + 1]):
+                s += R_d[k] * res[o + R_i[k]]
+            b[oc + i] = s
+    # coarse solve
+    lev = nlev - 1
+    n = sizes[lev]
+    o = v_off[lev]
+    for i in range(n):
+        s = 0.0
+        for j in range(n):
+            s += coarse_inv[i, j] * b[o + j]
+        x[o + i] = s
+    for lev in range(nlev - 2, -1, -1):
+        n = sizes[lev]
+        o = v_off[lev]
+        oc = v_off[lev + 1]
+        P_p = p_p[pp_off[lev]:pp_off[lev + 1]]
+        P_i = p_i[pn_off[lev]:pn_off[lev + 1]]
+        P_d = p_d[pn_off[lev]:pn_off[lev + 1]]
+        for i in range(n):
+            s = 0.0
+            for k in range(P_p[i], P_p[i + 1]):
+                s += P_d[k] * x[oc + P_i[k]]
+            x[o + i] += s
+        A_p, A_i, A_d, D = _level(lev, fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, dinv, v_off)
+        _gauss_seidel(A_p, A_i, A_d, D, b, x, o, False)
+
+
+@njit(cache=True)
+def _pcg(indptr, indices, data, b, x, tol, maxiter,
+         a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn_off,
+         r_p, r_i, r_d, rp_off, rn_off, dinv, coarse_inv, sizes, v_off):
+    """Conjugate gradients on A x = b preconditioned by one V-cycle per iteration.
+
+    Stops when |r| <= tol |b| (the recursively updated residual, as scipy's
+    cg). Returns (iterations, relative residual).
+    """
+    m = b.size
+    _inverse_diagonal(indptr, indices, data, dinv, 0)
+    total = v_off[-1]
+    vb = np.zeros(total)
+    vx = np.zeros(total)
+    vr = np.zeros(total)
+    r = np.empty(m)
+    csr_matvec(indptr, indices, data, x, r)
+    for i in range(m):
+        r[i] = b[i] - r[i]
+    bnorm = np.sqrt(np.dot(b, b))
+    if bnorm == 0.0:
+        x[:] = 0.0
+        return 0, 0.0
+    res = np.sqrt(np.dot(r, r)) / bnorm
+    if res <= tol:
+        return 0, res
+    z = np.empty(m)
+    q = np.empty(m)
+    p = np.empty(m)
+    vb[:m] = r
+    _vcycle(indptr, indices, data, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn_off,
+            r_p, r_i, r_d, rp_off, rn_off, dinv, coarse_inv, sizes, v_off, vb, vx, vr)
+    z[:] = vx[:m]
+    p[:] = z
+    rz = np.dot(r, z)
+    it = 0
+    while it < maxiter:
+        csr_matvec(indptr, indices, data, p, q)
+        pq = np.dot(p, q)
+        if pq <= 0.0:
+            break
+        alpha = rz / pq
+        rr = 0.0
+        for i in range(m):
+            x[i] += alpha * p[i]
+            r[i] -= alpha * q[i]
+            rr += r[i] * r[i]
+        it += 1
+        res = np.sqrt(rr) / bnorm
+        if res <= tol:
+            break
+        vb[:m] = r
+        _vcycle(indptr, indices, data, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn_off,
+                r_p, r_i, r_d, rp_off, rn_off, dinv, coarse_inv, sizes, v_off, vb, vx, vr)
+        rz_new = 0.0
+        for i in range(m):
+            z[i] = vx[i]
+            rz_new += r[i] * z[i]
+        beta = rz_new / rz
+        rz = rz_new
+        for i in range(m):
+            p[i] = z[i] + beta * p[i]
+    return it, res
+
+
+# ---------------------------------------------------------------- hierarchy
+class Hierarchy:
+    """A smoothed-aggregation hierarchy for CSR matrices of one size.
+
+    ``Hierarchy(indptr, indices, data)`` builds aggregates, prolongators and
+    coarse operators; ``refresh`` recomputes the coarse operators of a new
+    matrix with the same prolongators; ``solve`` runs AMG-preconditioned CG.
+    Levels stop at ``max_coarse`` unknowns (or when coarsening stalls).
+    """
+
+    def __init__(self, indptr, indices, data, max_coarse=300, max_levels=12, omega_factor=4.0 / 3.0):
+        self.size = indptr.size - 1
+        self.P = []  # CSR arrays (pp, pi, pd) of the prolongator from level l + 1 to level l
+        self.R = []  # and of its transpose, the restriction
+        levels = [(indptr, indices, data)]
+        self.sizes = [self.size]
+        while self.sizes[-1] > max_coarse and len(self.sizes) < max_levels:
+            ap, ai, ad = levels[-1]
+            agg, na = aggregate(ap, ai)
+            if na == 0 or na >= 0.9 * self.sizes[-1]:
+                break  # coarsening stalled
+            rho = spectral_radius(ap, ai, ad)
+            pp, pi, pd = smoothed_prolongator(ap, ai, ad, agg, na, omega_factor / rho if rho > 0 else 0.0)
+            self.P.append((pp, pi, pd))
+            self.R.append(csr_transpose(pp, pi, pd, na))
+            levels.append(self._galerkin(len(self.P) - 1, ap, ai, ad))
+            self.sizes.append(na)
+        self._P = _stack(self.P)
+        self._R = _stack(self.R)
+        self._sizes = np.asarray(self.sizes, np.int64)
+        self._voff = np.concatenate([[0], np.cumsum(self._sizes)]).astype(np.int64)
+        self._set_levels(levels)
+
+    def _galerkin(self, lev, ap, ai, ad):
+        pp, pi, pd = self.P[lev]
+        rp, ri, rd = self.R[lev]
+        nc = rp.size - 1
+        tp, ti, td = csr_matmat(ap, ai, ad, pp, pi, pd, nc)
+        return csr_matmat(rp, ri, rd, tp, ti, td, nc)
+
+    def refresh(self, indptr, indices, data):
+        """Coarse operators A_{l+1} = R_l A_l P_l of a new fine matrix of the same size."""
+        if indptr.size - 1 != self.size:
+            raise ValueError("matrix size differs from the hierarchy's")
+        levels = [(indptr, indices, data)]
+        for lev in range(len(self.P)):
+            levels.append(self._galerkin(lev, *levels[-1]))
+        self._set_levels(levels)
+
+    def _set_levels(self, levels):
+        dense = csr_to_dense(*levels[-1], self.sizes[-1])
+        try:
+            self._coarse = np.linalg.inv(dense)
+        except np.linalg.LinAlgError:
+            self._coarse = np.linalg.pinv(dense)
+        self._A = _stack(levels[1:])
+        self._dinv = np.zeros(self._voff[-1])
+        for lev in range(1, len(levels)):
+            _inverse_diagonal(*levels[lev], self._dinv, self._voff[lev])
+        self.operator_complexity = sum(m[1].size for m in levels) / max(levels[0][1].size, 1)
+
+    @property
+    def levels(self) -> int:
+        return len(self.sizes)
+
+    def solve(self, indptr, indices, data, b, x, tol, maxiter):
+        """CG on the (current) fine matrix, in place on x; returns (iterations, relative residual).
+
+        The fine Gauss-Seidel sweeps and CG use this matrix; the coarse levels
+        are those of the last build or refresh.
+        """
+        if indptr.size - 1 != self.size:
+            raise ValueError("matrix size differs from the hierarchy's")
+        # unsigned indices spare numba the negative-index check in every gather (about 25 % faster)
+        return _pcg(indptr.astype(np.uint32), indices.astype(np.uint32), data, b, x, tol, maxiter,
+                    *self._A, *self._P, *self._R, self._dinv, self._coarse, self._sizes, self._voff)
+
+
+def _stack(mats):
+    """Concatenated CSR arrays of several matrices, with row-pointer and entry offsets."""
+    ptr_off = np.zeros(len(mats) + 1, np.int64)
+    nnz_off = np.zeros(len(mats) + 1, np.int64)
+    for k, (p, i, _) in enumerate(mats):
+        ptr_off[k + 1] = ptr_off[k] + p.size
+        nnz_off[k + 1] = nnz_off[k] + i.size
+    if not mats:
+        return np.zeros(0, np.uint32), np.zeros(0, np.uint32), np.zeros(0), ptr_off, nnz_off
+    return (np.concatenate([m[0] for m in mats]).astype(np.uint32),
+            np.concatenate([m[1] for m in mats]).astype(np.uint32),
+            np.concatenate([m[2] for m in mats]).astype(np.float64), ptr_off, nnz_off)
