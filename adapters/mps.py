@@ -37,8 +37,8 @@ class MPSAdapter(Participant):
         sc = config["scene"]
         fl = sc["fluid"]
         self.sc = sc
-        # pyamg's spectral-radius estimate starts from np.random: seed it, and keep its state
-        # in saved states, so that runs, implicit iterations and restarts repeat bit for bit
+        # with ppe_method = "pyamg" the spectral-radius estimate starts from np.random: seed it, and
+        # keep its state in saved states, so that runs, implicit iterations and restarts repeat bit for bit
         np.random.seed(int(config.get("seed", 0)))
         self.dt = float(config["dt"])
         l0 = fl["spacing"]
@@ -156,19 +156,23 @@ class MPSAdapter(Participant):
                 "rng": np.random.get_state()}
 
     def export_state(self) -> bytes:
-        """Pickled state without the AMG hierarchy (pyamg objects do not pickle; it is rebuilt)."""
+        """Pickled state. The built-in AMG hierarchy (numpy arrays) is kept; a pyamg one
+        (``ppe_method = "pyamg"``) does not pickle and is rebuilt."""
         import pickle
 
-        solver = copy.copy(self.solver)
-        solver.ppe = copy.copy(self.solver.ppe)
-        solver.ppe._ml = None
-        solver.ppe._M = None
+        solver = self.solver
+        if self.solver.ppe.method == "pyamg":
+            solver = copy.copy(self.solver)
+            solver.ppe = copy.copy(self.solver.ppe)
+            solver.ppe._ml = None
+            solver.ppe._M = None
         state = dict(self._state(), solver=solver)
         return pickle.dumps(state, protocol=5)
 
     def checkpoint_exact(self) -> bool:
-        """The hierarchy is rebuilt at the next step anyway (just after a reordering)."""
-        return self.solver.ppe._ml is None
+        """A restart repeats the run exactly: the state is complete, or the dropped pyamg
+        hierarchy is rebuilt at the next step anyway (just after a reordering)."""
+        return self.solver.ppe.method != "pyamg" or self.solver.ppe._ml is None
 
     def _set_state(self, state):
         self.solver = state["solver"]

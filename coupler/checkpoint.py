@@ -5,9 +5,10 @@ time have passed since the last one (or every ``checkpoint_windows`` windows). I
 schedule's state (window, time, last kinematics and loads, residual history, the quasi-Newton
 model, the window records) and each participant's state as the participant exported it
 (``Participant.export_state``; over the wire ``save {"export": true}``). The fluid's state is
-exported without its AMG hierarchy, which pyamg cannot pickle; the checkpoint waits (up to 25
-windows) for a window after which the fluid would rebuild the hierarchy anyway, so a restart
-repeats the uninterrupted run bit for bit. Files are written to a temporary name and renamed, so
+complete (its AMG hierarchy is plain arrays), so a restart repeats the uninterrupted run bit for
+bit. Only with ``fluid.ppe_method = "pyamg"``, whose hierarchy does not pickle, is the state
+exported without it, and the checkpoint then waits (up to 25 windows) for a window after which the
+fluid would rebuild the hierarchy anyway. Files are written to a temporary name and renamed, so
 a run killed while writing leaves the previous checkpoint intact; the newest
 ``checkpoint_keep`` are kept.
 

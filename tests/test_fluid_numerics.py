@@ -105,8 +105,10 @@ def test_ppe_matrix_is_symmetric_with_identity_rows_for_surface_particles():
     assert np.all(b[inactive] == 0.0)
 
 
-@pytest.mark.parametrize("method", ["amg", "ic0", "jacobi"])
+@pytest.mark.parametrize("method", ["amg", "pyamg", "ic0", "jacobi"])
 def test_iterative_ppe_solvers_agree_with_the_direct_solve(method):
+    if method == "pyamg":
+        pytest.importorskip("pyamg")
     (indptr, indices, data, b, _), _ = _block_system()
     x_ref, _, _ = ppe.PPESolver("direct").solve(indptr, indices, data, b, None)
     x, it, res = ppe.PPESolver(method, tol=1e-10).solve(indptr, indices, data, b, None)

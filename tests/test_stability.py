@@ -368,7 +368,6 @@ def _no_viscous_kernel(monkeypatch):
 
 def test_zero_viscosity_skips_the_viscous_kernel(tmp_path, monkeypatch):
     def five_steps(viscosity):
-        np.random.seed(0)  # pyamg's set-up draws from it
         solver = build_solver(load_scene("dam_break", ["fluid.spacing=0.02", f"fluid.viscosity={viscosity}"]))
         for _ in range(5):
             solver.step(solver.stable_dt(0.2))
