@@ -180,10 +180,12 @@ def reference_mode(kind: str, sc: dict, requested):
 
 
 # --------------------------------------------------------------------------- running
-def _env():
+def _env(jobs: int = 1):
     env = dict(os.environ)
-    for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         env.setdefault(k, "1")
+    # the particle kernels are threaded: the runs running at once share the cores
+    env.setdefault("NUMBA_NUM_THREADS", str(max(1, (os.cpu_count() or 1) // max(1, jobs))))
     root = str(Path(__file__).resolve().parent.parent)
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     return env
@@ -221,7 +223,7 @@ def read_run(run: Run, h5: Path) -> str | None:
         return None
 
 
-def execute(scene: str, run: Run, out: Path, timeout=None, reuse: bool = False) -> Run:
+def execute(scene: str, run: Run, out: Path, timeout=None, reuse: bool = False, jobs: int = 1) -> Run:
     """Run one point of the sweep as ``python -m coupler.cli run ...`` and read its results
     (``reuse``: keep a completed run of the same scene already in its folder)."""
     folder = out / run.name
@@ -235,7 +237,7 @@ def execute(scene: str, run: Run, out: Path, timeout=None, reuse: bool = False) 
         cmd += ["--set", ov]
     t0 = time.perf_counter()
     try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, env=_env(), timeout=timeout)
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=_env(jobs), timeout=timeout)
         rc, err = proc.returncode, proc.stderr
     except subprocess.TimeoutExpired as exc:
         rc, err = None, (exc.stderr.decode() if isinstance(exc.stderr, bytes) else exc.stderr or "")
@@ -308,7 +310,7 @@ def run_study(scene: str, varies: list, sets=(), reference=None, jobs: int = 1, 
     done = [0]
 
     def one(r):
-        execute(scene, r, out, timeout, reuse)
+        execute(scene, r, out, timeout, reuse, jobs)
         done[0] += 1
         what = ", ".join(f"{k}={v}" for k, v in r.assignments)
         log(f"  [{done[0]}/{len(runs)}] {r.name} {what}: {r.status}, {r.wall_time:.1f} s"

@@ -20,8 +20,10 @@ Mandel & Brezina 1996):
   and one backward sweep after it, so the cycle is a symmetric positive
   definite preconditioner, as conjugate gradients needs.
 
-Everything per node runs in numba; one call of :func:`pcg` performs a whole
-CG solve with no Python in the loop. A hierarchy keeps its prolongators when
+Everything per node runs in numba; one call of :func:`_pcg` performs a whole
+CG solve with no Python in the loop. Matrix-vector products, restriction and
+prolongation run in parallel over rows; Gauss-Seidel sweeps and inner
+products are sequential, so the result does not depend on the thread count. A hierarchy keeps its prolongators when
 the fine matrix changes (the particles move little in one step): the fine
 smoother always uses the current matrix, and :meth:`Hierarchy.refresh`
 recomputes the coarse operators from it.
@@ -29,14 +31,14 @@ recomputes the coarse operators from it.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 
 # ----------------------------------------------------------------- CSR algebra
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def csr_matvec(indptr, indices, data, x, y):
-    """y = A x."""
-    for i in range(indptr.size - 1):
+    """y = A x (rows in parallel)."""
+    for i in prange(indptr.size - 1):
         s = 0.0
         for k in range(indptr[i], indptr[i + 1]):
             s += data[k] * x[indices[k]]
@@ -327,7 +329,7 @@ def _level(lev, fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, dinv, v_off):
     return a_p[ap_off[k]:ap_off[k + 1]], a_i[an_off[k]:an_off[k + 1]], a_d[an_off[k]:an_off[k + 1]], dv
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _vcycle(fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn_off,
             r_p, r_i, r_d, rp_off, rn_off, dinv, coarse_inv, sizes, v_off, b, x, res):
     """x = V(b): the V(1,1) cycle over the stacked level arrays (see :class:`Hierarchy`).
@@ -346,7 +348,7 @@ def _vcycle(fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn
             x[o + i] = 0.0
         _gauss_seidel(A_p, A_i, A_d, D, b, x, o, True)
         # residual and restriction b_{l+1} = R (b - A x)
-        for i in range(n):
+        for i in prange(n):
             s = b[o + i]
             for k in range(A_p[i], A_p[i + 1]):
                 s -= A_d[k] * x[o + A_i[k]]
@@ -356,7 +358,7 @@ def _vcycle(fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn
         R_p = r_p[rp_off[lev]:rp_off[lev + 1]]
         R_i = r_i[rn_off[lev]:rn_off[lev + 1]]
         R_d = r_d[rn_off[lev]:rn_off[lev + 1]]
-        for i in range(nc):
+        for i in prange(nc):
             s = 0.0
             for k in range(R_p[i], R_p[i + 1]):
                 s += R_d[k] * res[o + R_i[k]]
@@ -377,7 +379,7 @@ def _vcycle(fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn
         P_p = p_p[pp_off[lev]:pp_off[lev + 1]]
         P_i = p_i[pn_off[lev]:pn_off[lev + 1]]
         P_d = p_d[pn_off[lev]:pn_off[lev + 1]]
-        for i in range(n):
+        for i in prange(n):
             s = 0.0
             for k in range(P_p[i], P_p[i + 1]):
                 s += P_d[k] * x[oc + P_i[k]]
@@ -387,6 +389,15 @@ def _vcycle(fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn
 
 
 @njit(cache=True)
+def _dot(a, b):
+    """Sequential inner product (the same rounding whatever the thread count or BLAS)."""
+    s = 0.0
+    for i in range(a.size):
+        s += a[i] * b[i]
+    return s
+
+
+@njit(cache=True, parallel=True)
 def _pcg(indptr, indices, data, b, x, tol, maxiter,
          a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn_off,
          r_p, r_i, r_d, rp_off, rn_off, dinv, coarse_inv, sizes, v_off):
@@ -405,11 +416,11 @@ def _pcg(indptr, indices, data, b, x, tol, maxiter,
     csr_matvec(indptr, indices, data, x, r)
     for i in range(m):
         r[i] = b[i] - r[i]
-    bnorm = np.sqrt(np.dot(b, b))
+    bnorm = np.sqrt(_dot(b, b))
     if bnorm == 0.0:
         x[:] = 0.0
         return 0, 0.0
-    res = np.sqrt(np.dot(r, r)) / bnorm
+    res = np.sqrt(_dot(r, r)) / bnorm
     if res <= tol:
         return 0, res
     z = np.empty(m)
@@ -420,33 +431,29 @@ def _pcg(indptr, indices, data, b, x, tol, maxiter,
             r_p, r_i, r_d, rp_off, rn_off, dinv, coarse_inv, sizes, v_off, vb, vx, vr)
     z[:] = vx[:m]
     p[:] = z
-    rz = np.dot(r, z)
+    rz = _dot(r, z)
     it = 0
     while it < maxiter:
         csr_matvec(indptr, indices, data, p, q)
-        pq = np.dot(p, q)
+        pq = _dot(p, q)
         if pq <= 0.0:
             break
         alpha = rz / pq
-        rr = 0.0
-        for i in range(m):
+        for i in prange(m):
             x[i] += alpha * p[i]
             r[i] -= alpha * q[i]
-            rr += r[i] * r[i]
         it += 1
-        res = np.sqrt(rr) / bnorm
+        res = np.sqrt(_dot(r, r)) / bnorm
         if res <= tol:
             break
         vb[:m] = r
         _vcycle(indptr, indices, data, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn_off,
                 r_p, r_i, r_d, rp_off, rn_off, dinv, coarse_inv, sizes, v_off, vb, vx, vr)
-        rz_new = 0.0
-        for i in range(m):
-            z[i] = vx[i]
-            rz_new += r[i] * z[i]
+        z[:] = vx[:m]
+        rz_new = _dot(r, z)
         beta = rz_new / rz
         rz = rz_new
-        for i in range(m):
+        for i in prange(m):
             p[i] = z[i] + beta * p[i]
     return it, res
 

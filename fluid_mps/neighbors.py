@@ -16,7 +16,7 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 
 class CellGrid:
@@ -38,12 +38,12 @@ class CellGrid:
         self.offsets = (offs * self.strides).sum(axis=1).astype(np.int64)
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def cell_keys(pos, origin, h, shape, strides):
     """Flat cell index of every particle; particles outside are clamped into the padding."""
     n, dim = pos.shape
     keys = np.empty(n, dtype=np.int64)
-    for i in range(n):
+    for i in prange(n):
         k = 0
         for d in range(dim):
             c = int(np.floor((pos[i, d] - origin[d]) / h))
@@ -74,14 +74,14 @@ def _bucket(keys, ncells):
     return cell_start, order
 
 
-@njit(cache=True)
-def _fill_table(pos, keys, cell_start, order, offsets, re, width):
+@njit(cache=True, parallel=True)
+def _fill_table(pos, keys, cell_start, order, offsets, re, width, rows):
+    """Rows 0..rows-1 of the table (later rows get count 0); returns (nbr, count, largest count)."""
     n, dim = pos.shape
     nbr = np.empty((n, width), dtype=np.int32)
     count = np.zeros(n, dtype=np.int32)
     re2 = re * re
-    overflow = 0
-    for i in range(n):
+    for i in prange(rows):
         ki = keys[i]
         c = 0
         for o in range(offsets.size):
@@ -99,23 +99,27 @@ def _fill_table(pos, keys, cell_start, order, offsets, re, width):
                         nbr[i, c] = j
                     c += 1
         count[i] = c
-        if c > overflow:
-            overflow = c
-    return nbr, count, overflow
+    return nbr, count, count.max() if n > 0 else 0
 
 
-def neighbour_table(pos, grid: CellGrid, re: float, width: int = 32):
+def neighbour_table(pos, grid: CellGrid, re: float, width: int = 32, rows: int | None = None):
     """Neighbours j != i with |r_j - r_i| < re, as ``(nbr, count)``.
 
-    ``nbr`` has shape (N, width) and row i is valid up to ``count[i]``.
-    Returns the table and the width actually used (grown when needed).
+    ``nbr`` has shape (N, width) and row i is valid up to ``count[i]``. Only
+    the first ``rows`` particles get their rows filled (default all; the MPS
+    solver skips the dummy particles, which come last and whose own
+    neighbourhoods no operator reads), though any particle can appear as a
+    neighbour. Returns the table and the width actually used (grown when
+    needed).
     """
+    n = len(pos)
+    rows = n if rows is None else int(rows)
     keys = cell_keys(pos, grid.origin, grid.h, grid.shape, grid.strides)
     cell_start, order = _bucket(keys, grid.ncells)
-    nbr, count, most = _fill_table(pos, keys, cell_start, order, grid.offsets, re, width)
+    nbr, count, most = _fill_table(pos, keys, cell_start, order, grid.offsets, re, width, rows)
     if most > width:
         width = int(most * 1.25) + 4
-        nbr, count, most = _fill_table(pos, keys, cell_start, order, grid.offsets, re, width)
+        nbr, count, most = _fill_table(pos, keys, cell_start, order, grid.offsets, re, width, rows)
     return nbr, count, width
 
 

@@ -10,19 +10,19 @@ Particle kinds: 0 fluid, 1 wall, 2 dummy, 3 structure surface.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from .kernel import weight
 
 FLUID, WALL, DUMMY, STRUCTURE = 0, 1, 2, 3
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def number_density(pos, nbr, count, re):
     """<n>_i = sum_j W(|r_ij|)   (eq. 7)."""
     n, dim = pos.shape
     out = np.zeros(n)
-    for i in range(n):
+    for i in prange(n):
         s = 0.0
         for c in range(count[i]):
             j = nbr[i, c]
@@ -35,7 +35,7 @@ def number_density(pos, nbr, count, re):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def density_and_asymmetry(pos, nbr, count, re, n0):
     """Number density (eq. 7) and |F| of the asymmetry vector (eq. 9) in one pass.
 
@@ -44,11 +44,11 @@ def density_and_asymmetry(pos, nbr, count, re, n0):
     n, dim = pos.shape
     nd = np.zeros(n)
     fmag = np.zeros(n)
-    f = np.zeros(dim)
-    for i in range(n):
+    for i in prange(n):
         s = 0.0
-        for d in range(dim):
-            f[d] = 0.0
+        f0 = 0.0
+        f1 = 0.0
+        f2 = 0.0
         for c in range(count[i]):
             j = nbr[i, c]
             r2 = 0.0
@@ -59,13 +59,12 @@ def density_and_asymmetry(pos, nbr, count, re, n0):
             w = weight(r, re)
             s += w
             if r > 0.0:
-                for d in range(dim):
-                    f[d] -= (pos[j, d] - pos[i, d]) / r * w
+                f0 -= (pos[j, 0] - pos[i, 0]) / r * w
+                f1 -= (pos[j, 1] - pos[i, 1]) / r * w
+                if dim == 3:
+                    f2 -= (pos[j, 2] - pos[i, 2]) / r * w
         nd[i] = s
-        m = 0.0
-        for d in range(dim):
-            m += f[d] * f[d]
-        fmag[i] = dim / n0 * np.sqrt(m)
+        fmag[i] = dim / n0 * np.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
     return nd, fmag
 
 
@@ -97,7 +96,7 @@ def free_surface(kind, nd, fmag, n0, f0, threshold, beta, beta_low):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def velocity_laplacian(pos, vel, nbr, count, re, n0, lam, kind):
     """<lap u>_i = 2D/(n0 lambda) sum_j (u_j - u_i) W   (eqs. 5, 6), for fluid i.
 
@@ -107,7 +106,7 @@ def velocity_laplacian(pos, vel, nbr, count, re, n0, lam, kind):
     n, dim = pos.shape
     out = np.zeros((n, dim))
     coef = 2.0 * dim / (n0 * lam)
-    for i in range(n):
+    for i in prange(n):
         if kind[i] != FLUID:
             continue
         for c in range(count[i]):
@@ -124,12 +123,12 @@ def velocity_laplacian(pos, vel, nbr, count, re, n0, lam, kind):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def divergence(pos, vel, nbr, count, re, n0):
     """<div u>_i = D/n0 sum_j (u_j - u_i).r_ij / |r_ij|^2 W   (eq. 4)."""
     n, dim = pos.shape
     out = np.zeros(n)
-    for i in range(n):
+    for i in prange(n):
         s = 0.0
         for c in range(count[i]):
             j = nbr[i, c]
@@ -145,7 +144,7 @@ def divergence(pos, vel, nbr, count, re, n0):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def pressure_gradient(pos, p, nbr, count, re, n0, kind, use_min):
     """Pressure gradient at fluid particles.
 
@@ -157,7 +156,7 @@ def pressure_gradient(pos, p, nbr, count, re, n0, kind, use_min):
     """
     n, dim = pos.shape
     out = np.zeros((n, dim))
-    for i in range(n):
+    for i in prange(n):
         if kind[i] != FLUID:
             continue
         base = p[i]
@@ -186,7 +185,7 @@ def pressure_gradient(pos, p, nbr, count, re, n0, kind, use_min):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def collision(pos, vel, nbr, count, kind, distance, restitution, dt):
     """Collision model of Lee et al. (2011), applied to fluid particles.
 
@@ -203,7 +202,7 @@ def collision(pos, vel, nbr, count, kind, distance, restitution, dt):
     dv = np.zeros((n, dim))
     d2 = distance * distance
     hits = 0
-    for i in range(n):
+    for i in prange(n):
         if kind[i] != FLUID:
             continue
         for c in range(count[i]):
@@ -225,7 +224,7 @@ def collision(pos, vel, nbr, count, kind, distance, restitution, dt):
             for d in range(dim):
                 dv[i, d] -= a * (pos[j, d] - pos[i, d]) / r
             hits += 1
-    for i in range(n):
+    for i in prange(n):
         for d in range(dim):
             vel[i, d] += dv[i, d]
             pos[i, d] += dt * dv[i, d]

@@ -26,18 +26,18 @@ import time
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from numba import njit
+from numba import njit, prange
 
 from .amg import Hierarchy
 from .kernel import weight
 from .operators import DUMMY, FLUID
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _row_active(kind, surface, nbr, count, m):
     """Rows solved in the PPE: non-surface particles with a fluid neighbour (or fluid)."""
     act = np.zeros(m, dtype=np.bool_)
-    for i in range(m):
+    for i in prange(m):
         if surface[i]:
             continue
         if kind[i] == FLUID:
@@ -51,7 +51,7 @@ def _row_active(kind, surface, nbr, count, m):
     return act
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def assemble_csr(pos, nbr, count, re, m, active, diag_shift):
     """CSR arrays of sum_j W_ij (P_i - P_j) + c P_i over the first m particles.
 
@@ -60,19 +60,22 @@ def assemble_csr(pos, nbr, count, re, m, active, diag_shift):
     keeps the matrix symmetric.
     """
     dim = pos.shape[1]
-    indptr = np.zeros(m + 1, dtype=np.int32)
-    for i in range(m):
+    length = np.empty(m, dtype=np.int32)
+    for i in prange(m):
         k = 1
         if active[i]:
             for c in range(count[i]):
                 j = nbr[i, c]
                 if j < m and active[j]:
                     k += 1
-        indptr[i + 1] = indptr[i] + k
+        length[i] = k
+    indptr = np.zeros(m + 1, dtype=np.int32)
+    for i in range(m):
+        indptr[i + 1] = indptr[i] + length[i]
     nnz = indptr[m]
     indices = np.empty(nnz, dtype=np.int32)
     data = np.empty(nnz)
-    for i in range(m):
+    for i in prange(m):
         s = indptr[i]
         indices[s] = i
         if not active[i]:
@@ -98,12 +101,12 @@ def assemble_csr(pos, nbr, count, re, m, active, diag_shift):
     return indptr, indices, data
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def mixed_source(div, nd, active, n0, rho, dt, gamma, scale):
     """Right-hand side: -scale * [(1-gamma) rho/dt div - gamma rho/dt^2 (n - n0)/n0]  (eq. 8)."""
     m = active.size
     b = np.zeros(m)
-    for i in range(m):
+    for i in prange(m):
         if active[i]:
             b[i] = -scale * ((1.0 - gamma) * rho / dt * div[i] - gamma * rho / (dt * dt) * (nd[i] - n0) / n0)
     return b
@@ -429,7 +432,7 @@ def _relative_residual(indptr, indices, data, b, x):
     return np.sqrt(rr / bb) if bb > 0.0 else 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def dummy_neumann(pos, nbr, count, re, m, active, g, rho):
     """Contribution of dummy neighbours to the right-hand side.
 
@@ -442,7 +445,7 @@ def dummy_neumann(pos, nbr, count, re, m, active, g, rho):
     """
     dim = pos.shape[1]
     out = np.zeros(m)
-    for i in range(m):
+    for i in prange(m):
         if not active[i]:
             continue
         s = 0.0

@@ -24,6 +24,7 @@ import time
 import numpy as np
 
 from . import operators as ops
+from .integrate import correct, outside, predict, state_health
 from .kernel import lattice_reference
 from .neighbors import CellGrid, cell_order, neighbour_table
 from .ppe import PPESolver, build_system
@@ -154,7 +155,7 @@ class MPSSolver:
         self._nbr = None
 
     def _neighbours(self):
-        nbr, count, self._width = neighbour_table(self.pos, self.grid, self.p.re, self._width)
+        nbr, count, self._width = neighbour_table(self.pos, self.grid, self.p.re, self._width, rows=self._m)
         self._nbr, self._count = nbr, count
         return nbr, count
 
@@ -178,16 +179,12 @@ class MPSSolver:
         t0 = time.perf_counter()
         if self._nbr is None:
             self._neighbours()
-        fluid = self.kind == ops.FLUID
         # 1. explicit prediction: viscosity and gravity
-        vel = self.vel.copy()
         if p.viscosity > 0:
             lap = ops.velocity_laplacian(self.pos, self.vel, self._nbr, self._count, p.re, self.n0, self.lam, self.kind)
-            vel[fluid] += dt * (p.viscosity * lap[fluid] + self.g)
         else:
-            vel[fluid] += dt * self.g
-        pos = self.pos.copy()
-        pos[fluid] += dt * vel[fluid]
+            lap = np.zeros((0, self.dim))  # inviscid: the viscous kernel is skipped
+        pos, vel = predict(self.pos, self.vel, lap, self.kind, dt, p.viscosity, self.g)
         t1 = time.perf_counter()
         tm["explicit"] = t1 - t0
         # 2. neighbours at r*
@@ -228,9 +225,7 @@ class MPSSolver:
         self._dummy_pressure(pressure, pos)
         # 5. correction
         grad = ops.pressure_gradient(pos, pressure, nbr, count, p.re, self.n0, self.kind, p.gradient == "min")
-        du = -dt / p.density * grad[fluid]
-        vel[fluid] += du
-        pos[fluid] += dt * du
+        correct(pos, vel, grad, self.kind, dt, p.density)
         self.vel = vel
         self.pos = pos
         self.pressure = pressure
@@ -258,20 +253,16 @@ class MPSSolver:
             pressure[d] = ph
 
     def _check(self, dt):
-        fluid = self.kind == ops.FLUID
-        if not (np.all(np.isfinite(self.pos)) and np.all(np.isfinite(self.vel))):
+        finite, umax = state_health(self.pos, self.vel, self.kind)
+        if not finite:
             raise Divergence(f"non-finite particle state at t = {self.time:.6g} s")
-        if fluid.any():
-            umax = float(np.sqrt((self.vel[fluid] ** 2).sum(axis=1).max()))
-            if umax > self.velocity_limit:
-                raise Divergence(f"particle speed {umax:.3g} m/s exceeds the physical bound "
-                                 f"{self.velocity_limit:.3g} m/s at t = {self.time:.6g} s "
-                                 f"(dt = {dt:.3g} s may be too large)")
+        if umax > self.velocity_limit:
+            raise Divergence(f"particle speed {umax:.3g} m/s exceeds the physical bound "
+                             f"{self.velocity_limit:.3g} m/s at t = {self.time:.6g} s "
+                             f"(dt = {dt:.3g} s may be too large)")
 
     def _remove_escaped(self) -> int:
-        lo, hi = self.domain
-        out = (self.kind == ops.FLUID) & ~np.all((self.pos >= lo) & (self.pos <= hi), axis=1)
-        k = int(np.count_nonzero(out))
+        out, k = outside(self.pos, self.kind, self.domain[0], self.domain[1])
         if k:
             keep = ~out
             for name in ("pos", "vel", "kind", "ids", "pressure", "pressure_raw", "surface", "number_density", "_parent_id"):

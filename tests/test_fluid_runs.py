@@ -138,3 +138,28 @@ def test_particles_leaving_the_domain_are_removed_and_counted():
     assert st.removed == 3 and solver.removed_total == 3 and solver.n_fluid == n - 3
     st = solver.step(1e-3)
     assert st.removed == 0 and np.all(np.isfinite(solver.pressure))
+
+
+def test_result_does_not_depend_on_the_thread_count():
+    """Kernels run in parallel over particles, with every reduction sequential: the same bits."""
+    import numba
+
+    from coupler.fluid_run import build_solver
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("one thread only")
+
+    def run(threads):
+        numba.set_num_threads(threads)
+        try:
+            solver = build_solver(load_scene("dam_break", ["fluid.spacing=0.02"]))
+            for _ in range(25):  # past a reordering and an AMG rebuild (every 20 steps)
+                solver.step(2e-3)
+            return solver
+        finally:
+            numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+
+    one, two = run(1), run(2)
+    assert np.array_equal(one.pos, two.pos)
+    assert np.array_equal(one.pressure, two.pressure)
+    assert np.abs(one.pressure).max() > 100.0  # a real pressure field was compared
