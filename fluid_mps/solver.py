@@ -22,10 +22,11 @@ import math
 import time
 
 import numpy as np
+from numba import njit
 
 from . import operators as ops
 from .integrate import correct, outside, predict, state_health
-from .kernel import lattice_reference
+from .kernel import lattice_reference, weight
 from .neighbors import CellGrid, cell_order, neighbour_table
 from .ppe import PPESolver, build_system
 
@@ -165,8 +166,7 @@ class MPSSolver:
 
         dt <= courant l0 / max(|u|_max, u_ref) and dt <= 0.2 l0^2 / nu.
         """
-        fluid = self.kind == ops.FLUID
-        umax = float(np.sqrt((self.vel[fluid] ** 2).sum(axis=1).max())) if fluid.any() else 0.0
+        _, umax = state_health(self.pos, self.vel, self.kind)
         dt = courant * self.p.spacing / max(umax, self.u_ref)
         if self.p.viscosity > 0:
             dt = min(dt, 0.2 * self.p.spacing ** 2 / self.p.viscosity)
@@ -307,18 +307,38 @@ class MPSSolver:
                               self.kind, self.p.re, self.p.spacing)
 
 
+@njit(cache=True)
 def probe_pressure(points, pos, pressure, kind, re, spacing):
-    from .kernel import weight_np
+    """Sensor pressure at each point (see :meth:`MPSSolver.probe`): one pass over the particles.
 
-    out = np.zeros(len(points))
-    solid = (kind == ops.WALL) | (kind == ops.STRUCTURE)
-    fluid = kind == ops.FLUID
-    for k, x in enumerate(points):
-        r = np.sqrt(((pos - x) ** 2).sum(axis=1))
-        near = r < re
-        sel = near & solid
-        if not np.any(sel & (r < spacing)):
-            sel = near & fluid
-        w = weight_np(r[sel], re)
-        out[k] = float((w * pressure[sel]).sum() / w.sum()) if w.sum() > 0 else 0.0
+    The kernel-weighted mean of the solid (wall, structure) particles within re if
+    one of them lies within one spacing of the point, else of the fluid particles
+    within re, else 0.
+    """
+    npt, dim = points.shape
+    out = np.zeros(npt)
+    for k in range(npt):
+        ws = ps = wf = pf = 0.0
+        touching = False
+        for i in range(pos.shape[0]):
+            r2 = 0.0
+            for d in range(dim):
+                dx = pos[i, d] - points[k, d]
+                r2 += dx * dx
+            if r2 >= re * re:
+                continue
+            r = np.sqrt(r2)
+            w = weight(r, re)
+            if kind[i] == ops.WALL or kind[i] == ops.STRUCTURE:
+                ws += w
+                ps += w * pressure[i]
+                if r < spacing:
+                    touching = True
+            elif kind[i] == ops.FLUID:
+                wf += w
+                pf += w * pressure[i]
+        if touching:
+            out[k] = ps / ws if ws > 0.0 else 0.0
+        else:
+            out[k] = pf / wf if wf > 0.0 else 0.0
     return out
