@@ -10,13 +10,19 @@ t_end - t))`` until t_end, nothing written;
 same loop plus logging, the progress display (off, as with --quiet), probes every step, particle
 frames every ``scene.output_interval`` into results.h5 and results.xdmf (the scene's default output).
 
+Then (c) a and b are stepped alternately in one process (b as ``FluidRun.advance``, the step
+``run_fluid`` repeats), each step timed, so that machine noise falls on both alike: the ratio of
+the summed times (set-up, output and closing of b included) is the figure to quote.
+
 The runs alternate a, b, a, b, ... (``--repeats`` of each) after one short untimed warm-up run
 (numba kernels loaded from the cache), each from the same seed of numpy's generator (which
-pyamg's set-up draws from), so a and b take the same steps; each is timed by wall clock and by this process's CPU
-time (user + system, which other processes on a shared machine do not inflate). Prints every
-run, the medians and the ratios b / a, and then the cpu time of the extra work of b (probes and
-frames) timed alone on the initial state, as a share of the bare loop: on a shared machine the
-a/b ratio scatters by several per cent, this share does not.
+pyamg's set-up draws from, with ``fluid.ppe_method = "pyamg"``), so a and b take the same steps;
+each is timed by wall clock and by this process's CPU time (user + system, all threads). Prints
+every run, the medians and the ratios b / a (of the medians, the median of the pair ratios, and
+of the fastest runs), and then the cpu time of the extra work of b (probes and frames) timed
+alone on the initial state, as a share of the bare loop: on a shared machine the a/b ratio
+scatters by several per cent, this share does not. Many short runs (``--t-end 0.05 --repeats
+15``) beat a few long ones, since the disturbances come in bursts of seconds.
 """
 from __future__ import annotations
 
@@ -31,7 +37,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from coupler.fluid_run import build_solver, run_fluid  # noqa: E402
+from coupler.fluid_run import FluidRun, build_solver, run_fluid  # noqa: E402
 from coupler.output import ResultsWriter  # noqa: E402
 from coupler.scene import load_scene, to_toml  # noqa: E402
 
@@ -83,6 +89,41 @@ def extra_work(sc: dict, folder: str, steps: int) -> tuple[float, float]:
     return probe * steps, frames
 
 
+def interleaved(sc: dict, folder: str):
+    """Wall seconds of (a) the bare loop and (b) FluidRun, stepped alternately in one process.
+
+    Each step of a is followed by the same step of b, so a burst of machine noise lands on both
+    nearly alike; what differs is b's work outside the solver step (probes, frames, progress).
+    Returns (a, b, b_setup_and_finish, a_setup, steps).
+    """
+    np.random.seed(0)
+    t0 = time.perf_counter()
+    a = build_solver(sc)
+    a_setup = time.perf_counter() - t0
+    np.random.seed(0)
+    t0 = time.perf_counter()
+    b = FluidRun(sc, folder, quiet=True)
+    b_fixed = time.perf_counter() - t0
+    t_end, courant, fixed = sc["scene"]["t_end"], sc["fluid"]["courant"], sc["fluid"]["dt"]
+    eps = 1e-9 * t_end
+    ta = tb = 0.0
+    while a.time < t_end - eps:
+        t0 = time.perf_counter()
+        dt = a.stable_dt(courant) if fixed == "auto" else fixed
+        a.step(min(dt, t_end - a.time))
+        t1 = time.perf_counter()
+        b.advance()
+        t2 = time.perf_counter()
+        ta += t1 - t0
+        tb += t2 - t1
+    t0 = time.perf_counter()
+    b.finish()
+    b_fixed += time.perf_counter() - t0
+    if b.solver.steps != a.steps or not np.array_equal(a.pos, b.solver.pos):
+        raise SystemExit("a and b took different steps")
+    return ta, tb, b_fixed, a_setup, a.steps
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scene", default="dam_break")
@@ -118,10 +159,21 @@ def main(argv=None):
     print(f"median (a) bare loop: wall {med['a'][0]:.2f} s, cpu {med['a'][1]:.2f} s")
     print(f"median (b) run_fluid: wall {med['b'][0]:.2f} s, cpu {med['b'][1]:.2f} s")
     print(f"ratio b/a: wall {med['b'][0] / med['a'][0]:.4f}, cpu {med['b'][1] / med['a'][1]:.4f}")
-    pairs = [rb[1] / ra[1] for ra, rb in zip(rows["a"], rows["b"])]
-    print("cpu ratio of each pair: " + ", ".join(f"{p:.4f}" for p in pairs))
+    pairs = [rb[0] / ra[0] for ra, rb in zip(rows["a"], rows["b"])]
+    print("wall ratio of each pair: " + ", ".join(f"{p:.4f}" for p in pairs))
+    print(f"median of the pair ratios (wall): {statistics.median(pairs):.4f}")
+    fastest = {k: min(r[0] for r in v) for k, v in rows.items()}
+    print(f"fastest (b) / fastest (a), wall: {fastest['b'] / fastest['a']:.4f} "
+          "(noise on a shared machine only ever adds time, so the fastest runs are the least disturbed)")
     with tempfile.TemporaryDirectory() as tmp:
         probes, frames = extra_work(sc, tmp, n)
+        ratios = []
+        for i in range(args.repeats):
+            ta, tb, b_fixed, a_setup, steps = interleaved(sc, os.path.join(tmp, f"inter_{i}"))
+            ratios.append((tb + b_fixed) / (ta + a_setup))
+            print(f"  interleaved {i + 1}: {steps} steps, bare {ta:.2f} s (+ set-up {a_setup:.2f} s), "
+                  f"FluidRun {tb:.2f} s (+ set-up and close {b_fixed:.2f} s): ratio {ratios[-1]:.4f}", flush=True)
+        print(f"interleaved, median ratio b/a (set-up included): {statistics.median(ratios):.4f}")
     print(f"extra work of run_fluid timed alone: probes {probes:.2f} s ({n} steps), frames {frames:.2f} s; "
           f"{100 * (probes + frames) / med['a'][1]:.2f} % of the bare loop's median cpu")
 

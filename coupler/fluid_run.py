@@ -84,66 +84,95 @@ def setup_logging(out: Path, quiet: bool):
     return logger
 
 
+class FluidRun:
+    """A fluid-only run, one step at a time: what ``mpsfem run`` does for a scene without structures.
+
+    ``FluidRun(sc, out)`` sets up the solver, the log, ``results.h5`` (and ``results.xdmf``)
+    and writes the first frame; each :meth:`advance` takes one step, samples the probes,
+    writes a frame when one is due and updates the progress display, and returns whether
+    t_end is still ahead; :meth:`finish` closes the output with the run's status.
+    :func:`run_fluid` drives it to the end.
+    """
+
+    def __init__(self, sc: dict, out, quiet: bool = False):
+        self.out = Path(out)
+        setup_logging(self.out, quiet)
+        self.t_wall = time.perf_counter()
+        self.sc = sc
+        self.solver = solver = build_solver(sc)
+        fl = self.fl = sc["fluid"]
+        self.t_end = sc["scene"]["t_end"]
+        self.interval = sc["scene"]["output_interval"]
+        self.probes = sc["probes"]
+        self.probe_pos = np.array([p["position"] for p in self.probes], float).reshape(-1, sc["scene"]["dim"])
+        self.writer = ResultsWriter(self.out, to_toml(sc), sc["scene"]["dim"], [p["name"] for p in self.probes],
+                                    write_xdmf=sc["output"]["xdmf"] and sc["output"]["frames"],
+                                    extra_attrs={"n_particles": len(solver.pos), "n_fluid": solver.n_fluid})
+        log.info("scene %s: %d particles (%d fluid), spacing %g m, re/l0 %g, n0 %.4f, lambda/l0^2 %.4f, |F|0 %.4f",
+                 sc["scene"]["name"], len(solver.pos), solver.n_fluid, fl["spacing"], fl["re_ratio"],
+                 solver.n0, solver.lam / fl["spacing"] ** 2, solver.f0)
+        self.progress = Progress(self.t_end, sc["scene"]["name"], quiet)
+        self.phase = {k: 0.0 for k in PHASES}
+        self.frames_on = sc["output"]["frames"]
+        self.eps = 1e-9 * self.t_end
+        if self.frames_on:
+            self._save_frame()
+        self.next_frame = self.interval
+
+    def _save_frame(self):
+        s = self.solver
+        self.writer.frame(s.time, s.pos, s.vel, s.pressure, s.kind)
+
+    @property
+    def running(self) -> bool:
+        return self.solver.time < self.t_end - self.eps
+
+    def advance(self) -> bool:
+        """One step with its output; False once t_end is reached. Raises Divergence."""
+        solver, fl = self.solver, self.fl
+        dt = solver.stable_dt(fl["courant"]) if fl["dt"] == "auto" else fl["dt"]
+        dt = min(dt, self.t_end - solver.time)
+        st = solver.step(dt)
+        for k, v in st.timings.items():
+            self.phase[k] += v
+        if st.removed:
+            log.info("t = %.5f s: removed %d particles that left the domain (total %d)",
+                     solver.time, st.removed, solver.removed_total)
+        if len(self.probes):
+            self.writer.probe(solver.time, solver.probe(self.probe_pos))
+        if self.frames_on and solver.time >= self.next_frame - self.eps:
+            self._save_frame()
+            self.next_frame += self.interval * math.floor((solver.time - self.next_frame) / self.interval + 1 + 1e-9)
+            log.info("t = %.5f s: frame written, step %d, dt %.3g s, PPE %d it (res %.2g), removed %d",
+                     solver.time, solver.steps, dt, st.ppe_iterations, st.ppe_residual, solver.removed_total)
+        self.progress.update(solver.time, solver.steps, f"PPE {st.ppe_iterations:3d} it  removed {solver.removed_total}")
+        return self.running
+
+    def finish(self, status: str = "completed", message: str = "") -> RunResult:
+        solver = self.solver
+        self.progress.done()
+        wall = time.perf_counter() - self.t_wall
+        self.writer.close(status, wall_time=wall, steps=solver.steps, removed_particles=solver.removed_total,
+                          message=message, **{f"seconds_{k}": v for k, v in self.phase.items()})
+        log.info("status %s after %d steps, t = %.6g s, wall %.2f s, removed %d particles; %s",
+                 status, solver.steps, solver.time, wall, solver.removed_total,
+                 ", ".join(f"{k} {v:.2f} s" for k, v in self.phase.items()))
+        return RunResult(status, message, solver.steps, solver.time, wall, self.phase)
+
+
 def run_fluid(sc: dict, out, quiet: bool = False) -> RunResult:
     """Run a fluid-only scene to scene.t_end, writing ``out/results.h5`` and ``out/results.xdmf``."""
-    out = Path(out)
-    setup_logging(out, quiet)
-    t_wall = time.perf_counter()
-    solver = build_solver(sc)
-    fl = sc["fluid"]
-    t_end = sc["scene"]["t_end"]
-    interval = sc["scene"]["output_interval"]
-    probes = sc["probes"]
-    probe_pos = np.array([p["position"] for p in probes], float).reshape(-1, sc["scene"]["dim"])
-    writer = ResultsWriter(out, to_toml(sc), sc["scene"]["dim"], [p["name"] for p in probes],
-                           write_xdmf=sc["output"]["xdmf"] and sc["output"]["frames"],
-                           extra_attrs={"n_particles": len(solver.pos), "n_fluid": solver.n_fluid})
-    log.info("scene %s: %d particles (%d fluid), spacing %g m, re/l0 %g, n0 %.4f, lambda/l0^2 %.4f, |F|0 %.4f",
-             sc["scene"]["name"], len(solver.pos), solver.n_fluid, fl["spacing"], fl["re_ratio"],
-             solver.n0, solver.lam / fl["spacing"] ** 2, solver.f0)
-    progress = Progress(t_end, sc["scene"]["name"], quiet)
-    phase = {k: 0.0 for k in PHASES}
-    next_frame = 0.0
-    frames_on = sc["output"]["frames"]
+    run = FluidRun(sc, out, quiet)
     status, message = "completed", ""
-    eps = 1e-9 * t_end
-
-    def save_frame():
-        writer.frame(solver.time, solver.pos, solver.vel, solver.pressure, solver.kind)
-
     try:
-        if frames_on:
-            save_frame()
-        next_frame = interval
-        while solver.time < t_end - eps:
-            dt = solver.stable_dt(fl["courant"]) if fl["dt"] == "auto" else fl["dt"]
-            dt = min(dt, t_end - solver.time)
-            st = solver.step(dt)
-            for k, v in st.timings.items():
-                phase[k] += v
-            if st.removed:
-                log.info("t = %.5f s: removed %d particles that left the domain (total %d)",
-                         solver.time, st.removed, solver.removed_total)
-            if len(probes):
-                writer.probe(solver.time, solver.probe(probe_pos))
-            if frames_on and solver.time >= next_frame - eps:
-                save_frame()
-                next_frame += interval * math.floor((solver.time - next_frame) / interval + 1 + 1e-9)
-                log.info("t = %.5f s: frame written, step %d, dt %.3g s, PPE %d it (res %.2g), removed %d",
-                         solver.time, solver.steps, dt, st.ppe_iterations, st.ppe_residual, solver.removed_total)
-            progress.update(solver.time, solver.steps, f"PPE {st.ppe_iterations:3d} it  removed {solver.removed_total}")
+        while run.running and run.advance():
+            pass
     except Divergence as exc:
         status, message = "diverged", str(exc)
         log.error("diverged: %s", message)
     except KeyboardInterrupt:
-        status, message = "interrupted", f"interrupted at t = {solver.time:.6g} s"
+        status, message = "interrupted", f"interrupted at t = {run.solver.time:.6g} s"
         log.warning(message)
     finally:
-        progress.done()
-        wall = time.perf_counter() - t_wall
-        writer.close(status, wall_time=wall, steps=solver.steps, removed_particles=solver.removed_total,
-                     message=message, **{f"seconds_{k}": v for k, v in phase.items()})
-        log.info("status %s after %d steps, t = %.6g s, wall %.2f s, removed %d particles; %s",
-                 status, solver.steps, solver.time, wall, solver.removed_total,
-                 ", ".join(f"{k} {v:.2f} s" for k, v in phase.items()))
-    return RunResult(status, message, solver.steps, solver.time, wall, phase)
+        result = run.finish(status, message)
+    return result
