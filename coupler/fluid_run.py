@@ -25,7 +25,7 @@ log = logging.getLogger("mpsfem")
 PARAM_KEYS = ("spacing", "density", "viscosity", "gravity", "re_ratio", "gamma", "surface_threshold",
               "surface_beta", "surface_beta_low", "gradient", "negative_pressure", "compressibility",
               "wall_neumann", "collision", "collision_distance", "restitution", "ppe_method",
-              "ppe_tolerance", "ppe_maxiter", "warm_start", "amg_rebuild_interval", "velocity_limit")
+              "ppe_tolerance", "ppe_maxiter", "warm_start", "amg_rebuild_interval", "velocity_limit", "threads")
 
 
 def fluid_parameters(sc: dict) -> MPSParameters:

@@ -76,6 +76,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "warm_start": Key("bool", True, "", "Start the PPE iteration from the previous pressure."),
         "amg_rebuild_interval": Key("int", 20, "steps", "Steps between AMG hierarchy rebuilds (and cell reordering of particles).", positive=True),
         "velocity_limit": Key("float", 0.0, "m/s", "Speed beyond which the run is declared diverged; 0 = 10 sqrt(2 g H) + 10 m/s.", minimum=0.0),
+        "threads": Key("int", 1, "", "Threads of the particle kernels (0 = all cores). More than 1 pays only on cores nobody else uses: a kernel waits for its slowest thread, and a descheduled one stalls the step (measured: 17x slower beside another simulation on 2 cores). Results are the same bits for any count.", minimum=0),
         "adapter": Key("str", "mps", "", "Fluid participant of a coupled run (docs/coupling.md): \"mps\" (fluid_mps) or \"external\" (the program of fluid.command, speaking docs/protocol.md).", choices=("mps", "external")),
         "command": Key("strlist", [], "", "adapter = \"external\": the program and its arguments; the coupler's endpoint is appended as the last argument."),
     },

@@ -21,9 +21,11 @@ Mandel & Brezina 1996):
   definite preconditioner, as conjugate gradients needs.
 
 Everything per node runs in numba; one call of :func:`_pcg` performs a whole
-CG solve with no Python in the loop. Matrix-vector products, restriction and
-prolongation run in parallel over rows; Gauss-Seidel sweeps and inner
-products are sequential, so the result does not depend on the thread count. A hierarchy keeps its prolongators when
+CG solve with no Python in the loop. The solve is sequential: a parallel
+matrix-vector product gained little beside the sequential Gauss-Seidel sweeps,
+and the dozen thread synchronisations per CG iteration stalled the solve
+whenever another process held a core (measured: 5x slower on a 2.3k-row
+system beside a running simulation). A hierarchy keeps its prolongators when
 the fine matrix changes (the particles move little in one step): the fine
 smoother always uses the current matrix, and :meth:`Hierarchy.refresh`
 recomputes the coarse operators from it.
@@ -31,14 +33,14 @@ recomputes the coarse operators from it.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 
 # ----------------------------------------------------------------- CSR algebra
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def csr_matvec(indptr, indices, data, x, y):
-    """y = A x (rows in parallel)."""
-    for i in prange(indptr.size - 1):
+    """y = A x."""
+    for i in range(indptr.size - 1):
         s = 0.0
         for k in range(indptr[i], indptr[i + 1]):
             s += data[k] * x[indices[k]]
@@ -329,7 +331,7 @@ def _level(lev, fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, dinv, v_off):
     return a_p[ap_off[k]:ap_off[k + 1]], a_i[an_off[k]:an_off[k + 1]], a_d[an_off[k]:an_off[k + 1]], dv
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def _vcycle(fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn_off,
             r_p, r_i, r_d, rp_off, rn_off, dinv, coarse_inv, sizes, v_off, b, x, res):
     """x = V(b): the V(1,1) cycle over the stacked level arrays (see :class:`Hierarchy`).
@@ -348,7 +350,7 @@ def _vcycle(fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn
             x[o + i] = 0.0
         _gauss_seidel(A_p, A_i, A_d, D, b, x, o, True)
         # residual and restriction b_{l+1} = R (b - A x)
-        for i in prange(n):
+        for i in range(n):
             s = b[o + i]
             for k in range(A_p[i], A_p[i + 1]):
                 s -= A_d[k] * x[o + A_i[k]]
@@ -358,7 +360,7 @@ def _vcycle(fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn
         R_p = r_p[rp_off[lev]:rp_off[lev + 1]]
         R_i = r_i[rn_off[lev]:rn_off[lev + 1]]
         R_d = r_d[rn_off[lev]:rn_off[lev + 1]]
-        for i in prange(nc):
+        for i in range(nc):
             s = 0.0
             for k in range(R_p[i], R_p[i + 1]):
                 s += R_d[k] * res[o + R_i[k]]
@@ -379,7 +381,7 @@ def _vcycle(fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn
         P_p = p_p[pp_off[lev]:pp_off[lev + 1]]
         P_i = p_i[pn_off[lev]:pn_off[lev + 1]]
         P_d = p_d[pn_off[lev]:pn_off[lev + 1]]
-        for i in prange(n):
+        for i in range(n):
             s = 0.0
             for k in range(P_p[i], P_p[i + 1]):
                 s += P_d[k] * x[oc + P_i[k]]
@@ -397,7 +399,7 @@ def _dot(a, b):
     return s
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def _pcg(indptr, indices, data, b, x, tol, maxiter,
          a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn_off,
          r_p, r_i, r_d, rp_off, rn_off, dinv, coarse_inv, sizes, v_off):
@@ -439,7 +441,7 @@ def _pcg(indptr, indices, data, b, x, tol, maxiter,
         if pq <= 0.0:
             break
         alpha = rz / pq
-        for i in prange(m):
+        for i in range(m):
             x[i] += alpha * p[i]
             r[i] -= alpha * q[i]
         it += 1
@@ -453,7 +455,7 @@ def _pcg(indptr, indices, data, b, x, tol, maxiter,
         rz_new = _dot(r, z)
         beta = rz_new / rz
         rz = rz_new
-        for i in prange(m):
+        for i in range(m):
             p[i] = z[i] + beta * p[i]
     return it, res
 

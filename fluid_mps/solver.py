@@ -22,6 +22,7 @@ import math
 import time
 
 import numpy as np
+import numba
 from numba import njit
 
 from . import operators as ops
@@ -29,6 +30,12 @@ from .integrate import correct, outside, predict, state_health
 from .kernel import lattice_reference, weight
 from .neighbors import CellGrid, cell_order, neighbour_table
 from .ppe import PPESolver, build_system
+
+
+def _use_threads(threads: int) -> None:
+    """Run this thread's numba parallel kernels on ``threads`` threads (0: all numba has)."""
+    most = numba.config.NUMBA_NUM_THREADS
+    numba.set_num_threads(most if threads <= 0 else min(threads, most))
 
 
 class Divergence(RuntimeError):
@@ -62,6 +69,7 @@ class MPSParameters:
     warm_start: bool = True
     amg_rebuild_interval: int = 20
     velocity_limit: float = 0.0  # m/s; 0 = automatic
+    threads: int = 1  # threads of the particle kernels; 0 = numba's default (all cores)
 
     @property
     def re(self) -> float:
@@ -175,6 +183,7 @@ class MPSSolver:
     def step(self, dt: float) -> StepStats:
         """Advance by dt (one prediction / PPE / correction step)."""
         p = self.p
+        _use_threads(p.threads)
         tm = {}
         t0 = time.perf_counter()
         if self._nbr is None:

@@ -150,14 +150,11 @@ def test_result_does_not_depend_on_the_thread_count():
         pytest.skip("one thread only")
 
     def run(threads):
-        numba.set_num_threads(threads)
-        try:
-            solver = build_solver(load_scene("dam_break", ["fluid.spacing=0.02"]))
-            for _ in range(25):  # past a reordering and an AMG rebuild (every 20 steps)
-                solver.step(2e-3)
-            return solver
-        finally:
-            numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+        solver = build_solver(load_scene("dam_break", ["fluid.spacing=0.02", f"fluid.threads={threads}"]))
+        for _ in range(25):  # past a reordering and an AMG rebuild (every 20 steps)
+            solver.step(2e-3)
+        assert numba.get_num_threads() == threads
+        return solver
 
     one, two = run(1), run(2)
     assert np.array_equal(one.pos, two.pos)
