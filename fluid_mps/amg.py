@@ -228,59 +228,52 @@ def spectral_radius(indptr, indices, data, steps=12):
 
 
 @njit(cache=True)
-def smoothed_prolongator(indptr, indices, data, agg, na, omega):
-    """CSR arrays of P = (I - omega D^-1 A) T, T the tentative prolongator of ``agg``."""
-    n = indptr.size - 1
+def tentative_prolongator(agg, na):
+    """CSR arrays of T: row i has 1/sqrt(|a|) in column a = agg[i] (no entry where agg[i] < 0)."""
+    n = agg.size
     size = np.zeros(na, dtype=np.int64)
     for i in range(n):
         if agg[i] >= 0:
             size[agg[i]] += 1
-    t = np.zeros(n)
+    tp = np.zeros(n + 1, dtype=np.int32)
+    for i in range(n):
+        tp[i + 1] = tp[i] + (1 if agg[i] >= 0 else 0)
+    ti = np.empty(tp[n], dtype=np.int32)
+    td = np.empty(tp[n])
     for i in range(n):
         if agg[i] >= 0:
-            t[i] = 1.0 / np.sqrt(size[agg[i]])
-    diag = np.zeros(n)
+            ti[tp[i]] = agg[i]
+            td[tp[i]] = 1.0 / np.sqrt(size[agg[i]])
+    return tp, ti, td
+
+
+@njit(cache=True)
+def _jacobi_smooth(indptr, indices, data, tp, ti, td, pp, pi, pd, omega):
+    """In place on the CSR arrays (pp, pi, pd) of A T: P = T - omega D^-1 (A T).
+
+    Row i of A T holds column agg[i] whenever T has it (a_ii != 0), so T adds in place.
+    """
+    n = indptr.size - 1
     for i in range(n):
+        d = 0.0
         for k in range(indptr[i], indptr[i + 1]):
             if indices[k] == i:
-                diag[i] += data[k]
-    mark = np.full(na, -1, dtype=np.int64)
-    pp = np.zeros(n + 1, dtype=np.int32)
-    for i in range(n):
-        c = 0
-        if agg[i] >= 0:
-            mark[agg[i]] = i
-            c += 1
-        for k in range(indptr[i], indptr[i + 1]):
-            a = agg[indices[k]]
-            if a >= 0 and mark[a] != i:
-                mark[a] = i
-                c += 1
-        pp[i + 1] = pp[i] + c
-    pi = np.empty(pp[n], dtype=np.int32)
-    pd = np.zeros(pp[n])
-    slot = np.full(na, -1, dtype=np.int64)
-    for i in range(n):
-        s = pp[i]
-        if agg[i] >= 0:
-            slot[agg[i]] = s
-            pi[s] = agg[i]
-            pd[s] = t[i]
-            s += 1
-        scale = omega / diag[i] if diag[i] != 0.0 else 0.0
-        for k in range(indptr[i], indptr[i + 1]):
-            j = indices[k]
-            a = agg[j]
-            if a < 0:
-                continue
-            q = slot[a]
-            if q < pp[i]:
-                slot[a] = s
-                pi[s] = a
-                pd[s] = 0.0
-                q = s
-                s += 1
-            pd[q] -= scale * data[k] * t[j]
+                d += data[k]
+        scale = -omega / d if d != 0.0 else 0.0
+        for q in range(pp[i], pp[i + 1]):
+            pd[q] *= scale
+        for r in range(tp[i], tp[i + 1]):
+            for q in range(pp[i], pp[i + 1]):
+                if pi[q] == ti[r]:
+                    pd[q] += td[r]
+                    break
+
+
+def smoothed_prolongator(indptr, indices, data, agg, na, omega):
+    """CSR arrays of P = (I - omega D^-1 A) T, T the tentative prolongator of ``agg``."""
+    tp, ti, td = tentative_prolongator(agg, na)
+    pp, pi, pd = csr_matmat(indptr, indices, data, tp, ti, td, na)
+    _jacobi_smooth(indptr, indices, data, tp, ti, td, pp, pi, pd, omega)
     return pp, pi, pd
 
 
@@ -321,6 +314,19 @@ def _gauss_seidel(indptr, indices, data, dinv, b, x, off, forward):
         x[off + i] += acc * dinv[i]
 
 
+@njit(cache=True)
+def _spmv(indptr, indices, data, x, xo, y, yo, add):
+    """y[yo:] (+)= A x[xo:]: restriction and prolongation between stacked level vectors."""
+    for i in range(indptr.size - 1):
+        s = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            s += data[k] * x[xo + indices[k]]
+        if add:
+            y[yo + i] += s
+        else:
+            y[yo + i] = s
+
+
 @njit(cache=True, inline="always")
 def _level(lev, fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, dinv, v_off):
     """Views of level lev's CSR arrays and inverse diagonal: the fine matrix, or a stacked coarse one."""
@@ -355,16 +361,9 @@ def _vcycle(fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn
             for k in range(A_p[i], A_p[i + 1]):
                 s -= A_d[k] * x[o + A_i[k]]
             res[o + i] = s
-        nc = sizes[lev + 1]
         oc = v_off[lev + 1]
-        R_p = r_p[rp_off[lev]:rp_off[lev + 1]]
-        R_i = r_i[rn_off[lev]:rn_off[lev + 1]]
-        R_d = r_d[rn_off[lev]:rn_off[lev + 1]]
-        for i in range(nc):
-            s = 0.0
-            for k in range(R_p[i], R_p[i + 1]):
-                s += R_d[k] * res[o + R_i[k]]
-            b[oc + i] = s
+        _spmv(r_p[rp_off[lev]:rp_off[lev + 1]], r_i[rn_off[lev]:rn_off[lev + 1]],
+              r_d[rn_off[lev]:rn_off[lev + 1]], res, o, b, oc, False)
     # coarse solve
     lev = nlev - 1
     n = sizes[lev]
@@ -378,14 +377,8 @@ def _vcycle(fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn
         n = sizes[lev]
         o = v_off[lev]
         oc = v_off[lev + 1]
-        P_p = p_p[pp_off[lev]:pp_off[lev + 1]]
-        P_i = p_i[pn_off[lev]:pn_off[lev + 1]]
-        P_d = p_d[pn_off[lev]:pn_off[lev + 1]]
-        for i in range(n):
-            s = 0.0
-            for k in range(P_p[i], P_p[i + 1]):
-                s += P_d[k] * x[oc + P_i[k]]
-            x[o + i] += s
+        _spmv(p_p[pp_off[lev]:pp_off[lev + 1]], p_i[pn_off[lev]:pn_off[lev + 1]],
+              p_d[pn_off[lev]:pn_off[lev + 1]], x, oc, x, o, True)
         A_p, A_i, A_d, D = _level(lev, fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, dinv, v_off)
         _gauss_seidel(A_p, A_i, A_d, D, b, x, o, False)
 
