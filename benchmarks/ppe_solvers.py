@@ -5,8 +5,9 @@
 
 The dam break at about ``--fluid`` fluid particles is run to ``--t-start`` (the column is
 collapsing); the next ``--systems`` PPE systems (matrix, right-hand side, warm start) are
-captured. Each method then solves the same sequence, as the solver does in a run (hierarchy
-reuse and rebuilds included), ``--repeats`` times; the script prints per method the mean and
+captured, with a note of which came right after a reordering of the particles. Each method
+then solves the same sequence as the solver does in a run (hierarchy reuse, the rebuilds of the
+safeguard, and a fresh hierarchy after each reordering), ``--repeats`` times; the script prints per method the mean and
 largest iteration count, the median time of the whole sequence per system, the set-up time
 per system (hierarchy builds), and the worst relative residual |b - A x| / |b|.
 """
@@ -38,8 +39,10 @@ def capture(n_fluid: int, t_start: float, count: int):
 
     def grab(indptr, indices, data, b, x0):
         if solver.time >= t_start and len(systems) < count:
+            # renumbered: the solver reordered its particles (and dropped its hierarchy) before this system
+            renumbered = solver.ppe._ml is None
             systems.append((indptr.copy(), indices.copy(), data.copy(), b.copy(),
-                            None if x0 is None else x0.copy()))
+                            None if x0 is None else x0.copy(), renumbered))
         return original(indptr, indices, data, b, x0)
 
     solver.ppe.solve = grab
@@ -52,8 +55,9 @@ def run_sequence(method, systems, tol):
     s = ppe.PPESolver(method, tol=tol)
     iters, worst = [], 0.0
     t0 = time.perf_counter()
-    for indptr, indices, data, b, x0 in systems:
-        # the captured numbering changes only at reorderings; a size change forces a rebuild
+    for indptr, indices, data, b, x0, renumbered in systems:
+        if renumbered:  # as in the run: a hierarchy of the old numbering is no preconditioner
+            s.invalidate()
         x, it, res = s.solve(indptr, indices, data, b, x0)
         iters.append(it)
         worst = max(worst, res)
@@ -72,8 +76,10 @@ def main(argv=None):
     solver, systems = capture(args.fluid, args.t_start, args.systems)
     m = systems[0][3].size
     nnz = systems[0][1].size
+    renumbered = sum(1 for sy in systems if sy[5])
     print(f"dam break, {solver.n_fluid} fluid particles, {len(systems)} PPE systems from t = {args.t_start} s "
-          f"({m} unknowns, {nnz} non-zeros), tolerance {args.tol:g}; load average {os.getloadavg()[0]:.1f}")
+          f"({m} unknowns, {nnz} non-zeros, {renumbered} after a reordering), tolerance {args.tol:g}; "
+          f"load average {os.getloadavg()[0]:.1f}")
     methods = args.methods.split(",")
     for meth in methods:  # compile / warm up
         run_sequence(meth, systems[:2], args.tol)
