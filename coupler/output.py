@@ -10,9 +10,13 @@ Layout of results.h5::
         distance), theta (nt: angle of the root-to-tip line from +x, degrees, continuous in
         time); static runs add load_factor (nt); attrs describe the structure
 
-Every frame is flushed when written, and the XDMF index is rewritten after
-each frame, so a run that stops early (divergence, Ctrl-C, a crash) leaves a
-readable file with every frame written so far.
+Every frame is flushed when written, so a run that stops early (divergence,
+Ctrl-C, a crash) leaves a readable results.h5 with every frame written so far.
+The XDMF index is rewritten after the first frame, then at most every
+``xdmf_interval`` seconds of wall time (10 s), and at the close: replacing a
+file on every frame cost the run up to a third of its speed on our test
+machine's disk (docs/performance.md), and ParaView reads the frames from
+results.h5 anyway. Only a killed run can leave an index a few frames short.
 """
 from __future__ import annotations
 
@@ -37,6 +41,8 @@ class ResultsWriter:
         self.xdmf_path = self.folder / "results.xdmf"
         self.dim = dim
         self.write_xdmf = write_xdmf
+        self.xdmf_interval = 10.0  # s of wall time between rewrites of results.xdmf (and one at close)
+        self._xdmf_at = -math.inf
         self.t0 = time.perf_counter()
         self.f = h5py.File(self.path, "w")
         self.f.attrs["scene"] = scene_toml
@@ -73,7 +79,7 @@ class ResultsWriter:
         g.create_dataset("kind", data=np.asarray(kind, dtype="i1"))
         self._frame_meta.append((idx, float(t), len(pressure)))
         self.flush()
-        if self.write_xdmf:
+        if self.write_xdmf and time.perf_counter() - self._xdmf_at >= self.xdmf_interval:
             self._write_xdmf()
 
     def probe(self, t: float, values):
@@ -213,6 +219,7 @@ class ResultsWriter:
         tmp = self.xdmf_path.with_suffix(".xdmf.tmp")
         tmp.write_text("\n".join(parts))
         tmp.replace(self.xdmf_path)
+        self._xdmf_at = time.perf_counter()
 
 
 def read_frames(path):

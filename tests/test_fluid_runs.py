@@ -160,3 +160,30 @@ def test_result_does_not_depend_on_the_thread_count():
     assert np.array_equal(one.pos, two.pos)
     assert np.array_equal(one.pressure, two.pressure)
     assert np.abs(one.pressure).max() > 100.0  # a real pressure field was compared
+
+
+def test_xdmf_index_is_rewritten_at_most_every_interval_and_at_close(tmp_path):
+    from coupler.output import ResultsWriter
+
+    w = ResultsWriter(tmp_path, "", 2)
+    w.xdmf_interval = 3600.0
+    pos, vel = np.zeros((4, 2)), np.zeros((4, 2))
+    kind, p = np.zeros(4, np.int8), np.zeros(4)
+
+    def listed():
+        return len(ET.parse(tmp_path / "results.xdmf").getroot().findall(".//Grid[@GridType='Uniform']"))
+
+    w.frame(0.0, pos, vel, p, kind)
+    assert listed() == 1  # the first frame is indexed at once
+    w.frame(0.1, pos, vel, p, kind)
+    w.frame(0.2, pos, vel, p, kind)
+    assert listed() == 1  # within the interval the index is not rewritten
+    w.xdmf_interval = 0.0
+    w.frame(0.3, pos, vel, p, kind)
+    assert listed() == 4
+    w.xdmf_interval = 3600.0
+    w.frame(0.4, pos, vel, p, kind)
+    w.close("completed")
+    assert listed() == 5  # the close indexes every frame
+    with h5py.File(tmp_path / "results.h5") as f:
+        assert len(f["fluid/frames"]) == 5
