@@ -86,7 +86,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "output": {
         "frames": Key("bool", True, "", "Save particle frames (position, velocity, pressure, kind) every output_interval."),
-        "xdmf": Key("bool", True, "", "Write results.xdmf next to results.h5 for ParaView."),
+        "xdmf": Key("bool", True, "", "Write results.xdmf next to results.h5 for ParaView (rewritten after the first frame, then at most every 10 s of wall time, and at the end)."),
     },
     "structure": {
         "dt": Key("float", 0.002, "s", "Structure time step (Newmark, METHOD.md eqs. 13-14); the last step is shortened to end at t_end.", positive=True),
