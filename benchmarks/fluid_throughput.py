@@ -18,13 +18,14 @@ import math
 import os
 import statistics
 import sys
-import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from coupler.fluid_run import build_solver  # noqa: E402
 from coupler.scene import load_scene  # noqa: E402
 from fluid_mps import PHASES  # noqa: E402
+
+from _timing import time_steps  # noqa: E402  (benchmarks/_timing.py)
 
 
 def measure(n_fluid, ppe, warm_start, steps, warmup, t_start, threads=1):
@@ -38,15 +39,7 @@ def measure(n_fluid, ppe, warm_start, steps, warmup, t_start, threads=1):
         solver.step(dt)
     for _ in range(warmup):
         solver.step(dt)
-    per = {k: [] for k in PHASES}
-    total, iters = [], []
-    for _ in range(steps):
-        t0 = time.perf_counter()
-        st = solver.step(dt)
-        total.append(time.perf_counter() - t0)
-        iters.append(st.ppe_iterations)
-        for k in PHASES:
-            per[k].append(st.timings.get(k, 0.0))
+    per, total, iters = time_steps(solver, dt, steps)
     med = statistics.median(total)
     return {
         "n_fluid": solver.n_fluid, "n_all": len(solver.pos), "spacing": l0, "ppe": ppe, "warm": warm_start,

@@ -12,13 +12,14 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from coupler.fluid_run import build_solver  # noqa: E402
 from coupler.scene import load_scene  # noqa: E402
 from fluid_mps import PHASES  # noqa: E402
+
+from _timing import time_steps  # noqa: E402  (benchmarks/_timing.py)
 
 
 def main(argv=None):
@@ -32,15 +33,7 @@ def main(argv=None):
     dt = float(sc["fluid"]["dt"])
     while solver.time < a.t_start:
         solver.step(dt)
-    per = {k: [] for k in PHASES}
-    total, iters = [], []
-    for _ in range(a.steps):
-        t0 = time.perf_counter()
-        st = solver.step(dt)
-        total.append(time.perf_counter() - t0)
-        iters.append(st.ppe_iterations)
-        for k in PHASES:
-            per[k].append(st.timings.get(k, 0.0))
+    per, total, iters = time_steps(solver, dt, a.steps)
     print(f"elastic_window, spacing {a.spacing} m, {solver.n_fluid} fluid / {len(solver.pos)} particles, "
           f"t = {a.t_start}-{solver.time:.4f} s")
     print(" | ".join(list(PHASES) + ["total [ms]", "PPE iterations"]))
