@@ -38,13 +38,34 @@ from numba import njit
 
 # ----------------------------------------------------------------- CSR algebra
 @njit(cache=True)
-def csr_matvec(indptr, indices, data, x, y):
-    """y = A x."""
+def _spmv(indptr, indices, data, x, xo, y, yo, add):
+    """y[yo:] (+)= A x[xo:] (offsets into stacked level vectors; add=False overwrites)."""
     for i in range(indptr.size - 1):
         s = 0.0
         for k in range(indptr[i], indptr[i + 1]):
-            s += data[k] * x[indices[k]]
-        y[i] = s
+            s += data[k] * x[xo + indices[k]]
+        if add:
+            y[yo + i] += s
+        else:
+            y[yo + i] = s
+
+
+@njit(cache=True)
+def csr_matvec(indptr, indices, data, x, y):
+    """y = A x."""
+    _spmv(indptr, indices, data, x, 0, y, 0, False)
+
+
+@njit(cache=True)
+def diagonal(indptr, indices, data):
+    """a_ii of every row (0 where the row stores no diagonal entry)."""
+    n = indptr.size - 1
+    d = np.zeros(n)
+    for i in range(n):
+        for k in range(indptr[i], indptr[i + 1]):
+            if indices[k] == i:
+                d[i] += data[k]
+    return d
 
 
 @njit(cache=True)
@@ -173,13 +194,11 @@ def _lanczos(indptr, indices, data, steps):
     estimate is deterministic (no random numbers).
     """
     n = indptr.size - 1
-    dh = np.empty(n)
+    d = diagonal(indptr, indices, data)
+    dh = np.zeros(n)
     for i in range(n):
-        d = 0.0
-        for k in range(indptr[i], indptr[i + 1]):
-            if indices[k] == i:
-                d += data[k]
-        dh[i] = 1.0 / np.sqrt(d) if d > 0.0 else 0.0
+        if d[i] > 0.0:
+            dh[i] = 1.0 / np.sqrt(d[i])
     v = np.empty(n)
     for i in range(n):
         v[i] = (0.6180339887498949 * i) % 1.0 - 0.5  # rough, equidistributed, reproducible
@@ -253,13 +272,9 @@ def _jacobi_smooth(indptr, indices, data, tp, ti, td, pp, pi, pd, omega):
 
     Row i of A T holds column agg[i] whenever T has it (a_ii != 0), so T adds in place.
     """
-    n = indptr.size - 1
-    for i in range(n):
-        d = 0.0
-        for k in range(indptr[i], indptr[i + 1]):
-            if indices[k] == i:
-                d += data[k]
-        scale = -omega / d if d != 0.0 else 0.0
+    d = diagonal(indptr, indices, data)
+    for i in range(indptr.size - 1):
+        scale = -omega / d[i] if d[i] != 0.0 else 0.0
         for q in range(pp[i], pp[i + 1]):
             pd[q] *= scale
         for r in range(tp[i], tp[i + 1]):
@@ -280,12 +295,9 @@ def smoothed_prolongator(indptr, indices, data, agg, na, omega):
 @njit(cache=True)
 def _inverse_diagonal(indptr, indices, data, out, off):
     """out[off + i] = 1 / a_ii (0 where the diagonal is missing or zero)."""
-    for i in range(indptr.size - 1):
-        d = 0.0
-        for k in range(indptr[i], indptr[i + 1]):
-            if indices[k] == i:
-                d += data[k]
-        out[off + i] = 1.0 / d if d != 0.0 else 0.0
+    d = diagonal(indptr, indices, data)
+    for i in range(d.size):
+        out[off + i] = 1.0 / d[i] if d[i] != 0.0 else 0.0
 
 
 @njit(cache=True)
@@ -312,19 +324,6 @@ def _gauss_seidel(indptr, indices, data, dinv, b, x, off, forward):
         for k in range(indptr[i], indptr[i + 1]):
             acc -= data[k] * x[off + indices[k]]
         x[off + i] += acc * dinv[i]
-
-
-@njit(cache=True)
-def _spmv(indptr, indices, data, x, xo, y, yo, add):
-    """y[yo:] (+)= A x[xo:]: restriction and prolongation between stacked level vectors."""
-    for i in range(indptr.size - 1):
-        s = 0.0
-        for k in range(indptr[i], indptr[i + 1]):
-            s += data[k] * x[xo + indices[k]]
-        if add:
-            y[yo + i] += s
-        else:
-            y[yo + i] = s
 
 
 @njit(cache=True, inline="always")
