@@ -24,8 +24,8 @@ Everything per node runs in numba; one call of :func:`_pcg` performs a whole
 CG solve with no Python in the loop. The solve is sequential: a parallel
 matrix-vector product gained little beside the sequential Gauss-Seidel sweeps,
 and the dozen thread synchronisations per CG iteration stalled the solve
-whenever another process held a core (measured: 5x slower on a 2.3k-row
-system beside a running simulation). A hierarchy keeps its prolongators when
+whenever another process held a core (measured: 42 ms against 1.8 ms per
+solve on a 2.3k-row system beside a running simulation). A hierarchy keeps its prolongators when
 the fine matrix changes (the particles move little in one step): the fine
 smoother always uses the current matrix, and :meth:`Hierarchy.refresh`
 recomputes the coarse operators from it.
