@@ -8,6 +8,8 @@ into one line on stderr and exit code 2.
 """
 from __future__ import annotations
 
+import importlib.util
+
 import copy
 import math
 from dataclasses import dataclass
@@ -367,6 +369,9 @@ def resolve(raw: dict) -> dict:
             raise SceneError("fluid.regions", "a fluid needs at least one [[fluid.regions]] box")
         if fl["surface_beta_low"] > fl["surface_beta"]:
             raise SceneError("fluid.surface_beta_low", "must not exceed fluid.surface_beta")
+        if fl["ppe_method"] == "pyamg" and importlib.util.find_spec("pyamg") is None:
+            raise SceneError("fluid.ppe_method", '"pyamg" needs the optional pyamg package '
+                             '(pip install "mpsfem[pyamg]"); the default "amg" does not')
         sc["fluid"] = fl
         if "tank" not in raw:
             raise SceneError("tank", "a scene with fluid needs a [tank]")

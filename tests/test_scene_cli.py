@@ -100,3 +100,16 @@ def test_missing_required_key_is_named(tmp_path):
 def test_docs_scenes_md_is_generated_from_the_schema():
     """docs/scenes.md must be the output of `python -m coupler.scene` (regenerate it after a schema change)."""
     assert (ROOT / "docs" / "scenes.md").read_text() == markdown()
+
+
+def test_pyamg_method_without_pyamg_installed_is_a_scene_error(capsys, monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "pyamg" else real(name, *a))
+    rc, _, err = _cli(capsys, "validate", "dam_break", "--set", 'fluid.ppe_method="pyamg"')
+    assert rc == 2 and "Traceback" not in err
+    assert "fluid.ppe_method" in err and "mpsfem[pyamg]" in err
+    monkeypatch.setattr(importlib.util, "find_spec", real)
+    rc, _, _ = _cli(capsys, "validate", "dam_break", "--set", 'fluid.ppe_method="pyamg"')
+    assert rc == 0  # installed here (the test extra): accepted
