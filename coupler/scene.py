@@ -595,33 +595,20 @@ def _toml_value(v) -> str:
 
 
 def to_toml(sc: dict) -> str:
-    """Serialise a resolved scene back to TOML (round-trips through :func:`resolve`)."""
-    lines = []
+    """Serialise a resolved scene back to TOML (round-trips through :func:`resolve`).
 
-    def table(header, d, array=False):
-        lines.append(f"[[{header}]]" if array else f"[{header}]")
-        subs = []
-        for k, v in d.items():
-            if k == "domain":
-                continue
-            if isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
-                subs.append((k, v))
-            elif isinstance(v, dict):
-                subs.append((k, [v]))
-            else:
-                lines.append(f"{k} = {_toml_value(v)}")
-        lines.append("")
-        for k, items in subs:
-            for item in items:
-                table(f"{header}.{k}", item, array=True)
+    Written by tomli-w, so any string (newlines, quotes, backslashes, unicode) comes back
+    as it went in; the derived ``domain`` keys are left out (:func:`resolve` computes them)."""
+    import tomli_w
 
-    for sec, val in sc.items():
-        if isinstance(val, dict):
-            table(sec, val)
-        elif isinstance(val, list):
-            for item in val:
-                table(sec, item, array=True)
-    return "\n".join(lines)
+    def clean(v):
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items() if k != "domain"}
+        if isinstance(v, (list, tuple)):
+            return [clean(x) for x in v]
+        return v
+
+    return tomli_w.dumps(clean(sc))
 
 
 def markdown() -> str:
