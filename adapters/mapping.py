@@ -138,6 +138,20 @@ class BeamInterface:
         omp = (1.0 - self.xi) * om[self.elem] + self.xi * om[self.elem + 1]
         return (1.0 - w) * v[self.elem] + w * v[self.elem + 1] - (self.eta * omp)[:, None] * t
 
+    def normals(self, theta) -> np.ndarray:
+        """Outward unit normals of the face particles (n_particles, 2); zero inside the plate.
+
+        Left face n, right face -n, free end t; a corner particle gets the normalised sum
+        of its two faces' normals. The fluid solver wets a face particle only from this
+        outer side, so fluid seen through a thin plate does not wet its dry face.
+        """
+        phi = self._angles(theta)
+        n = np.stack([-np.sin(phi), np.cos(phi)], axis=1)
+        t = np.stack([np.cos(phi), np.sin(phi)], axis=1)
+        out = self.left[:, None] * n - self.right[:, None] * n + self.end[:, None] * t
+        norm = np.linalg.norm(out, axis=1)
+        return np.divide(out, norm[:, None], out=np.zeros_like(out), where=norm[:, None] > 0)
+
     # --------------------------------------------------------------------- loads
     def particle_forces(self, theta, pressure) -> np.ndarray:
         """Pressure forces -p n_out ds of the face and end particles, (n_particles, 2) [N/m]."""

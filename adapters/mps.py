@@ -90,14 +90,17 @@ class MPSAdapter(Participant):
         n = self.solver.n_structure
         P = np.zeros((n, self.solver.dim))
         V = np.zeros_like(P)
+        N = np.zeros_like(P)
         for bi, (a, b) in zip(self.interfaces, self.offsets):
             s = states[bi.name]
             P[a:b] = bi.positions(s["x"], s["theta"])
             V[a:b] = bi.velocities(s["theta"], s["v"], s["omega"])
-        self.solver.set_structure_motion(P, V)
+            N[a:b] = bi.normals(s["theta"])
+        self.solver.set_structure_motion(P, V, N)
 
     def _loads(self, states):
         _, _, p = self.solver.structure_state()
+        p = p * self.solver.structure_wetted()  # a dry face carries no load
         return {bi.name: bi.pressure_loads(states[bi.name]["x"], states[bi.name]["theta"], p[a:b])
                 for bi, (a, b) in zip(self.interfaces, self.offsets)}
 
@@ -155,10 +158,20 @@ class MPSAdapter(Participant):
         return {"solver": self.solver, "kin": self.kin, "next_frame": self.next_frame,
                 "rng": np.random.get_state()}
 
+    def state_classes(self) -> tuple:
+        """The fluid_mps classes a solver state is made of (adapters/statecodec.py)."""
+        from fluid_mps.amg import Hierarchy
+        from fluid_mps.neighbors import CellGrid
+        from fluid_mps.ppe import PPESolver
+        from fluid_mps.solver import MPSParameters, MPSSolver
+
+        return (MPSSolver, MPSParameters, CellGrid, PPESolver, Hierarchy)
+
     def export_state(self) -> bytes:
-        """Pickled state. The built-in AMG hierarchy (numpy arrays) is kept; a pyamg one
-        (``ppe_method = "pyamg"``) does not pickle and is rebuilt."""
-        import pickle
+        """The state as data-only msgpack (adapters/statecodec.py), never a pickle. The built-in
+        AMG hierarchy (numpy arrays) is kept; a pyamg one (``ppe_method = "pyamg"``) is not plain
+        data and is rebuilt."""
+        from .statecodec import dumps
 
         solver = self.solver
         if self.solver.ppe.method == "pyamg":
@@ -167,7 +180,7 @@ class MPSAdapter(Participant):
             solver.ppe._ml = None
             solver.ppe._M = None
         state = dict(self._state(), solver=solver)
-        return pickle.dumps(state, protocol=5)
+        return dumps(state, self.state_classes())
 
     def checkpoint_exact(self) -> bool:
         """A restart repeats the run exactly: the state is complete, or the dropped pyamg

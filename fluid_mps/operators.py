@@ -229,3 +229,111 @@ def collision(pos, vel, nbr, count, kind, distance, restitution, dt):
             vel[i, d] += dv[i, d]
             pos[i, d] += dt * dv[i, d]
     return hits
+
+
+@njit(cache=True, parallel=True)
+def solid_reaction(pos, p, nbr, count, re, n0, kind, use_min, volume, rows):
+    """Force on each solid particle of ``rows`` from the pressure of its fluid neighbours.
+
+    The reaction of the pair terms of eq. (3): fluid particle i of volume V = l0^D
+    feels -V <grad P>_i, of which its solid neighbour j contributes
+    -V D/n0 (P_i + P_j) r_ij/|r_ij|^2 W (r_ij = r_j - r_i; with use_min the term
+    (P_j - P_min,i) of Koshizuka's form). Solid particle j receives minus that, summed
+    over its fluid neighbours, so the fluid and the solid exchange equal and opposite
+    forces (action = reaction, pair by pair). Returns (len(rows), D) forces [N/m in 2D].
+    """
+    n, dim = pos.shape
+    base = np.zeros(n)
+    if use_min:
+        for i in prange(n):
+            if kind[i] != FLUID:
+                continue
+            b = p[i]
+            for c in range(count[i]):
+                j = nbr[i, c]
+                if p[j] < b:
+                    b = p[j]
+            base[i] = b
+    out = np.zeros((rows.size, dim))
+    coef = volume * dim / n0
+    for q in prange(rows.size):
+        j = rows[q]
+        for c in range(count[j]):
+            i = nbr[j, c]
+            if kind[i] != FLUID:
+                continue
+            r2 = 0.0
+            for d in range(dim):
+                dx = pos[j, d] - pos[i, d]
+                r2 += dx * dx
+            if r2 <= 0.0:
+                continue
+            w = weight(np.sqrt(r2), re)
+            a = ((p[j] - base[i]) if use_min else (p[j] + p[i])) / r2 * w * coef
+            for d in range(dim):
+                out[q, d] += a * (pos[j, d] - pos[i, d])
+    return out
+
+
+@njit(cache=True)
+def structure_dry(pos, nbr, count, kind, rows, normal):
+    """Mask of the structure particles that are not wetted (they act as dummies).
+
+    A structure particle of ``rows`` is wetted when a fluid neighbour lies on the
+    outer side of its face, (r_j - r_i).n_i > 0, with n_i the outward face normal
+    given by the interface mapping (``normal`` row q for particle rows[q]); interior
+    particles (n_i = 0) are never wetted. Without normals (``normal`` has no rows)
+    any fluid neighbour wets a structure particle. Returns a mask over all
+    particles, True for the dry structure particles.
+    """
+    n, dim = pos.shape
+    dry = np.zeros(n, dtype=np.bool_)
+    given = normal.shape[0] > 0
+    for q in range(rows.size):
+        i = rows[q]
+        wet = False
+        for c in range(count[i]):
+            j = nbr[i, c]
+            if kind[j] != FLUID:
+                continue
+            s = 1.0
+            if given:
+                s = 0.0
+                for d in range(dim):
+                    s += (pos[j, d] - pos[i, d]) * normal[q, d]
+            if s > 0.0:
+                wet = True
+                break
+        dry[i] = not wet
+    return dry
+
+
+@njit(cache=True)
+def extrapolate_dry(pos, p, nbr, count, kind, dry, re, g, rho):
+    """Pressure of dry structure particles from their wetted structure neighbours.
+
+    P_i = sum_k W_ik (P_k + rho g.(r_i - r_k)) / sum_k W_ik over wetted structure
+    neighbours k (the hydrostatic extrapolation that dummies get from their wall
+    particle), clamped at 0; 0 where no neighbour is wetted. Only the fluid's pressure
+    gradient next to a thin plate sees these values; loads use wetted particles only.
+    """
+    n, dim = pos.shape
+    for i in range(n):
+        if not dry[i]:
+            continue
+        sw = 0.0
+        sp = 0.0
+        for c in range(count[i]):
+            k = nbr[i, c]
+            if kind[k] != STRUCTURE or dry[k]:
+                continue
+            r2 = 0.0
+            gr = 0.0
+            for d in range(dim):
+                dx = pos[i, d] - pos[k, d]
+                r2 += dx * dx
+                gr += g[d] * dx
+            w = weight(np.sqrt(r2), re)
+            sw += w
+            sp += w * (p[k] + rho * gr)
+        p[i] = max(sp / sw, 0.0) if sw > 0.0 else 0.0

@@ -34,11 +34,11 @@ from .operators import DUMMY, FLUID
 
 
 @njit(cache=True, parallel=True)
-def _row_active(kind, surface, nbr, count, m):
-    """Rows solved in the PPE: non-surface particles with a fluid neighbour (or fluid)."""
+def _row_active(kind, surface, dry, nbr, count, m):
+    """Rows solved in the PPE: non-surface, non-dry particles with a fluid neighbour (or fluid)."""
     act = np.zeros(m, dtype=np.bool_)
     for i in prange(m):
-        if surface[i]:
+        if surface[i] or dry[i]:
             continue
         if kind[i] == FLUID:
             act[i] = True
@@ -52,12 +52,13 @@ def _row_active(kind, surface, nbr, count, m):
 
 
 @njit(cache=True, parallel=True)
-def assemble_csr(pos, nbr, count, re, m, active, diag_shift):
+def assemble_csr(pos, nbr, count, re, m, active, diag_shift, dry):
     """CSR arrays of sum_j W_ij (P_i - P_j) + c P_i over the first m particles.
 
     Particles 0..m-1 are the non-dummy ones; inactive rows become identity
     rows and inactive columns are dropped (their P is known to be 0), which
-    keeps the matrix symmetric.
+    keeps the matrix symmetric. Dry structure particles (``dry``) are left out of
+    their neighbours' sums as dummies are (no P = 0 condition through a plate).
     """
     dim = pos.shape[1]
     length = np.empty(m, dtype=np.int32)
@@ -85,7 +86,7 @@ def assemble_csr(pos, nbr, count, re, m, active, diag_shift):
         k = s + 1
         for c in range(count[i]):
             j = nbr[i, c]
-            if j >= m:
+            if j >= m or dry[j]:
                 continue
             r2 = 0.0
             for d in range(dim):
@@ -433,7 +434,7 @@ def _relative_residual(indptr, indices, data, b, x):
 
 
 @njit(cache=True, parallel=True)
-def dummy_neumann(pos, nbr, count, re, m, active, g, rho):
+def dummy_neumann(pos, nbr, count, re, m, active, g, rho, dry):
     """Contribution of dummy neighbours to the right-hand side.
 
     A dummy particle j seen by row i is given the hydrostatic extrapolation
@@ -451,7 +452,7 @@ def dummy_neumann(pos, nbr, count, re, m, active, g, rho):
         s = 0.0
         for c in range(count[i]):
             j = nbr[i, c]
-            if j < m:
+            if j < m and not dry[j]:
                 continue
             r2 = 0.0
             gr = 0.0
@@ -464,17 +465,22 @@ def dummy_neumann(pos, nbr, count, re, m, active, g, rho):
     return out
 
 
-def build_system(pos, kind, surface, nbr, count, re, m, div, nd, n0, lam, rho, dt, gamma, alpha, g=None):
+def build_system(pos, kind, surface, nbr, count, re, m, div, nd, n0, lam, rho, dt, gamma, alpha, g=None,
+                 dry=None):
     """Assemble the PPE of eq. (8) for the first m (non-dummy) particles.
 
-    Returns (indptr, indices, data, b, active).
+    ``dry`` (mask over the particles, default none) marks structure particles that
+    no fluid wets: they get identity rows and drop out of their neighbours' rows
+    like dummies. Returns (indptr, indices, data, b, active).
     """
     dim = pos.shape[1]
     scale = n0 * lam / (2.0 * dim)
-    active = _row_active(kind, surface, nbr, count, m)
+    if dry is None:
+        dry = np.zeros(pos.shape[0], dtype=np.bool_)
+    active = _row_active(kind, surface, dry, nbr, count, m)
     shift = alpha * rho * scale / (dt * dt)
-    indptr, indices, data = assemble_csr(pos, nbr, count, re, m, active, shift)
+    indptr, indices, data = assemble_csr(pos, nbr, count, re, m, active, shift, dry)
     b = mixed_source(div, nd, active, n0, rho, dt, gamma, scale)
     if g is not None:
-        b += dummy_neumann(pos, nbr, count, re, m, active, np.asarray(g, dtype=np.float64), rho)
+        b += dummy_neumann(pos, nbr, count, re, m, active, np.asarray(g, dtype=np.float64), rho, dry)
     return indptr, indices, data, b, active

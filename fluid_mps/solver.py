@@ -136,6 +136,10 @@ class MPSSolver:
         self.velocity_limit = params.velocity_limit or 10.0 * self.u_ref + 10.0
         # moving structure-surface particles (kind 3), in the order of the input arrays
         self._struct_ids = np.flatnonzero(self.kind == ops.STRUCTURE).astype(np.int64)
+        # outward face normals of the structure particles (constructor order; zero inside a plate),
+        # set by set_structure_motion; with none, any fluid neighbour wets a structure particle
+        self._struct_normal = np.zeros((0, self.dim))
+        self.dry = np.zeros(n, dtype=bool)
         self._reorder()
 
     # ------------------------------------------------------------------ layout
@@ -152,7 +156,8 @@ class MPSSolver:
         """Sort particles by (is dummy, cell) for cache-friendly gathers."""
         group = (self.kind == ops.DUMMY).astype(np.int64)
         perm = cell_order(self.pos, self.grid, group)
-        for name in ("pos", "vel", "kind", "ids", "pressure", "pressure_raw", "surface", "number_density", "_parent_id"):
+        for name in ("pos", "vel", "kind", "ids", "pressure", "pressure_raw", "surface", "number_density", "_parent_id",
+                     "dry"):
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[perm]))
         self._m = int(np.count_nonzero(self.kind != ops.DUMMY))
         # map parent ids to current indices
@@ -209,6 +214,7 @@ class MPSSolver:
         surface = ops.free_surface(self.kind, nd, fmag, self.n0, self.f0, p.surface_threshold,
                                    p.surface_beta, p.surface_beta_low)
         div = ops.divergence(pos, vel, nbr, count, p.re, self.n0)
+        dry = ops.structure_dry(pos, nbr, count, self.kind, self._struct_idx, self._struct_normal)
         t3 = time.perf_counter()
         tm["explicit"] += t3 - t2
         # 4. PPE
@@ -216,7 +222,7 @@ class MPSSolver:
         indptr, indices, data, b, active = build_system(
             pos, self.kind, surface, nbr, count, p.re, m, div, nd, self.n0, self.lam,
             p.density, dt, p.gamma, p.compressibility,
-            self.g if p.wall_neumann else None)
+            self.g if p.wall_neumann else None, dry)
         t4 = time.perf_counter()
         tm["ppe_assembly"] = t4 - t3
         x, iters, res = self.ppe.solve(indptr, indices, data, b, self.pressure_raw[:m])
@@ -231,16 +237,22 @@ class MPSSolver:
         pressure[:m][~active] = 0.0
         if p.negative_pressure == "clamp":
             np.maximum(pressure, 0.0, out=pressure)
+        if self._struct_idx.size:
+            ops.extrapolate_dry(pos, pressure, nbr, count, self.kind, dry, p.re, self.g, p.density)
         self._dummy_pressure(pressure, pos)
         # 5. correction
         grad = ops.pressure_gradient(pos, pressure, nbr, count, p.re, self.n0, self.kind, p.gradient == "min")
         correct(pos, vel, grad, self.kind, dt, p.density)
+        if self._struct_idx.size:  # the structure's share of that correction, before any reordering
+            self._reaction = ops.solid_reaction(pos, pressure, nbr, count, p.re, self.n0, self.kind, p.gradient == "min",
+                                                p.spacing ** self.dim, self._struct_idx)
         self.vel = vel
         self.pos = pos
         self.pressure = pressure
         self.pressure_raw = raw
         self.surface = surface
         self.number_density = nd
+        self.dry = dry
         self.time += dt
         self.steps += 1
         self._check(dt)
@@ -274,7 +286,8 @@ class MPSSolver:
         out, k = outside(self.pos, self.kind, self.domain[0], self.domain[1])
         if k:
             keep = ~out
-            for name in ("pos", "vel", "kind", "ids", "pressure", "pressure_raw", "surface", "number_density", "_parent_id"):
+            for name in ("pos", "vel", "kind", "ids", "pressure", "pressure_raw", "surface", "number_density",
+                         "_parent_id", "dry"):
                 setattr(self, name, np.ascontiguousarray(getattr(self, name)[keep]))
             self.removed_total += k
             self._reorder()
@@ -285,7 +298,7 @@ class MPSSolver:
     def n_structure(self) -> int:
         return len(self._struct_ids)
 
-    def set_structure_motion(self, pos, vel) -> None:
+    def set_structure_motion(self, pos, vel, normal=None) -> None:
         """Impose positions and velocities of the structure particles (kind 3).
 
         ``pos``, ``vel`` are (n_structure, D) in the order the structure particles
@@ -293,15 +306,37 @@ class MPSSolver:
         with the boundary motion of eq. (16); in the step the structure
         particles stay where they are put (like walls they enter the PPE and
         their velocity enters the viscous term, the divergence and collisions).
+        ``normal`` (n_structure, D), optional: the outward unit normal of each face
+        particle, zero for interior ones. A structure particle is wetted, and solved in
+        the PPE, only when fluid lies on the outer side of its face; the others act as
+        dummies (counted in the number density, left out of the pressure equation).
         """
         idx = self._struct_idx
         self.pos[idx] = np.asarray(pos, float).reshape(len(idx), self.dim)
         self.vel[idx] = np.asarray(vel, float).reshape(len(idx), self.dim)
+        if normal is not None:
+            self._struct_normal = np.ascontiguousarray(np.asarray(normal, float).reshape(len(idx), self.dim))
 
     def structure_state(self):
         """(pos, vel, pressure) of the structure particles, in constructor order."""
         idx = self._struct_idx
         return self.pos[idx].copy(), self.vel[idx].copy(), self.pressure[idx].copy()
+
+    def structure_wetted(self) -> np.ndarray:
+        """Mask of the structure particles that fluid wetted in the last step (constructor order)."""
+        return ~self.dry[self._struct_idx]
+
+    def structure_reaction(self) -> np.ndarray:
+        """Pressure force of the fluid on each structure particle in the last step, (n_structure, D).
+
+        Minus the structure particles' share of the fluid's pressure-gradient force
+        (eq. 3, :func:`fluid_mps.operators.solid_reaction`), in constructor order: what
+        the fluid loses the structure gets, pair by pair.
+        """
+        r = getattr(self, "_reaction", None)
+        if r is None:
+            return np.zeros((len(self._struct_ids), self.dim))
+        return r.copy()
 
     # ----------------------------------------------------------------- queries
     def probe(self, points) -> np.ndarray:
