@@ -33,7 +33,10 @@ EXIT_INTERRUPTED = 130
 
 
 def _parser() -> argparse.ArgumentParser:
+    from . import __version__
+
     ap = argparse.ArgumentParser(prog="mpsfem", description="MPS-FEM fluid-structure interaction with free surfaces")
+    ap.add_argument("--version", action="version", version=f"mpsfem {__version__}")
     sub = ap.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run a scene (a TOML file or a built-in scene name)")
     r.add_argument("scene", nargs="?", help="scene file or built-in name (not with --restart)")
@@ -213,6 +216,12 @@ def _run(args) -> int:
 
     if not args.quiet:
         print(f"mpsfem: running {sc['scene']['name']} -> {out}/results.h5", file=sys.stderr)
+        if has_fluid:
+            from .progress import kernels_compiled
+
+            if not kernels_compiled():
+                print("mpsfem: first run: compiling the numba kernels into numba's cache before the first "
+                      "step (once; later runs load them)", file=sys.stderr)
     res = runner(sc, out, quiet=args.quiet) if runner is not _run_coupled else runner(sc, out, args.quiet, args)
     if res.status == "diverged":
         print(f"mpsfem: run diverged: {res.message}; the frames written so far are kept in {out}/results.h5",

@@ -1,50 +1,150 @@
-"""Progress display of long runs: simulated time, steps per second, ETA."""
+"""Progress display of long runs: simulated time, steps per second, ETA.
+
+On a terminal one status line is redrawn in place, never longer than the terminal is wide
+(the width is read at every redraw, so a resized window is followed; the least important
+fields are dropped first, then the line is cut). Anywhere else (a pipe, a log file, a
+notebook) a plain line is written every ``every`` seconds. The ETA comes from measured
+steps only: the first update, which follows the first step and so any one-time numba
+compilation, starts the clock; until a later update has measured some progress the ETA
+reads ``--:--``.
+
+:func:`kernels_compiled` tells whether the fluid kernels are in numba's on-disk cache,
+so that a first run can say that it compiles them (``mpsfem run`` prints one line).
+"""
 from __future__ import annotations
 
+import os
+import shutil
 import sys
 import time
 
 
 class Progress:
-    """One status line on stderr, redrawn in place on a terminal, or a line every ``every`` s otherwise."""
+    """One status line on stderr, redrawn in place on a terminal, or a line every ``every`` s otherwise.
 
-    def __init__(self, t_end: float, label: str = "", quiet: bool = False, every: float = 5.0, stream=None):
+    ``width``: columns to fit (default: the terminal's, read at every redraw)."""
+
+    def __init__(self, t_end: float, label: str = "", quiet: bool = False, every: float = 5.0, stream=None,
+                 width: int | None = None):
         self.t_end = t_end
         self.label = label
         self.quiet = quiet
         self.stream = stream or sys.stderr
         self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
         self.every = 0.5 if self.tty else every
+        self.width = width
         self.start = time.perf_counter()
         self.last = -1e9
         self.last_steps = 0
         self.last_time = self.start
+        self.ref = None  # (wall, simulated time) of the first update: the ETA's origin
+        self.drawn = 0  # characters of the line now on the terminal
+
+    def columns(self) -> int:
+        if self.width is not None:
+            return max(10, int(self.width))
+        try:
+            return max(10, os.get_terminal_size(self.stream.fileno()).columns)
+        except (AttributeError, ValueError, OSError):
+            return max(10, shutil.get_terminal_size((80, 24)).columns)
+
+    def eta(self, t: float, now: float) -> float:
+        """Seconds left at the simulated-time rate measured since the first update (nan before)."""
+        if self.ref is None:
+            return float("nan")
+        w0, t0 = self.ref
+        if t <= t0 or now <= w0:
+            return float("nan")
+        return (self.t_end - t) * (now - w0) / (t - t0)
+
+    def fields(self, t: float, steps: int, now: float, extra: str = "") -> list:
+        """The parts of the line, most important first."""
+        rate = (steps - self.last_steps) / max(now - self.last_time, 1e-9)
+        frac = min(max(t / self.t_end, 0.0), 1.0) if self.t_end > 0 else 1.0
+        head = f"{self.label} " if self.label else ""
+        return [f"{head}t {t:.4f}/{self.t_end:g} s {100 * frac:5.1f} %", f"ETA {_hms(self.eta(t, now))}",
+                f"{rate:.1f} steps/s", f"elapsed {_hms(now - self.start)}", extra.strip()]
 
     def update(self, t: float, steps: int, extra: str = "", force: bool = False):
         now = time.perf_counter()
         if self.quiet or (not force and now - self.last < self.every):
             return
-        rate = (steps - self.last_steps) / max(now - self.last_time, 1e-9)
-        elapsed = now - self.start
-        frac = min(max(t / self.t_end, 0.0), 1.0) if self.t_end > 0 else 1.0
-        eta = elapsed * (1 - frac) / frac if frac > 0 else float("nan")
-        line = (f"{self.label} t = {t:8.4f} / {self.t_end:g} s  {100 * frac:5.1f} %  "
-                f"{rate:7.1f} steps/s  elapsed {_hms(elapsed)}  ETA {_hms(eta)}  {extra}")
+        parts = [p for p in self.fields(t, steps, now, extra) if p]
+        if self.ref is None:
+            self.ref = (now, t)
         if self.tty:
-            self.stream.write("\r" + line[:150].ljust(150))
+            width = self.columns() - 1  # the last column would wrap on some terminals
+            line = fit(parts, width)
+            self.stream.write("\r" + line + " " * max(0, min(self.drawn, width) - len(line)))
+            self.drawn = len(line)
         else:
-            self.stream.write(line + "\n")
+            self.stream.write("  ".join(parts) + "\n")
         self.stream.flush()
         self.last, self.last_steps, self.last_time = now, steps, now
 
+    def note(self, text: str):
+        """A message of its own line (the status line, if any, is redrawn after it)."""
+        if self.quiet:
+            return
+        if self.tty and self.drawn:
+            self.stream.write("\r" + " " * min(self.drawn, self.columns() - 1) + "\r")
+            self.drawn = 0
+        self.stream.write(text + "\n")
+        self.stream.flush()
+
     def done(self):
-        if self.tty and not self.quiet:
+        if self.tty and not self.quiet and self.drawn:
             self.stream.write("\n")
             self.stream.flush()
+            self.drawn = 0
+
+
+def fit(parts, width: int) -> str:
+    """Join ``parts`` with two spaces, dropping the last ones until the line fits ``width``;
+    the first part alone is cut to ``width``."""
+    parts = list(parts)
+    while len(parts) > 1 and len("  ".join(parts)) > width:
+        parts.pop()
+    return "  ".join(parts)[:width]
 
 
 def _hms(s: float) -> str:
-    if s != s or s == float("inf"):
+    if s != s or s == float("inf") or s < 0:
         return "--:--"
-    s = int(s)
+    s = int(round(s))
     return f"{s // 3600:d}:{s % 3600 // 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60:02d}:{s % 60:02d}"
+
+
+def kernels_compiled(package: str = "fluid_mps") -> bool:
+    """Whether every ``cache=True`` numba kernel of ``package`` that a step uses has an index in
+    numba's on-disk cache (False on a first run, or after the sources changed). Looks up the
+    index file each dispatcher would load; unknown numba internals count as compiled."""
+    import importlib
+    import pkgutil
+
+    try:
+        pkg = importlib.import_module(package)
+    except ImportError:
+        return True
+    found = missing = 0
+    for info in pkgutil.iter_modules(pkg.__path__):
+        try:
+            mod = importlib.import_module(f"{package}.{info.name}")
+        except Exception:  # noqa: BLE001 - a module that does not import is no kernel of ours
+            continue
+        for obj in vars(mod).values():
+            cache = getattr(obj, "_cache", None)
+            impl = getattr(cache, "_impl", None)
+            locator = getattr(impl, "locator", None)
+            if locator is None or getattr(obj, "__module__", None) != mod.__name__:
+                continue
+            try:
+                index = os.path.join(locator.get_cache_path(), cache._cache_file._index_name)
+            except AttributeError:
+                continue
+            if os.path.exists(index):
+                found += 1
+            else:
+                missing += 1
+    # a first run has none; a partial cache (kernels that no step calls) still loads the hot ones
+    return not (missing and found < missing)
