@@ -41,6 +41,7 @@ class MPSAdapter(Participant):
         # keep its state in saved states, so that runs, implicit iterations and restarts repeat bit for bit
         np.random.seed(int(config.get("seed", 0)))
         self.dt = float(config["dt"])
+        self.interface_load = fl.get("interface_load", "reaction")
         l0 = fl["spacing"]
         pos, vel, kind, _ = build_particles(sc)
         self.interfaces = []
@@ -99,10 +100,25 @@ class MPSAdapter(Participant):
         self.solver.set_structure_motion(P, V, N)
 
     def _loads(self, states):
+        """Nodal loads of this step, and the resultant force (2,) of each side for the balance.
+
+        ``interface_load = "reaction"`` (default): each structure particle receives minus its
+        share of the fluid's eq. 3 pressure force (MPSSolver.structure_reaction), so the
+        structure gets exactly what the fluid loses. ``"pressure"``: the wetted face
+        particles' pressures times their face length (BeamInterface.particle_forces).
+        Returns ({name: (nn, 3)}, {name: (force_on_structure, face_pressure_force)}).
+        """
         _, _, p = self.solver.structure_state()
         p = p * self.solver.structure_wetted()  # a dry face carries no load
-        return {bi.name: bi.pressure_loads(states[bi.name]["x"], states[bi.name]["theta"], p[a:b])
-                for bi, (a, b) in zip(self.interfaces, self.offsets)}
+        react = self.solver.structure_reaction()
+        loads, forces = {}, {}
+        for bi, (a, b) in zip(self.interfaces, self.offsets):
+            x, th = states[bi.name]["x"], states[bi.name]["theta"]
+            f_face = bi.particle_forces(th, p[a:b])
+            f = react[a:b] if self.interface_load == "reaction" else f_face
+            loads[bi.name] = bi.nodal_loads(x, th, f)
+            forces[bi.name] = (react[a:b].sum(axis=0), f_face.sum(axis=0))
+        return loads, forces
 
     def _frame(self):
         s = self.solver
@@ -120,6 +136,7 @@ class MPSAdapter(Participant):
         n_steps = max(1, int(round(dt / self.dt)))
         h = dt / n_steps
         total = {bi.name: np.zeros((bi.n_nodes, 3)) for bi in self.interfaces}
+        balance = {bi.name: np.zeros(2 * self.solver.dim) for bi in self.interfaces}
         states = start
         probe_t, probe_v, frames = [], [], []
         ppe_iters = 0
@@ -133,8 +150,10 @@ class MPSAdapter(Participant):
                 self._place(states)
                 st = self.solver.step(h)
                 ppe_iters += st.ppe_iterations
-                for name, F in self._loads(states).items():
+                loads, forces = self._loads(states)
+                for name, F in loads.items():
                     total[name] += F
+                    balance[name] += np.concatenate(forces[name])
                 if len(self.probes):
                     probe_t.append(self.solver.time)
                     probe_v.append(self.solver.probe(self.probe_pos))
@@ -146,8 +165,13 @@ class MPSAdapter(Participant):
             raise AdapterError(f"fluid diverged: {exc}", "diverged") from None
         self.kin = states
         loads = {n: F / n_steps for n, F in total.items()}
+        d = self.solver.dim
+        # window means: the force the fluid's pressure exerts on each structure (minus what the
+        # fluid's particles lose, eq. 3) and the integral of the wetted face pressures
+        interface = {n: {"force_fluid": B[:d] / n_steps, "force_face": B[d:] / n_steps}
+                     for n, B in balance.items()}
         predicted = {n: {"x": np.asarray(s["x"]), "theta": np.asarray(s["theta"])} for n, s in states.items()}
-        return {"loads": loads, "predicted": predicted, "frames": frames,
+        return {"loads": loads, "predicted": predicted, "frames": frames, "interface": interface,
                 "probes": {"time": np.asarray(probe_t, float),
                            "values": np.asarray(probe_v, float).reshape(len(probe_t), len(self.probes))},
                 "stats": {"steps": n_steps, "ppe_iterations": ppe_iters, "wall": time.perf_counter() - t0,

@@ -78,7 +78,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "warm_start": Key("bool", True, "", "Start the PPE iteration from the previous pressure."),
         "amg_rebuild_interval": Key("int", 20, "steps", "Steps between AMG hierarchy rebuilds (and cell reordering of particles).", positive=True),
         "velocity_limit": Key("float", 0.0, "m/s", "Speed beyond which the run is declared diverged; 0 = 10 sqrt(2 g H) + 10 m/s.", minimum=0.0),
+        "max_particles": Key("int", 2_000_000, "", "Size guard: a scene whose tank, walls and fluid would make more particles than this is refused before anything is built (raise it to run such a scene).", positive=True),
         "threads": Key("int", 1, "", "Threads of the particle kernels (0 = all cores). More than 1 pays only on cores nobody else uses: a kernel waits for its slowest thread, and a descheduled one stalls the step (measured: 17x slower beside another simulation on 2 cores). Results are the same bits for any count.", minimum=0),
+        "interface_load": Key("str", "reaction", "", "Load handed to the structures: \"reaction\" (each structure particle gets minus its share of the fluid's eq. 3 pressure force, so the structure receives exactly what the fluid loses) or \"pressure\" (wetted face pressures times face length; docs/method.md).", choices=("reaction", "pressure")),
         "adapter": Key("str", "mps", "", "Fluid participant of a coupled run (docs/coupling.md): \"mps\" (fluid_mps) or \"external\" (the program of fluid.command, speaking docs/protocol.md).", choices=("mps", "external")),
         "command": Key("strlist", [], "", "adapter = \"external\": the program and its arguments; the coupler's endpoint is appended as the last argument."),
     },
@@ -151,7 +153,7 @@ ARRAYS: dict[str, dict[str, Key]] = {
         "youngs_modulus": Key("float", REQUIRED, "Pa", "Young's modulus E.", positive=True),
         "poisson_ratio": Key("float", 0.3, "", "Poisson's ratio nu, in (-1, 0.5); used with plane_strain.", minimum=-1.0, maximum=0.5),
         "plane_strain": Key("bool", False, "", "Use E / (1 - nu^2) (bending of a wide plate)."),
-        "elements": Key("int", 20, "", "Number of equal beam elements.", positive=True),
+        "elements": Key("int", 20, "", "Number of equal beam elements.", positive=True, maximum=100_000),
         "rayleigh": Key("pair", [0.0, 0.0], "[1/s, s]", "[alpha1, alpha2]: Rayleigh damping C = alpha1 M + alpha2 K (METHOD.md eq. 12; K = material tangent at the start of each step).", minimum=0.0),
         "geometry": Key("str", "corotational", "", "\"corotational\" (large rotations, small strains; Crisfield) or \"linear\" (small-displacement Euler-Bernoulli).", choices=("corotational", "linear")),
         "damping_stiffness": Key("str", "material", "", "Which K enters alpha2 K: material tangent, full tangent or initial stiffness (docs/structure.md).", choices=("material", "tangent", "initial")),
@@ -194,7 +196,13 @@ def read_scene_text(scene: str) -> tuple[str, str]:
     if p.suffix == ".toml" or p.exists():
         if not p.is_file():
             raise SceneError("", f"scene file {scene!r} not found")
-        return p.read_text(), str(p)
+        try:
+            return p.read_text(encoding="utf-8"), str(p)
+        except UnicodeDecodeError as exc:
+            raise SceneError("", f"scene file {scene!r} is not a text file (TOML is UTF-8; byte {exc.start} "
+                             f"is {exc.object[exc.start:exc.start + 1]!r})") from None
+        except OSError as exc:
+            raise SceneError("", f"cannot read the scene file {scene!r}: {exc.strerror or exc}") from None
     known = builtin_scenes()
     if scene not in known:
         raise SceneError("", f"no scene file or built-in scene named {scene!r} (built-in: {', '.join(known)})")
@@ -227,6 +235,9 @@ def apply_override(raw: dict, assignment: str) -> None:
     node: Any = raw
     for i, part in enumerate(parts[:-1]):
         nxt = parts[i + 1]
+        if not isinstance(node, (dict, list)):
+            raise SceneError(path, f"{'.'.join(parts[:i])} is a value ({node!r}), not a table or an array: "
+                             f"it has no key {part!r}")
         if isinstance(node, list):
             if not part.isdigit() or int(part) >= len(node):
                 raise SceneError(path, f"index {part} is out of range (the array has {len(node)} entries)")
@@ -237,6 +248,9 @@ def apply_override(raw: dict, assignment: str) -> None:
         node = node[part]
     last = parts[-1]
     val = parse_value(value.strip())
+    if not isinstance(node, (dict, list)):
+        raise SceneError(path, f"{'.'.join(parts[:-1])} is a value ({node!r}), not a table or an array: "
+                         f"it has no key {last!r}")
     if isinstance(node, list):
         if not last.isdigit() or int(last) >= len(node):
             raise SceneError(path, f"index {last} is out of range")
@@ -295,6 +309,8 @@ def _type_check(key: str, spec: Key, value, dim: int):
                 isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
             raise SceneError(key, f"must be a list of {dim} numbers (got {value!r})")
         value = [float(v) for v in value]
+        if not all(math.isfinite(v) for v in value):
+            raise SceneError(key, f"must be finite (got {value!r})")
     elif t == "box":
         ok = (isinstance(value, list) and len(value) == 2 and all(
             isinstance(c, list) and len(c) == dim and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in c)
@@ -302,6 +318,8 @@ def _type_check(key: str, spec: Key, value, dim: int):
         if not ok:
             raise SceneError(key, f"must be [[x0, y0], [x1, y1]] (got {value!r})")
         value = [[float(v) for v in c] for c in value]
+        if not all(math.isfinite(v) for c in value for v in c):
+            raise SceneError(key, f"corners must be finite (got {value!r})")
         if not all(value[1][d] > value[0][d] for d in range(dim)):
             raise SceneError(key, f"upper corner must be above and right of the lower corner (got {value!r})")
     if spec.choices and value not in spec.choices:
@@ -362,6 +380,7 @@ def resolve(raw: dict) -> dict:
     dim = dim_raw if isinstance(dim_raw, int) and not isinstance(dim_raw, bool) else 2
     sc: dict = {}
     sc["scene"] = _fill_table("scene", raw["scene"], SCHEMA["scene"], dim)
+    _check_plain_name("scene.name", sc["scene"]["name"])
     if "fluid" in raw:
         fl = _fill_table("fluid", raw["fluid"], SCHEMA["fluid"], dim, skip=("regions",))
         fl["regions"] = _fill_array("fluid.regions", fl.get("regions", []), ARRAYS["fluid.regions"], dim)
@@ -490,6 +509,78 @@ def _resolve_coupling(raw: dict, sc: dict, dim: int) -> None:
             raise SceneError(f"{key}.command", f"{key}.adapter = \"external\" needs the program to start")
 
 
+def _check_plain_name(key: str, name: str) -> None:
+    """A name that becomes a folder or an HDF5 group: non-empty, no path separator, no control
+    characters, not "." or ".." (``scene.name = "/abs/path"`` must not write there)."""
+    bad = [c for c in name if c in "/\\" or ord(c) < 32 or ord(c) == 127]
+    if not name.strip() or bad or name.strip() in (".", "..") or name != name.strip():
+        raise SceneError(key, f"must be a plain name (letters, digits, '_', '-', '.'; no '/', no spaces at the "
+                         f"ends, not empty) (got {name!r})")
+
+
+def _segment_distance(a0, a1, b0, b1) -> float:
+    """Shortest distance between the 2D segments a0-a1 and b0-b1."""
+    def point_seg(p, q0, q1):
+        dx, dy = q1[0] - q0[0], q1[1] - q0[1]
+        L2 = dx * dx + dy * dy
+        u = 0.0 if L2 == 0 else max(0.0, min(1.0, ((p[0] - q0[0]) * dx + (p[1] - q0[1]) * dy) / L2))
+        return math.hypot(p[0] - q0[0] - u * dx, p[1] - q0[1] - u * dy)
+
+    def cross(o, a, b):
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    d1, d2 = cross(b0, b1, a0), cross(b0, b1, a1)
+    d3, d4 = cross(a0, a1, b0), cross(a0, a1, b1)
+    if ((d1 > 0) != (d2 > 0)) and ((d3 > 0) != (d4 > 0)) and d1 * d2 != 0 and d3 * d4 != 0:
+        return 0.0
+    return min(point_seg(a0, b0, b1), point_seg(a1, b0, b1), point_seg(b0, a0, a1), point_seg(b1, a0, a1))
+
+
+def _check_structure_placement(sc: dict) -> None:
+    """Plates of a coupled scene must not overlap each other or lie inside a [[walls]] box."""
+    sts = sc.get("structures", [])
+    if sc["scene"]["dim"] != 2 or not sts:
+        return
+    segs = [(st["root"], structure_tip(st)) for st in sts]
+    for j in range(len(sts)):
+        for i in range(j):
+            gap = _segment_distance(*segs[i], *segs[j])
+            if gap < 0.5 * (sts[i]["thickness"] + sts[j]["thickness"]) * (1 - 1e-9):
+                raise SceneError(f"structures.{j}.root",
+                                 f"structure \"{sts[j]['name']}\" overlaps structure \"{sts[i]['name']}\" (centre "
+                                 f"lines {gap:.3g} m apart, less than half their thicknesses added)")
+    for j, st in enumerate(sts):
+        (x0, y0), (x1, y1) = segs[j]
+        for i, w in enumerate(sc.get("walls", [])):
+            (lo, hi) = w["box"]
+            tol = 1e-9 * max(1.0, *(abs(v) for c in w["box"] for v in c))
+            for k in range(1, 21):  # the centre line (the root may sit on the wall's face)
+                u = k / 20
+                x, y = x0 + u * (x1 - x0), y0 + u * (y1 - y0)
+                if lo[0] + tol < x < hi[0] - tol and lo[1] + tol < y < hi[1] - tol:
+                    raise SceneError(f"structures.{j}.root",
+                                     f"structure \"{st['name']}\" lies inside walls.{i} {w['box']} (at "
+                                     f"{[round(x, 9), round(y, 9)]})")
+                    
+
+def _estimate_particles(sc: dict) -> float:
+    """Upper estimate of the particle count on the lattice of the spacing (the tank's wall layers,
+    the walls' boxes with theirs, and the fluid regions) before anything is built."""
+    fl = sc["fluid"]
+    l0 = fl["spacing"]
+    dim = sc["scene"]["dim"]
+    layers = math.ceil(fl["re_ratio"]) + 1
+
+    def count(lo, hi, pad):
+        return math.prod((hi[d] - lo[d]) / l0 + 1 + 2 * pad for d in range(dim))
+
+    tlo, thi = sc["tank"]["interior"]
+    n = count(tlo, thi, layers) - count(tlo, thi, 0)  # the tank's wall and dummy layers
+    n += sum(count(*w["box"], layers) for w in sc["walls"])
+    n += sum(count(*r["box"], 0) for r in fl["regions"])
+    return n
+
+
 def _check_structure(prefix: str, st: dict) -> None:
     """Ranges that the per-key checks cannot express (beam model: structure_fem.Beam)."""
     name = st["name"]
@@ -530,6 +621,12 @@ def _check_consistency(sc: dict) -> None:
     l0 = fl["spacing"]
     tlo, thi = sc["tank"]["interior"]
     tol = 1e-9 + 1e-6 * l0
+    n_est = _estimate_particles(sc)
+    if n_est > fl["max_particles"]:
+        raise SceneError("fluid.spacing", f"{l0:g} m would make about {n_est:.3g} particles, more than "
+                         f"fluid.max_particles = {fl['max_particles']} (use a coarser spacing, or raise "
+                         f"fluid.max_particles to run it anyway)")
+    _check_structure_placement(sc)
     if min(thi[d] - tlo[d] for d in range(dim)) < 4 * l0:
         raise SceneError("tank.interior", f"is smaller than 4 particle spacings ({l0} m) across")
     top = math.inf if sc["tank"]["open_top"] else thi[-1]
