@@ -94,13 +94,18 @@ class Recorder:
         w.set_attr("n_particles", int(f_desc.get("n_particles", 0)))
         w.set_attr("n_fluid", int(f_desc.get("n_fluid", 0)))
         w.set_attr("n_structure_particles", int(f_desc.get("n_structure_particles", 0)))
-        for st in s_desc.get("structures", []):
-            w.add_structure(st["name"], len(st["nodes"]), {
-                "kind": self.sc["structure"]["adapter"], "length": st["length"], "thickness": st["thickness"],
-                "elements": st["n_elements"], "root": np.asarray(st["root"]), "direction": np.asarray(st["direction"])})
+        kin = s_desc.get("kinematics", {})
+        for i, st in enumerate(s_desc.get("structures", [])):
+            attrs = {"kind": self.sc["structure"]["adapter"], "length": st["length"], "thickness": st["thickness"],
+                     "elements": st["n_elements"], "root": np.asarray(st["root"]), "direction": np.asarray(st["direction"])}
+            if attrs["kind"] == "beam":  # EI gives the bending moment in structure.xdmf
+                from .structure_run import build_beam
+
+                attrs["EI"] = build_beam(self.sc["structures"][i], i).EI
+            w.add_structure(st["name"], len(st["nodes"]), attrs, rotation="theta" in kin.get(st["name"], {}))
         if self.restarting:  # the samples come from the earlier file (replay)
             return
-        self._structure(s_desc.get("output", {}))
+        self._structure(s_desc.get("output", {}), kin)
         self._frames(f_desc.get("frames", []))
         w.flush()
 
@@ -125,7 +130,8 @@ class Recorder:
             for name in f.get("structure", {}):
                 g = f[f"structure/{name}"]
                 for k in np.flatnonzero(g["time"][()] <= t + eps):
-                    self.writer.structure(name, g["time"][k], g["nodes"][k], g["tip"][k], g["R"][k], g["theta"][k])
+                    self.writer.structure(name, g["time"][k], g["nodes"][k], g["tip"][k], g["R"][k], g["theta"][k],
+                                          rotation=g["rotation"][k] if "rotation" in g else None)
                 self.theta[name] = float(g["theta"][()][g["time"][()] <= t + eps][-1])
             if "coupling/windows/window" in f:
                 cols = {k: f[f"coupling/windows/{k}"][()] for k in WindowRecord.FIELDS}
@@ -139,13 +145,14 @@ class Recorder:
         for fr in frames:
             self.writer.frame(fr["time"], fr["position"], fr["velocity"], fr["pressure"], fr["kind"])
 
-    def _structure(self, outputs):
+    def _structure(self, outputs, kinematics=None):
         for name, o in outputs.items():
             raw = float(o["theta"])
             prev = self.theta.get(name)
             th = raw if prev is None else prev + ((raw - prev + 180.0) % 360.0 - 180.0)
             self.theta[name] = th
-            self.writer.structure(name, o["time"], o["nodes"], o["tip"], o["R"], th)
+            self.writer.structure(name, o["time"], o["nodes"], o["tip"], o["R"], th,
+                                  rotation=(kinematics or {}).get(name, {}).get("theta"))
         self.last_out = outputs
 
     def on_window(self, rec: WindowRecord, fo: dict, so: dict):
@@ -155,7 +162,7 @@ class Recorder:
         if pr is not None and len(self.sc["probes"]):
             for t, v in zip(np.asarray(pr["time"]), np.asarray(pr["values"])):
                 self.writer.probe(float(t), v)
-        self._structure(so.get("output", {}))
+        self._structure(so.get("output", {}), so.get("kinematics", {}))
         self.buf.append(rec)
         if time.perf_counter() - self.last_flush > 2.0:
             self.flush()

@@ -8,7 +8,14 @@ Layout of results.h5::
     /structure/<name>/time (nt), nodes (nt x nn x D: current centre-line node positions,
         root first), tip (nt x D: displacement of the free-end centre), R (nt: root-to-tip
         distance), theta (nt: angle of the root-to-tip line from +x, degrees, continuous in
-        time); static runs add load_factor (nt); attrs describe the structure
+        time); static runs add load_factor (nt); rotation (nt x nn: nodal rotation from the
+        straight beam [rad]) where the model has rotational degrees of freedom (beams);
+        attrs describe the structure (EI for beams, from which the element bending moment
+        M_e = EI (theta_{e+1} - theta_e) / l_e follows)
+    /xdmf/...              what the XDMF files point at and results.h5 does not already hold in
+        that form: polyvertex connectivity per particle count, 3-component velocities of 2D
+        frames, and per listed structure sample the centre line as XYZ points with
+        displacement, rotation and bending moment (see :meth:`ResultsWriter._write_xdmf`)
 
 Every frame is flushed when written, so a run that stops early (divergence,
 Ctrl-C, a crash) leaves a readable results.h5 with every frame written so far.
@@ -17,6 +24,12 @@ The XDMF index is rewritten after the first frame, then at most every
 file on every frame cost the run up to a third of its speed on our test
 machine's disk (docs/performance.md), and ParaView reads the frames from
 results.h5 anyway. Only a killed run can leave an index a few frames short.
+structure.xdmf is rewritten on the same schedule, from the structure samples flushed so far.
+
+Both XDMF files are written for ParaView's three readers ("XDMF Reader", the legacy one the
+vtk wheel also carries as vtkXdmfReader, and "Xdmf3 Reader S/T"): every topology has explicit
+connectivity, vectors have three components, no geometry or attribute is a HyperSlab (the
+Xdmf3 readers drop or crash on those), and every DataItem names its Format.
 """
 from __future__ import annotations
 
@@ -56,8 +69,12 @@ class ResultsWriter:
             self.write_xdmf = False  # the XDMF index lists particle frames only
         self._frame_meta = []  # (index, time, n)
         self._struct = {}  # name -> (datasets, buffers)
-        self.structure_xdmf = True  # write structure.xdmf (centre lines as polylines) at close
+        self._struct_view = {}  # name -> what structure.xdmf lists (see _list_structure_samples)
+        self.structure_xdmf = True  # write structure.xdmf (centre lines as line meshes), as the run goes
         self.structure_xdmf_interval = 0.0  # simulated time between the samples it lists (0: all)
+        self._struct_xdmf_at = -math.inf
+        self._struct_xdmf_listed = 0  # samples listed in structure.xdmf as last written
+        self._polyvertex = set()  # particle counts whose connectivity is in /xdmf/polyvertex
         self._probe_buf = {name: ([], []) for name in probe_names}
         self._probe_ds = {}
         for name in probe_names:
@@ -77,7 +94,10 @@ class ResultsWriter:
         g.create_dataset("velocity", data=np.asarray(vel, dtype="f8"))
         g.create_dataset("pressure", data=np.asarray(pressure, dtype="f8"))
         g.create_dataset("kind", data=np.asarray(kind, dtype="i1"))
-        self._frame_meta.append((idx, float(t), len(pressure)))
+        n = len(pressure)
+        if self.write_xdmf:
+            self._xdmf_frame_data(idx, n, vel)
+        self._frame_meta.append((idx, float(t), n))
         self.flush()
         if self.write_xdmf and time.perf_counter() - self._xdmf_at >= self.xdmf_interval:
             self._write_xdmf()
@@ -91,20 +111,26 @@ class ResultsWriter:
     # -------------------------------------------------------------- structures
     STRUCTURE_FIELDS = ("time", "nodes", "tip", "R", "theta")
 
-    def add_structure(self, name: str, n_nodes: int, attrs=None, static: bool = False):
-        """Create the resizable datasets of ``/structure/<name>`` (see the module docstring)."""
+    def add_structure(self, name: str, n_nodes: int, attrs=None, static: bool = False, rotation: bool = False):
+        """Create the resizable datasets of ``/structure/<name>`` (see the module docstring);
+        ``rotation``: the model has nodal rotations (pass them to :meth:`structure`)."""
         g = self.f.create_group(f"structure/{name}")
         for k, v in (attrs or {}).items():
             g.attrs[k] = v
         shapes = {"time": (), "nodes": (n_nodes, self.dim), "tip": (self.dim,), "R": (), "theta": ()}
         if static:
             shapes["load_factor"] = ()
+        if rotation:
+            shapes["rotation"] = (n_nodes,)
         ds = {k: g.create_dataset(k, shape=(0, *shp), maxshape=(None, *shp), dtype="f8",
                                   chunks=(max(1, min(1024, 65536 // max(1, int(np.prod(shp, dtype=int))))), *shp))
               for k, shp in shapes.items()}
         self._struct[name] = (ds, {k: [] for k in shapes})
+        self._struct_view[name] = {"listed": [], "next": -math.inf, "reference": _reference_line(g.attrs, n_nodes),
+                                   "EI": float(g.attrs["EI"]) if "EI" in g.attrs else None,
+                                   "length": float(g.attrs["length"]) if "length" in g.attrs else None}
 
-    def structure(self, name: str, t: float, nodes, tip, R: float, theta: float, load_factor=None):
+    def structure(self, name: str, t: float, nodes, tip, R: float, theta: float, load_factor=None, rotation=None):
         """Buffer one structure sample (written at the next flush; :meth:`flush` every so often)."""
         _, buf = self._struct[name]
         buf["time"].append(float(t))
@@ -114,17 +140,49 @@ class ResultsWriter:
         buf["theta"].append(float(theta))
         if "load_factor" in buf:
             buf["load_factor"].append(float(load_factor))
+        if "rotation" in buf:
+            buf["rotation"].append(np.asarray(rotation, dtype="f8"))
 
     def _flush_structures(self):
-        for ds, buf in self._struct.values():
+        for name, (ds, buf) in self._struct.items():
             n = len(buf["time"])
             if not n:
                 continue
+            n0 = ds["time"].shape[0]
             for k, d in ds.items():
-                n0 = d.shape[0]
                 d.resize((n0 + n, *d.shape[1:]))
                 d[n0:] = np.asarray(buf[k], dtype="f8")
+            if self.structure_xdmf:
+                self._list_structure_samples(name, n0, buf)
+            for k in ds:
                 buf[k].clear()
+
+    def _list_structure_samples(self, name, n0, buf, last=False):
+        """Write the XDMF view of the buffered samples ``n0, n0 + 1, ...`` that structure.xdmf
+        lists: one per ``structure_xdmf_interval`` of simulated time (all when it is 0)."""
+        view, step = self._struct_view[name], self.structure_xdmf_interval
+        for j, t in enumerate(buf["time"]):
+            if not (step <= 0 or t >= view["next"] - 1e-9 * step):
+                continue
+            sample = {k: buf[k][j] for k in buf}
+            self._structure_view(name, n0 + j, sample)
+            if step > 0:
+                view["next"] = (math.floor(t / step + 1e-9) + 1) * step
+
+    def _structure_view(self, name, k, sample):
+        """``/xdmf/structure/<name>/<k>``: XYZ points, displacement from the straight beam,
+        rotation (nodes) and element-mean bending moment ``EI (theta_{e+1} - theta_e) / l_e``."""
+        view = self._struct_view[name]
+        g = self.f.require_group(f"xdmf/structure/{name}").create_group(f"{k:06d}")
+        pts = _xyz(sample["nodes"])
+        g.create_dataset("points", data=pts)
+        g.create_dataset("displacement", data=pts - _xyz(view["reference"]))
+        if "rotation" in sample:
+            rot = np.asarray(sample["rotation"], dtype="f8")
+            g.create_dataset("rotation", data=rot)
+            if view["EI"] is not None and view["length"] is not None:
+                g.create_dataset("bending_moment", data=bending_moment(rot, view["EI"], view["length"]))
+        view["listed"].append((k, float(sample["time"]), len(pts), sorted(g)))
 
     def flush(self):
         self._flush_structures()
@@ -141,6 +199,7 @@ class ResultsWriter:
             ps.clear()
         self.f.attrs["wall_time"] = time.perf_counter() - self.t0
         self.f.flush()
+        self._maybe_write_structure_xdmf()
 
     def set_attr(self, key, value):
         self.f.attrs[key] = value
@@ -153,73 +212,133 @@ class ResultsWriter:
         self.f.attrs["status"] = status
         for k, v in attrs.items():
             self.f.attrs[k] = v
+        if self.structure_xdmf:  # the last sample is always listed
+            for name, (ds, _) in self._struct.items():
+                nt, listed = ds["time"].shape[0], self._struct_view[name]["listed"]
+                if nt and (not listed or listed[-1][0] != nt - 1):
+                    self._structure_view(name, nt - 1, {k: d[nt - 1] for k, d in ds.items()})
         self.f.flush()
-        struct_meta = {name: (ds["time"][()], ds["nodes"].shape) for name, (ds, _) in self._struct.items()}
         self.f.close()
         if self.write_xdmf:
             self._write_xdmf()
-        if struct_meta and self.structure_xdmf:
-            self._write_structure_xdmf(struct_meta)
-
-    def _write_structure_xdmf(self, meta):
-        """``structure.xdmf``: per structure a temporal collection of one polyline (the centre
-        line, root first) per listed sample (one per ``structure_xdmf_interval`` of simulated
-        time, and the last), pointing into ``/structure/<name>/nodes``."""
-        h5 = self.path.name
-        step = self.structure_xdmf_interval
-        parts = ['<?xml version="1.0" ?>', '<Xdmf Version="3.0">', "<Domain>"]
-        for name, (times, (nt, nn, dim)) in meta.items():
-            parts.append(f'<Grid Name="{name}" GridType="Collection" CollectionType="Temporal">')
-            conn = " ".join(str(i) for i in range(nn))
-            keep, nxt = [], -np.inf
-            for k in range(nt):
-                if step <= 0 or times[k] >= nxt - 1e-9 * step or k == nt - 1:
-                    keep.append(k)
-                    nxt = (math.floor(times[k] / step + 1e-9) + 1) * step if step > 0 else nxt
-            for k in keep:
-                parts.append(f'<Grid Name="{name}{k:06d}" GridType="Uniform"><Time Value="{float(times[k])!r}"/>'
-                             f'<Topology TopologyType="Polyline" NumberOfElements="1" NodesPerElement="{nn}">'
-                             f'<DataItem Dimensions="1 {nn}" NumberType="Int" Format="XML">{conn}</DataItem></Topology>'
-                             f'<Geometry GeometryType="{"XY" if dim == 2 else "XYZ"}">'
-                             f'<DataItem ItemType="HyperSlab" Dimensions="{nn} {dim}" Type="HyperSlab">'
-                             f'<DataItem Dimensions="3 3" Format="XML">{k} 0 0 1 1 1 1 {nn} {dim}</DataItem>'
-                             f'<DataItem Dimensions="{nt} {nn} {dim}" NumberType="Float" Precision="8" Format="HDF">'
-                             f"{h5}:/structure/{name}/nodes</DataItem></DataItem></Geometry></Grid>")
-            parts.append("</Grid>")
-        parts += ["</Domain>", "</Xdmf>", ""]
-        (self.folder / "structure.xdmf").write_text("\n".join(parts))
+        if self.structure_xdmf and any(v["listed"] for v in self._struct_view.values()):
+            self._write_structure_xdmf()
 
     # ------------------------------------------------------------------- xdmf
+    def _maybe_write_structure_xdmf(self):
+        """Rewrite structure.xdmf when it would list more samples: at once for its first ones,
+        then at most every ``xdmf_interval`` seconds of wall time."""
+        listed = sum(len(v["listed"]) for v in self._struct_view.values())
+        if (self.structure_xdmf and listed > self._struct_xdmf_listed and self.f.id.valid
+                and (self._struct_xdmf_listed == 0 or time.perf_counter() - self._struct_xdmf_at >= self.xdmf_interval)):
+            self._write_structure_xdmf()
+            self._struct_xdmf_listed = listed
+
+    def _write_structure_xdmf(self):
+        """``structure.xdmf``: per structure a temporal collection of line meshes (the centre
+        line, root first, one two-node segment per element), one per listed sample, with
+        displacement (vector), rotation (nodes) and bending moment (elements) where present."""
+        h5 = self.path.name
+        parts = ['<?xml version="1.0" ?>', '<Xdmf Version="3.0">', "<Domain>"]
+        for name, view in self._struct_view.items():
+            if not view["listed"]:
+                continue
+            parts.append(f'<Grid Name="{name}" GridType="Collection" CollectionType="Temporal">')
+            for k, t, nn, fields in view["listed"]:
+                base = f"{h5}:/xdmf/structure/{name}/{k:06d}"
+                conn = " ".join(f"{i} {i + 1}" for i in range(nn - 1))
+                parts.append(f'<Grid Name="{name}{k:06d}" GridType="Uniform"><Time Value="{t!r}"/>'
+                             f'<Topology TopologyType="Polyline" NumberOfElements="{nn - 1}" NodesPerElement="2">'
+                             f'<DataItem Dimensions="{nn - 1} 2" NumberType="Int" Precision="4" Format="XML">{conn}'
+                             f'</DataItem></Topology>'
+                             f'<Geometry GeometryType="XYZ">{_h5item(base + "/points", (nn, 3))}</Geometry>'
+                             f'<Attribute Name="displacement" AttributeType="Vector" Center="Node">'
+                             f'{_h5item(base + "/displacement", (nn, 3))}</Attribute>')
+                if "rotation" in fields:
+                    parts.append(f'<Attribute Name="rotation" AttributeType="Scalar" Center="Node">'
+                                 f'{_h5item(base + "/rotation", (nn,))}</Attribute>')
+                if "bending_moment" in fields:
+                    parts.append(f'<Attribute Name="bending_moment" AttributeType="Scalar" Center="Cell">'
+                                 f'{_h5item(base + "/bending_moment", (nn - 1,))}</Attribute>')
+                parts.append("</Grid>")
+            parts.append("</Grid>")
+        parts += ["</Domain>", "</Xdmf>", ""]
+        _replace_text(self.folder / "structure.xdmf", "\n".join(parts))
+        self._struct_xdmf_at = time.perf_counter()
+
+    def _xdmf_frame_data(self, idx: int, n: int, vel):
+        """What results.xdmf needs beyond the frame itself: the connectivity of ``n`` particles
+        (one dataset per particle count) and, in 2D, the velocity with a zero z component."""
+        if n not in self._polyvertex:
+            self.f.create_dataset(f"xdmf/polyvertex/{n}", data=np.arange(n, dtype="i4"))
+            self._polyvertex.add(n)
+        if self.dim == 2:
+            self.f.create_dataset(f"xdmf/fluid/{idx:06d}/velocity", data=_xyz(vel))
+
     def _write_xdmf(self):
-        """A temporal collection of Polyvertex grids pointing into results.h5."""
+        """A temporal collection of Polyvertex grids (one vertex cell per particle) pointing into
+        results.h5: geometry, velocity (a 3-component vector), pressure and kind."""
         h5 = self.path.name
         geo = "XY" if self.dim == 2 else "XYZ"
         parts = ['<?xml version="1.0" ?>', '<Xdmf Version="3.0">', "<Domain>",
                  '<Grid Name="particles" GridType="Collection" CollectionType="Temporal">']
         for idx, t, n in self._frame_meta:
             base = f"{h5}:/fluid/frames/{idx:06d}"
-            parts.append(f'<Grid Name="frame{idx:06d}" GridType="Uniform">')
-            parts.append(f'<Time Value="{t!r}"/>')
-            parts.append(f'<Topology TopologyType="Polyvertex" NumberOfElements="{n}"/>')
-            parts.append(f'<Geometry GeometryType="{geo}"><DataItem Dimensions="{n} {self.dim}" '
-                         f'NumberType="Float" Precision="8" Format="HDF">{base}/position</DataItem></Geometry>')
-            for name, typ, prec in (("pressure", "Float", 8), ("kind", "Int", 1)):
-                parts.append(f'<Attribute Name="{name}" AttributeType="Scalar" Center="Node">'
-                             f'<DataItem Dimensions="{n}" NumberType="{typ}" Precision="{prec}" Format="HDF">'
-                             f"{base}/{name}</DataItem></Attribute>")
-            for d, comp in enumerate("xyz"[: self.dim]):
-                parts.append(
-                    f'<Attribute Name="velocity_{comp}" AttributeType="Scalar" Center="Node">'
-                    f'<DataItem ItemType="HyperSlab" Dimensions="{n} 1" Type="HyperSlab">'
-                    f'<DataItem Dimensions="3 2" Format="XML">0 {d} 1 1 {n} 1</DataItem>'
-                    f'<DataItem Dimensions="{n} {self.dim}" NumberType="Float" Precision="8" Format="HDF">'
-                    f"{base}/velocity</DataItem></DataItem></Attribute>")
-            parts.append("</Grid>")
+            vel = f"{h5}:/xdmf/fluid/{idx:06d}/velocity" if self.dim == 2 else f"{base}/velocity"
+            parts.append(f'<Grid Name="frame{idx:06d}" GridType="Uniform"><Time Value="{t!r}"/>'
+                         f'<Topology TopologyType="Polyvertex" NumberOfElements="{n}" NodesPerElement="1">'
+                         f'{_h5item(f"{h5}:/xdmf/polyvertex/{n}", (n,), "Int", 4)}</Topology>'
+                         f'<Geometry GeometryType="{geo}">{_h5item(base + "/position", (n, self.dim))}</Geometry>'
+                         f'<Attribute Name="velocity" AttributeType="Vector" Center="Node">'
+                         f'{_h5item(vel, (n, 3))}</Attribute>'
+                         f'<Attribute Name="pressure" AttributeType="Scalar" Center="Node">'
+                         f'{_h5item(base + "/pressure", (n,))}</Attribute>'
+                         f'<Attribute Name="kind" AttributeType="Scalar" Center="Node">'
+                         f'{_h5item(base + "/kind", (n,), "Char", 1)}</Attribute></Grid>')
         parts += ["</Grid>", "</Domain>", "</Xdmf>", ""]
-        tmp = self.xdmf_path.with_suffix(".xdmf.tmp")
-        tmp.write_text("\n".join(parts))
-        tmp.replace(self.xdmf_path)
+        _replace_text(self.xdmf_path, "\n".join(parts))
         self._xdmf_at = time.perf_counter()
+
+
+def _h5item(path: str, shape, number: str = "Float", precision: int = 8) -> str:
+    dims = " ".join(str(int(d)) for d in shape)
+    return f'<DataItem Dimensions="{dims}" NumberType="{number}" Precision="{precision}" Format="HDF">{path}</DataItem>'
+
+
+def _replace_text(path: Path, text: str):
+    """Write ``text`` to ``path`` through a temporary file and a rename (a reader never sees half)."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+def _xyz(a) -> np.ndarray:
+    """(n, 2) or (n, 3) -> (n, 3) float64 with z = 0 for 2D."""
+    a = np.asarray(a, dtype="f8")
+    if a.shape[-1] == 3:
+        return a.copy()
+    out = np.zeros(a.shape[:-1] + (3,))
+    out[..., : a.shape[-1]] = a
+    return out
+
+
+def _reference_line(attrs, n_nodes: int):
+    """The straight centre line ``root + s direction``, s = 0 .. length (None without the attrs)."""
+    if not all(k in attrs for k in ("root", "direction", "length")):
+        return None
+    root, d = np.asarray(attrs["root"], float), np.asarray(attrs["direction"], float)
+    d = d / np.linalg.norm(d)
+    return root + np.linspace(0.0, float(attrs["length"]), n_nodes)[:, None] * d
+
+
+def bending_moment(rotation, EI: float, length: float) -> np.ndarray:
+    """Element-mean bending moment ``M_e = EI (theta_{e+1} - theta_e) / l_e`` [N m per unit width]
+    of a beam of ``len(rotation) - 1`` equal elements: the mean of ``EI kappa`` over an element
+    whose end rotations are theta_e, theta_{e+1} (Hermite and co-rotational beams alike, since the
+    chord rotation cancels in the difference). Works on (..., nn) arrays."""
+    rot = np.asarray(rotation, dtype="f8")
+    le = length / (rot.shape[-1] - 1)
+    return EI * np.diff(rot, axis=-1) / le
 
 
 def read_frames(path):

@@ -180,7 +180,7 @@ class _Recorder:
         attrs = {"kind": "beam", "length": beam.length, "thickness": beam.thickness,
                  "elements": beam.n_elements, "root": beam.root, "direction": beam.direction,
                  "EI": beam.EI, "mass_per_length": beam.mass_per_length, "static": static}
-        writer.add_structure(name, beam.n_nodes, attrs, static=static)
+        writer.add_structure(name, beam.n_nodes, attrs, static=static, rotation=True)
 
     def sample(self, t: float, u: np.ndarray, load_factor=None):
         """Write the state of displacement ``u`` at time ``t``."""
@@ -190,7 +190,7 @@ class _Recorder:
         raw = math.degrees(math.atan2(d[1], d[0]))
         # continuous in time: unwrap against the previous sample (R = 0 leaves it unchanged)
         self.theta = raw if self.theta is None else self.theta + _wrap_deg(raw - self.theta)
-        self.writer.structure(self.name, t, x, u[-3:-1], R, self.theta, load_factor)
+        self.writer.structure(self.name, t, x, u[-3:-1], R, self.theta, load_factor, self.beam.rotations(u))
 
 
 def run_structure(sc: dict, out, quiet: bool = False) -> RunResult:
