@@ -1,10 +1,11 @@
 """Coupled validation case of ``mpsfem verify``: Walhorn et al. (2005) elastic obstacle.
 
 The built-in scene ``walhorn_obstacle`` runs coupled (serial-explicit, one process) and the
-horizontal displacement of the obstacle's free end is compared with the band of the two
-reference solutions (Meduri et al. 2017, Ryzhakov et al. 2010; BENCHMARKS.md section 4), which
-differ by about 20 % at the first peak: the error of the peak is taken against the nearer edge
-of the band, the time of the peak against the references' common peak time.
+horizontal displacement of the obstacle's top-left corner (the point the references report)
+is compared with the band of the two reference solutions (Meduri et al. 2017, Ryzhakov et al.
+2010), which differ by about 20 % at the first peak: the first peak passes when it lies inside
+the band (the band is the tolerance), its time when it is within 5 % of the references' common
+peak time.
 """
 from __future__ import annotations
 
@@ -19,6 +20,19 @@ def walhorn_reference():
     path = resources.files("coupler") / "reference" / "walhorn2005_meduri_ryzhakov.tsv"
     data = np.loadtxt(str(path), comments="#", skiprows=4)
     return data[:, 0], data[:, 1], data[:, 2]
+
+
+def top_left_corner(nodes, thickness):
+    """Horizontal displacement history of the free end's left corner (nt,) from the nodes (nt, nn, 2).
+
+    The corner lies half a thickness from the last node along the end section's normal, taken
+    from the chord of the last element (direction turned +90 degrees: the left face).
+    """
+    X = np.asarray(nodes, float)
+    d = X[:, -1] - X[:, -2]
+    phi = np.arctan2(d[:, 1], d[:, 0])
+    corner = X[:, -1] + 0.5 * thickness * np.stack([-np.sin(phi), np.cos(phi)], axis=1)
+    return corner[:, 0] - corner[0, 0]
 
 
 def case_walhorn_obstacle(overrides=()):
@@ -37,15 +51,17 @@ def case_walhorn_obstacle(overrides=()):
         return [row(case, f"run status ({res.message})", 1.0, 0.0, 0.0)]
     with h5py.File(out / "results.h5") as f:
         t = f["structure/obstacle/time"][()]
-        dx = f["structure/obstacle/tip"][()][:, 0]
+        dx = top_left_corner(f["structure/obstacle/nodes"][()], sc["structures"][0]["thickness"])
     tr, med, ryz = walhorn_reference()
     sel = tr <= t[-1] + 1e-9
     p_med, p_ryz = med[sel].max(), ryz[sel].max()
     lo, hi = min(p_med, p_ryz), max(p_med, p_ryz)
+    # the first peak: the largest displacement of the run (t_end = 0.4 s ends before the second)
     peak = float(dx.max())
-    edge = lo if peak < lo else hi if peak > hi else peak
+    mid = 0.5 * (lo + hi)
     t_ref = 0.5 * (tr[sel][med[sel].argmax()] + tr[sel][ryz[sel].argmax()])
-    rows = [row(case, f"first peak of dx [m] (band {lo:.4f}-{hi:.4f}; error to nearer edge)", edge, peak, 0.25),
+    rows = [row(case, f"first peak of the top-left corner's dx [m] (inside the band {lo:.4f}-{hi:.4f})", mid, peak,
+                0.5 * (hi - lo), relative=False),
             row(case, "time of the first peak [s]", t_ref, float(t[dx.argmax()]), 0.05)]
     # mean distance from the band over the reference's time range up to t_end
     band_lo = np.minimum(np.interp(t, tr, med), np.interp(t, tr, ryz))

@@ -1,4 +1,4 @@
-"""Longer coupled validation runs (pytest -m slow)."""
+"""Coupled validation runs: the Walhorn obstacle in the fast suite (about 13 s), the seed scene slow."""
 import h5py
 import numpy as np
 import pytest
@@ -7,12 +7,15 @@ from coupler.coupled_run import run_coupled
 from coupler.scene import load_scene
 
 
-@pytest.mark.slow
-def test_walhorn_obstacle_against_the_reference_band():
+def test_walhorn_obstacle_corner_peak_inside_the_reference_band():
+    """The top-left corner's first peak lies inside the Meduri/Ryzhakov band [0.0410, 0.0491] m,
+    near 0.2346 s (it peaked at 0.0367 m when the plate received ~70 % of the fluid's load)."""
     from coupler.verify_coupled import case_walhorn_obstacle
 
     rows = case_walhorn_obstacle()
     assert all(r["pass"] for r in rows), rows
+    peak = rows[0]["computed"]
+    assert 0.0410 <= peak <= 0.0491
 
 
 @pytest.mark.slow
