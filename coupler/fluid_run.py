@@ -60,6 +60,20 @@ def build_solver(sc: dict) -> MPSSolver:
     return MPSSolver(pos, vel, kind, fluid_parameters(sc), (dom[0], dom[1]), parent)
 
 
+def landing_dt(dt: float, remaining: float) -> float:
+    """The next step that lands on t_end without a sliver step: ``dt`` while at least 2 dt
+    remain, half the remainder when between dt and 2 dt (the last two steps are equal and
+    within the step limit), the remainder when at most dt. A sliver (a last step a small
+    fraction of dt) wrecks the pressure of the frame it ends, since the mixed source of the
+    pressure Poisson equation has 1/dt and 1/dt^2 terms (fluid_mps/ppe.py): a 1e-5 s step after
+    steps of 9.9e-4 s left 36 % of the fluid particles at p = 0 against 13 % in the frames before."""
+    if remaining <= dt * (1.0 + 1e-12):
+        return remaining
+    if remaining < 2.0 * dt:
+        return 0.5 * remaining
+    return dt
+
+
 @dataclass
 class RunResult:
     status: str
@@ -131,7 +145,7 @@ class FluidRun:
         """One step with its output; False once t_end is reached. Raises Divergence."""
         solver, fl = self.solver, self.fl
         dt = solver.stable_dt(fl["courant"]) if fl["dt"] == "auto" else fl["dt"]
-        dt = min(dt, self.t_end - solver.time)
+        dt = landing_dt(dt, self.t_end - solver.time)
         st = solver.step(dt)
         for k, v in st.timings.items():
             self.phase[k] += v

@@ -344,6 +344,17 @@ class Coupling:
     def n_windows(self) -> int:
         return int(math.ceil(self.s.t_end / self.s.dt_structure - 1e-9))
 
+    def window_span(self, w: int):
+        """(start, length) of window ``w``: ``dt_structure`` each, except that when t_end is not
+        a whole number of windows the last two share what is left equally, so that no window
+        (and no fluid step in it) is a sliver (as coupler.fluid_run.landing_dt for fluid runs)."""
+        h, n = self.s.dt_structure, self.n_windows
+        rest = self.s.t_end - (n - 1) * h
+        if n >= 2 and w >= n - 2 and rest < h * (1.0 - 1e-9):
+            half = 0.5 * (h + rest)
+            return (n - 2) * h + (w - (n - 2)) * half, half
+        return w * h, min(h, self.s.t_end - w * h)
+
     # --------------------------------------------------------------- windows
     def run(self, progress=None):
         while self.window < self.n_windows:
@@ -355,8 +366,7 @@ class Coupling:
     def step_window(self):
         s = self.s
         w = self.window
-        t = w * s.dt_structure
-        dt = min(s.dt_structure, s.t_end - t)
+        t, dt = self.window_span(w)
         t0 = time.perf_counter()
         if s.scheme == "serial-explicit":
             fo = self.fluid.advance(w, t, dt, {"kinematics": self.kin})
