@@ -68,16 +68,31 @@ class Participant:
             raise AdapterError(f"{self.role}: no saved state named {tag!r}", "no_state")
         self._set_state(copy.deepcopy(saved[tag]))
 
-    def export_state(self) -> bytes:
-        """The state as bytes, for a checkpoint on disk (restored into a freshly initialized participant)."""
-        import pickle
+    #: classes (besides dicts, lists, tuples, numbers, strings and numpy arrays) that
+    #: :meth:`_state` may contain; see adapters/statecodec.py
+    STATE_CLASSES: tuple = ()
 
-        return pickle.dumps(self._state(), protocol=5)
+    def state_classes(self) -> tuple:
+        return self.STATE_CLASSES
+
+    def export_state(self) -> bytes:
+        """The state as bytes, for a checkpoint on disk (restored into a freshly initialized
+        participant): data-only msgpack of adapters/statecodec.py, never a pickle."""
+        from .statecodec import dumps
+
+        return dumps(self._state(), self.state_classes())
 
     def import_state(self, data: bytes) -> None:
-        import pickle
+        """Load :meth:`export_state` bytes; anything else (a pickle, a state of another shape)
+        raises AdapterError("bad_state") before the solver is touched."""
+        from .statecodec import StateError, check_like, loads
 
-        self._set_state(pickle.loads(data))
+        try:
+            state = loads(data, self.state_classes(), what=f"{self.role or 'participant'} state")
+            check_like(self._state(), state, f"{self.role or 'participant'} state")
+        except StateError as exc:
+            raise AdapterError(str(exc), "bad_state") from None
+        self._set_state(state)
 
     def checkpoint_exact(self) -> bool:
         """True when a restart from :meth:`export_state` now repeats the run bit for bit."""

@@ -115,6 +115,11 @@ class BeamAdapter(Participant):
         return {"kinematics": self.kinematics(), "output": self.output(),
                 "stats": {"steps": n_sub, "iterations": iters, "wall": time.perf_counter() - t0}}
 
+    def state_classes(self) -> tuple:
+        from structure_fem.newmark import BeamState
+
+        return (BeamState,)
+
     def _state(self):
         return {n: s.state() for n, s in self.solvers.items()}
 

@@ -35,9 +35,15 @@ class ExternalAdapter(Participant):
         command = list(config.get("command") or [])
         if not command:
             raise AdapterError(f"{self.role}: adapter \"external\" needs a command", "bad_config")
+        import secrets
+
+        from coupler.transport import TOKEN_ENV
+
         timeout = float(config.get("heartbeat_timeout", 5.0))
-        self.hub = Hub("tcp://127.0.0.1:*", [self.role], peer_timeout=timeout)
-        self.proc = subprocess.Popen(command + [self.hub.endpoint], stdin=subprocess.DEVNULL)
+        token = secrets.token_hex(16)  # only the program started here may say hello
+        self.hub = Hub("tcp://127.0.0.1:*", [self.role], peer_timeout=timeout, token=token)
+        self.proc = subprocess.Popen(command + [self.hub.endpoint], stdin=subprocess.DEVNULL,
+                                     env=dict(os.environ, **{TOKEN_ENV: token}))
         try:
             self.hub.wait_for_peers(timeout=float(config.get("start_timeout", 60.0)))
             reply = self.hub.request(self.role, "config", {"config": config}, timeout=600.0)

@@ -16,11 +16,19 @@ says hello, and then answers the coupler's requests one at a time
 A request the adapter cannot do is answered with ``error`` (code from the
 adapter, e.g. "diverged", and its message); the peer then waits for the next
 request (the coupler decides to stop). If the coupler goes silent for longer
-than the heartbeat timeout the peer exits with status 4, naming it.
+than the heartbeat timeout the peer exits with status 4, naming it. A hello
+the coupler refuses (a CURVE key it does not authorise, a wrong run token) is
+one line and exit status 2.
+
+The hello carries the run's token from the environment (``MPSFEM_RUN_TOKEN``,
+set by ``mpsfem run``) when there is one. A state received in ``restore`` is
+data-only msgpack (adapters/statecodec.py); a pickle or a state of the wrong
+shape is answered with ``error`` code "bad_state" and never loaded.
 """
 from __future__ import annotations
 
 import logging
+import os
 import sys
 import time
 
@@ -29,21 +37,31 @@ from .base import AdapterError, create
 log = logging.getLogger("mpsfem.peer")
 
 EXIT_LOST = 4
+EXIT_REFUSED = 2
 
 
 def serve(endpoint: str, role: str, *, timeout: float = 5.0, curve=None, stream=sys.stderr) -> int:
     from coupler.protocol import error_body
-    from coupler.transport import PeerLink, PeerLost, TransportTimeout
+    from coupler.transport import TOKEN_ENV, HandshakeError, PeerLink, PeerLost, RemoteError, TransportTimeout
 
     _warm_up(role)
     link = PeerLink(endpoint, role, hub_timeout=timeout, curve=curve)
     adapter = None
+    hello = {"role": role, "program": "mpsfem"}
+    if os.environ.get(TOKEN_ENV):
+        hello["token"] = os.environ[TOKEN_ENV]
     try:
         try:
-            link.hello({"role": role, "program": "mpsfem"}, timeout=3600.0)
+            link.hello(hello, timeout=3600.0)
         except PeerLost as exc:
             print(f"mpsfem {role}: {exc}", file=stream)
             return EXIT_LOST
+        except HandshakeError as exc:
+            print(f"mpsfem {role}: {exc} (check --curve-secret and --curve-server)", file=stream)
+            return EXIT_REFUSED
+        except RemoteError as exc:
+            print(f"mpsfem {role}: the coupler refused this peer: {exc.code}: {exc.reason}", file=stream)
+            return EXIT_REFUSED
         while True:
             try:
                 msg = link.recv(timeout=1.0)

@@ -43,6 +43,8 @@ __all__ = [
     "DEFAULT_MAX_BYTES",
     "MAX_DEPTH",
     "MAX_NDIM",
+    "MAX_MAP_LEN",
+    "MAX_ARRAY_LEN",
     "ProtocolError",
     "Message",
     "encode",
@@ -89,6 +91,12 @@ MAX_DEPTH = 32
 
 #: Maximum number of array dimensions.
 MAX_NDIM = 32
+
+#: Decoding limits passed to msgpack (``max_map_len`` / ``max_array_len``): a map or list longer
+#: than this is refused from its header, before its entries are read, so a message of millions
+#: of tiny entries costs no decoding time.  Bulk data travels as arrays (one bin each).
+MAX_MAP_LEN = 65536
+MAX_ARRAY_LEN = 1 << 20
 
 #: Header keys, in the order they are written.
 HEADER_KEYS = ("version", "sender", "kind", "window", "time", "seq", "body")
@@ -335,7 +343,9 @@ def _decode(data: Any, max_bytes: int) -> Message:
     if size == 0:
         raise ProtocolError("empty message", "malformed")
     try:
-        obj = msgpack.unpackb(data, raw=False, strict_map_key=True, use_list=True)
+        obj = msgpack.unpackb(data, raw=False, strict_map_key=True, use_list=True,
+                              max_str_len=size, max_bin_len=size,
+                              max_map_len=min(MAX_MAP_LEN, size), max_array_len=min(MAX_ARRAY_LEN, size))
     except Exception as exc:
         raise ProtocolError(
             f"not a valid msgpack object ({type(exc).__name__}: {str(exc)[:80]})", "malformed"

@@ -14,8 +14,9 @@ Both sides
   nothing from it for ``timeout`` seconds (default 5 s): the next call that
   involves it raises :class:`PeerLost` with its name,
 * answer malformed, wrong-version, out-of-sequence or otherwise refused
-  messages with an "error" message carrying the reason, log one line and
-  carry on,
+  messages with an "error" message carrying the reason, log one line (at most
+  ``REFUSAL_LOG_BURST`` lines per ``REFUSAL_LOG_PERIOD`` seconds, then one line
+  counting the rest) and carry on,
 * count bytes and messages sent and received (:class:`Counters`),
 * close with linger 0, so nothing hangs at exit.
 
@@ -27,6 +28,17 @@ background thread needs the GIL to run: a compiled kernel that holds the GIL
 for longer than the timeout (e.g. a numba function without ``nogil=True``)
 will get its process declared lost.
 
+The hub identifies the sender of a frame by its routing id (the envelope)
+before it decodes the body: a connection that has not said hello may send at
+most ``PRE_HELLO_MAX_BYTES`` (64 KiB), so a stranger's message is refused
+without the cost of decoding it; maps and lists are length-capped by msgpack
+itself (``protocol.MAX_MAP_LEN``).  A hello is accepted only with the run's
+token when the hub has one (``token=``; ``mpsfem run`` hands a fresh one to its
+processes in ``MPSFEM_RUN_TOKEN``) and, with CURVE, only from a key authorised
+for that peer name.  Every reply must name its request (same window, body key
+``ref_seq`` = the request's seq); :meth:`Hub.request` and :meth:`Hub.recv_reply`
+raise :class:`ReplyMismatch` on anything else.
+
 Optional CurveZMQ encryption and authentication: :func:`generate_keypair`,
 :func:`load_keypair`, :func:`load_authorized_keys`, :class:`CurveServer` for
 the hub (only authorised client public keys are admitted, checked by a ZAP
@@ -37,6 +49,7 @@ from __future__ import annotations
 
 import collections
 import datetime
+import hmac
 import itertools
 import logging
 import os
@@ -73,6 +86,9 @@ __all__ = [
     "PeerLost",
     "RemoteError",
     "HandshakeError",
+    "ReplyMismatch",
+    "TOKEN_ENV",
+    "PRE_HELLO_MAX_BYTES",
     "Counters",
     "Hub",
     "PeerLink",
@@ -100,6 +116,16 @@ REPLY_KIND = {
 }
 
 _MAX_DRAIN = 256  # frames handled per poll before heartbeats get a look in
+
+#: Largest message accepted from a connection that has not said hello (a hello is ~100 bytes).
+PRE_HELLO_MAX_BYTES = 64 * 1024
+
+#: Environment variable through which ``mpsfem run`` hands its processes the run's token.
+TOKEN_ENV = "MPSFEM_RUN_TOKEN"
+
+#: Refused-message log lines: at most BURST per PERIOD seconds, then one summary line.
+REFUSAL_LOG_BURST = 10
+REFUSAL_LOG_PERIOD = 10.0
 
 
 # ----------------------------------------------------------------------------
@@ -137,6 +163,42 @@ class RemoteError(TransportError):
 
 class HandshakeError(TransportError):
     """The ZeroMQ handshake failed (e.g. CURVE key not authorised)."""
+
+
+class ReplyMismatch(TransportError, ProtocolError):
+    """A reply that does not answer the request it should (wrong kind, window or ``ref_seq``):
+    a protocol error that stops the run."""
+
+    def __init__(self, name: str, reason: str, code: str = "reply_mismatch"):
+        ProtocolError.__init__(self, reason, code)
+        self.args = (f"protocol error: {name!r}: {reason}",)
+        self.name = name
+
+    def __str__(self) -> str:
+        return self.args[0]
+
+
+class _RateLimit:
+    """At most ``burst`` log lines per ``period`` seconds; the rest are counted and summarised."""
+
+    def __init__(self, burst: int = REFUSAL_LOG_BURST, period: float = REFUSAL_LOG_PERIOD):
+        self.burst, self.period = burst, period
+        self.start = -float("inf")
+        self.count = 0
+        self.suppressed = 0
+
+    def warning(self, fmt: str, *args) -> None:
+        now = _time.monotonic()
+        if now - self.start >= self.period:
+            if self.suppressed:
+                log.warning("%d more refused message(s) in %.0f s were not logged", self.suppressed,
+                            now - self.start)
+            self.start, self.count, self.suppressed = now, 0, 0
+        self.count += 1
+        if self.count <= self.burst:
+            log.warning(fmt, *args)
+        else:
+            self.suppressed += 1
 
 
 @dataclass
@@ -242,24 +304,46 @@ def load_keypair(path: str | os.PathLike) -> tuple[bytes, bytes | None]:
 
 
 def load_authorized_keys(directory: str | os.PathLike) -> frozenset[bytes]:
-    """The public keys of all ``*.key`` files in ``directory``."""
-    return frozenset(load_keypair(p)[0] for p in sorted(pathlib.Path(directory).glob("*.key")))
+    """The public keys of all ``*.key`` files in ``directory`` (ValueError if it is not a
+    folder or holds none: a hub that admits nobody is a misconfiguration, not a policy)."""
+    return frozenset(load_authorized_roles(directory)[0])
+
+
+def load_authorized_roles(directory: str | os.PathLike) -> tuple[frozenset, dict]:
+    """(all keys, {peer name: keys}) of the ``*.key`` files in ``directory``: ``NAME.key`` or
+    ``NAME.anything.key`` authorises its key for the peer ``NAME`` only."""
+    d = pathlib.Path(directory)
+    if not d.is_dir():
+        raise ValueError(f"{d}: no such folder of authorised keys")
+    files = sorted(d.glob("*.key"))
+    if not files:
+        raise ValueError(f"{d}: no *.key files (the hub would admit nobody)")
+    roles: dict[str, set] = {}
+    for p in files:
+        roles.setdefault(p.name.split(".")[0], set()).add(load_keypair(p)[0])
+    keys = frozenset(k for ks in roles.values() for k in ks)
+    return keys, {n: frozenset(ks) for n, ks in roles.items()}
 
 
 @dataclass(frozen=True)
 class CurveServer:
-    """CURVE settings of a hub: its key pair and the authorised client keys (Z85)."""
+    """CURVE settings of a hub: its key pair and the authorised client keys (Z85).
+
+    ``roles`` (peer name -> keys), when given, binds each key to the peer names it may say
+    hello as; a key authorised for "fluid" cannot join as "structure"."""
 
     public_key: bytes
     secret_key: bytes
     authorized: frozenset = field(default_factory=frozenset)
+    roles: dict | None = None
 
     @classmethod
     def from_files(cls, secret_file, authorized_dir) -> "CurveServer":
         public, secret = load_keypair(secret_file)
         if secret is None:
-            raise ValueError(f"{secret_file}: no secret-key line")
-        return cls(public, secret, load_authorized_keys(authorized_dir))
+            raise ValueError(f"{secret_file}: no secret-key line (a public .key file, not a .key_secret?)")
+        keys, roles = load_authorized_roles(authorized_dir)
+        return cls(public, secret, keys, roles)
 
 
 @dataclass(frozen=True)
@@ -274,7 +358,7 @@ class CurveClient:
     def from_files(cls, secret_file, server_public_file) -> "CurveClient":
         public, secret = load_keypair(secret_file)
         if secret is None:
-            raise ValueError(f"{secret_file}: no secret-key line")
+            raise ValueError(f"{secret_file}: no secret-key line (a public .key file, not a .key_secret?)")
         return cls(public, secret, load_keypair(server_public_file)[0])
 
 
@@ -399,7 +483,7 @@ class _Endpoint:
         if self._sock in events:
             for _ in range(_MAX_DRAIN):
                 try:
-                    frames = self._sock.recv_multipart(zmq.NOBLOCK)
+                    frames = self._recv_frames()
                 except zmq.Again:
                     break
                 self._on_frames(frames)
@@ -410,6 +494,9 @@ class _Endpoint:
 
     def _on_other_events(self, events: dict) -> None:
         pass
+
+    def _recv_frames(self) -> list:
+        return self._sock.recv_multipart(zmq.NOBLOCK)
 
     def _wait(self, ready: Callable[[], object], timeout: float, what: Callable[[], str]):
         """Service the socket until ``ready()`` returns something other than
@@ -494,9 +581,14 @@ class Hub(_Endpoint):
         max_bytes: int = DEFAULT_MAX_BYTES,
         curve: CurveServer | None = None,
         name: str = HUB_NAME,
+        token: str | None = None,
     ):
         super().__init__(name, heartbeat_interval, peer_timeout, max_bytes)
         self.peer_names = frozenset(peer_names)
+        self._token = token.encode() if token else None
+        self._roles = dict(curve.roles) if curve is not None and curve.roles is not None else None
+        self._frame_user: str | None = None
+        self._refusals = _RateLimit()
         for n in self.peer_names:
             if not valid_name(n) or n == name:
                 raise ValueError(f"invalid peer name {n!r}")
@@ -616,11 +708,16 @@ class Hub(_Endpoint):
         """Send a request and wait for the reply of peer ``name``.
 
         An "error" reply raises RemoteError; a reply of another kind than
-        ``expect`` (default ``REPLY_KIND[kind]``) raises ProtocolError.
+        ``expect`` (default ``REPLY_KIND[kind]``), or one that does not name
+        this request (window, ``ref_seq``), raises :class:`ReplyMismatch`.
         """
-        self.send(name, kind, body, window=window, time=time)
-        reply = self.recv(name, timeout)
-        return _check_reply(name, reply, expect or REPLY_KIND.get(kind))
+        seq = self.send(name, kind, body, window=window, time=time)
+        return self.recv_reply(name, expect or REPLY_KIND.get(kind), window, seq, timeout)
+
+    def recv_reply(self, name: str, expect: str | None, window: int, seq: int,
+                   timeout: float = 10.0) -> Message:
+        """The reply of ``name`` to the request sent with ``window`` and ``seq`` (see request)."""
+        return _check_reply(name, self.recv(name, timeout), expect, window, seq)
 
     def gather(self, names: Iterable[str] | None = None, timeout: float = 10.0,
                expect: str | None = None) -> dict[str, Message]:
@@ -693,7 +790,7 @@ class Hub(_Endpoint):
     def _refuse(self, rid: bytes, err: ProtocolError, msg: Message | None) -> None:
         """Log one line and answer the sender with an "error" message."""
         who = self._rid_name.get(rid) or f"unidentified connection {rid.hex()[:16]}"
-        log.warning("hub: refused message from %s: %s: %s", who, err.code, err.reason)
+        self._refusals.warning("hub: refused message from %s: %s: %s", who, err.code, err.reason)
         if msg is not None and msg.kind == "error":
             return  # never answer an error with an error
         try:
@@ -717,12 +814,31 @@ class Hub(_Endpoint):
         finally:  # a hello's bytes count for the name it introduced
             self._count(self._rid_name.get(rid, name), received=sum(len(p) for p in parts))
 
+    def _recv_frames(self) -> list:
+        if self._roles is None:
+            return self._sock.recv_multipart(zmq.NOBLOCK)
+        frames = self._sock.recv_multipart(zmq.NOBLOCK, copy=False)
+        try:  # the ZAP user id of a CURVE connection: the z85 public key of the client
+            self._frame_user = frames[-1].get("User-Id")
+        except Exception:
+            self._frame_user = None
+        return [f.bytes for f in frames]
+
     def _handle(self, rid: bytes, name: str | None, parts: list) -> None:
         if len(parts) != 1:
             self._refuse(rid, ProtocolError(f"expected 1 frame, got {len(parts)}"), None)
             return
+        # the sender is known from the envelope (routing id) before anything is decoded: a
+        # connection that has not said hello gets a small cap, checked on the raw size
+        limit = self.max_bytes if name is not None else min(self.max_bytes, PRE_HELLO_MAX_BYTES)
+        if len(parts[0]) > limit:
+            self._refuse(rid, ProtocolError(
+                f"message of {len(parts[0])} bytes from a connection that has not said hello "
+                f"(limit {limit})" if name is None else
+                f"message is {len(parts[0])} bytes (limit {limit})", "too_large"), None)
+            return
         try:
-            msg = decode(parts[0], self.max_bytes)
+            msg = decode(parts[0], limit)
         except ProtocolError as err:
             self._refuse(rid, err, None)
             return
@@ -760,6 +876,18 @@ class Hub(_Endpoint):
                 f"peer name {name!r} is not expected (expected: {', '.join(sorted(self.peer_names))})",
                 "unknown_peer"), msg)
             return
+        if self._token is not None:
+            given = msg.body.get("token")
+            if not isinstance(given, str) or not hmac.compare_digest(given.encode(), self._token):
+                self._refuse(rid, ProtocolError(
+                    f"hello as {name!r} without this run's token", "bad_token"), msg)
+                return
+        if self._roles is not None:
+            user = self._frame_user.encode("ascii", "replace") if self._frame_user else None
+            if user is None or user not in self._roles.get(name, ()):
+                self._refuse(rid, ProtocolError(
+                    f"this CURVE key is not authorised to join as {name!r}", "key_not_for_role"), msg)
+                return
         other = self._rid_name.get(rid)
         if other is not None and other != name:
             self._refuse(rid, ProtocolError(
@@ -775,16 +903,18 @@ class Hub(_Endpoint):
         now = _time.monotonic()
         self._checker.forget(name)
         self._checker.check(name, msg.seq)
-        self._peers[name] = _Peer(name, rid, now, now, dict(msg.body))
+        info = {k: v for k, v in msg.body.items() if k != "token"}
+        self._peers[name] = _Peer(name, rid, now, now, info)
         self._rid_name[rid] = name
         self._lost.pop(name, None)
-        self.peer_info[name] = dict(msg.body)
+        self.peer_info[name] = dict(info)
         log.info("hub: peer %s said hello", name)
         self._send_to(rid, "hello", {
             "accepted": True,
             "heartbeat_interval": self.heartbeat_interval,
             "peer_timeout": self.timeout,
             "max_bytes": self.max_bytes,
+            "ref_seq": msg.seq,
         }, msg.window, msg.time)
 
     def _declare_lost(self, name: str, reason: str) -> None:
@@ -811,13 +941,22 @@ class Hub(_Endpoint):
                                               f"(timeout {self.timeout:g} s)")
 
 
-def _check_reply(name: str, reply: Message, expect: str | None) -> Message:
+def _check_reply(name: str, reply: Message, expect: str | None, window: int | None = None,
+                 seq: int | None = None) -> Message:
+    """``reply`` if it answers the request (kind ``expect``, ``window``, ``seq``): an error reply
+    raises RemoteError, anything else that does not match raises ReplyMismatch."""
     if reply.kind == "error":
         b = reply.body
         raise RemoteError(name, str(b.get("code", "?")), str(b.get("reason", "")), reply)
     if expect is not None and reply.kind != expect:
-        raise ProtocolError(f"expected {expect!r} from {name!r}, got {reply.kind!r}",
+        raise ReplyMismatch(name, f"expected {expect!r}, got {reply.kind!r} (window {reply.window})",
                             "unexpected_kind")
+    if window is not None and reply.window != window:
+        raise ReplyMismatch(name, f"{reply.kind} of window {reply.window} in answer to the request "
+                                  f"of window {window}")
+    if seq is not None and reply.body.get("ref_seq") != seq:
+        raise ReplyMismatch(name, f"{reply.kind} (window {reply.window}) names request seq "
+                                  f"{reply.body.get('ref_seq')!r:.20}, expected {seq}")
     return reply
 
 
@@ -861,6 +1000,7 @@ class PeerLink(_Endpoint):
         self._lost: str | None = None
         self._handshake_failure: str | None = None
         self._counters = Counters()
+        self._refusals = _RateLimit()
         self.welcome: dict = {}
         try:
             self._sock = self._new_socket(zmq.DEALER)
@@ -931,7 +1071,9 @@ class PeerLink(_Endpoint):
                               deadline=_time.monotonic() + self.timeout)
 
     def reply(self, to: Message, kind: str, body: dict | None = None) -> int:
-        """Answer ``to`` with the same window and time."""
+        """Answer ``to`` with the same window and time, naming it by ``ref_seq`` in the body."""
+        body = dict(body or {})
+        body["ref_seq"] = to.seq
         return self.send(kind, body, window=to.window, time=to.time)
 
     def recv(self, timeout: float = 10.0) -> Message:
@@ -987,8 +1129,8 @@ class PeerLink(_Endpoint):
         return seq
 
     def _refuse(self, err: ProtocolError, msg: Message | None) -> None:
-        log.warning("%s: refused message from %s: %s: %s", self.name, self.hub_name,
-                    err.code, err.reason)
+        self._refusals.warning("%s: refused message from %s: %s: %s", self.name, self.hub_name,
+                               err.code, err.reason)
         if msg is not None and msg.kind == "error":
             return
         try:

@@ -16,7 +16,12 @@ Model: each [[structures]] entry is a straight clamped-free beam per unit width,
 linear Euler-Bernoulli bending with Hermite cubics plus a linear bar (3 dofs per
 node, global u_x, u_y, theta), consistent mass, Rayleigh damping C = a1 M + a2 K
 (METHOD.md eqs. 11-12), and Newmark average acceleration beta = 1/4, gamma = 1/2
-(eqs. 13-14). Messages (bodies as the built-in adapters use them):
+(eqs. 13-14). It follows docs/protocol.md to the letter: it says hello with the run's
+token (``MPSFEM_RUN_TOKEN``, set by ``mpsfem run``) and, when ``MPSFEM_CURVE_SECRET`` and
+``MPSFEM_CURVE_SERVER`` name key files, connects with CURVE; every reply carries the
+request's window and ``ref_seq``; a frame that is not a valid message or does not carry the
+next seq of the coupler is answered with an error and otherwise ignored.
+Messages (bodies as the built-in adapters use them):
 
     config  {"config": {"scene": {"structures": [...], "structure": {...}}, "dt": ...}}
          -> config {"interface": {"structures": [...], "kinematics": {...}, "output": {...}}}
@@ -60,15 +65,49 @@ def to_wire(obj):
 
 
 def from_wire(obj):
+    """The inverse of to_wire; ValueError on a malformed array map."""
     if isinstance(obj, dict):
-        if obj.get("__nd__") is True:
+        if "__nd__" in obj:
+            if set(obj) != {"__nd__", "dtype", "shape", "data"} or obj["__nd__"] is not True:
+                raise ValueError("malformed array map")
             if obj["dtype"] not in DTYPES:
                 raise ValueError(f"array dtype {obj['dtype']!r} not allowed")
-            return np.frombuffer(obj["data"], dtype=obj["dtype"]).reshape(tuple(obj["shape"])).copy()
+            shape = obj["shape"]
+            if not isinstance(shape, list) or not all(isinstance(n, int) and n >= 0 for n in shape):
+                raise ValueError("bad array shape")
+            if not isinstance(obj["data"], bytes) or len(obj["data"]) != math.prod(shape) * np.dtype(obj["dtype"]).itemsize:
+                raise ValueError("array data does not match its shape")
+            return np.frombuffer(obj["data"], dtype=obj["dtype"]).reshape(tuple(shape)).copy()
         return {k: from_wire(v) for k, v in obj.items()}
     if isinstance(obj, list):
         return [from_wire(v) for v in obj]
     return obj
+
+
+HEADER = {"version": int, "sender": str, "kind": str, "window": int, "time": float, "seq": int, "body": dict}
+
+
+def check_header(raw):
+    """Raise ValueError unless ``raw`` is a message map of docs/protocol.md section 2."""
+    if not isinstance(raw, dict) or set(raw) != set(HEADER):
+        raise ValueError("not a message map with exactly the seven header keys")
+    for k, t in HEADER.items():
+        if not isinstance(raw[k], t) or isinstance(raw[k], bool):
+            raise ValueError(f"header field {k!r} is not a {t.__name__}")
+    if raw["version"] != 1:
+        raise ValueError(f"protocol version {raw['version']} (this program speaks 1)")
+    if raw["window"] < 0 or raw["seq"] < 0 or not math.isfinite(raw["time"]):
+        raise ValueError("negative window or seq, or a non-finite time")
+
+
+def _curve_keys(path):
+    """(public, secret or None) Z85 keys of a key file written by ``mpsfem keygen``."""
+    keys = {}
+    for line in open(path, encoding="ascii"):
+        k, sep, v = line.strip().partition("=")
+        if sep and k.strip() in ("public-key", "secret-key"):
+            keys[k.strip()] = v.strip().strip('"').encode("ascii")
+    return keys["public-key"], keys.get("secret-key")
 
 
 class Link:
@@ -79,11 +118,17 @@ class Link:
         self.sock = self.ctx.socket(zmq.DEALER)
         self.sock.linger = 0
         self.sock.setsockopt(zmq.ROUTING_ID, f"{NAME}-{os.urandom(6).hex()}".encode())
+        if os.environ.get("MPSFEM_CURVE_SECRET") and os.environ.get("MPSFEM_CURVE_SERVER"):
+            public, secret = _curve_keys(os.environ["MPSFEM_CURVE_SECRET"])
+            self.sock.curve_publickey, self.sock.curve_secretkey = public, secret
+            self.sock.curve_serverkey = _curve_keys(os.environ["MPSFEM_CURVE_SERVER"])[0]
         self.sock.connect(endpoint)
         self.seq = 0
+        self.peer_seq = None  # the last seq accepted from the coupler
         self.last_sent = time.monotonic()
         self.last_heard = time.monotonic()
         self.timeout = 5.0
+        self.refused = 0
 
     def send(self, kind, body=None, window=0, t=0.0):
         msg = {"version": 1, "sender": NAME, "kind": kind, "window": int(window), "time": float(t),
@@ -105,17 +150,39 @@ class Link:
                 return None
             if not self.sock.poll(int(1000 * min(0.2, max(end - now, 0.0)))):
                 continue
-            raw = msgpack.unpackb(self.sock.recv(), raw=False)
+            frames = self.sock.recv_multipart()
             self.last_heard = time.monotonic()
-            if raw.get("version") != 1:
-                sys.exit(f"external_beam: the coupler speaks protocol version {raw.get('version')}")
-            if raw["kind"] == "heartbeat":
-                continue
-            raw["body"] = from_wire(raw["body"])
-            return raw
+            raw = None
+            try:
+                if len(frames) != 1:
+                    raise ValueError(f"{len(frames)} frames (a message is one)")
+                raw = msgpack.unpackb(frames[0], raw=False, strict_map_key=True, max_map_len=65536,
+                                      max_array_len=1 << 20, max_ext_len=0)
+                check_header(raw)
+                if raw["sender"] != "coupler":
+                    raise ValueError(f"sender {raw['sender']!r} is not the coupler")
+                # seq rule (docs/protocol.md): each message carries the last accepted seq + 1
+                if self.peer_seq is not None and raw["seq"] != self.peer_seq + 1:
+                    due = self.peer_seq + 1
+                    self.peer_seq = max(self.peer_seq, raw["seq"])  # resynchronise on a jump ahead
+                    raise ValueError(f"seq {raw['seq']} where {due} was due")
+                self.peer_seq = raw["seq"]
+                if raw["kind"] == "heartbeat":
+                    continue
+                raw["body"] = from_wire(raw["body"])
+                return raw
+            except Exception as exc:  # refuse the frame, say why, carry on
+                self.refused += 1
+                if self.refused <= 10:
+                    print(f"external_beam: refused a frame from the coupler: {exc}", file=sys.stderr)
+                ok = isinstance(raw, dict) and raw.get("kind") != "error"
+                self.send("error", {"code": "malformed", "reason": f"external_beam: {exc}"[:200],
+                                    "ref_kind": raw.get("kind") if ok and isinstance(raw.get("kind"), str) else None,
+                                    "ref_seq": raw.get("seq") if ok and isinstance(raw.get("seq"), int) else None})
 
     def reply(self, to, kind, body=None):
-        self.send(kind, body, to["window"], to["time"])
+        """Answer ``to``: the same window and time, and its seq as ``ref_seq`` (docs/protocol.md)."""
+        self.send(kind, dict(body or {}, ref_seq=to["seq"]), to["window"], to["time"])
 
     def close(self):
         self.ctx.destroy(linger=0)
@@ -218,7 +285,10 @@ class LinearBeam:
 # ----------------------------------------------------------------------------- main loop
 def main(endpoint):
     link = Link(endpoint)
-    link.send("hello", {"pid": os.getpid(), "program": "examples/external_beam.py"})
+    hello = {"pid": os.getpid(), "program": "examples/external_beam.py"}
+    if os.environ.get("MPSFEM_RUN_TOKEN"):
+        hello["token"] = os.environ["MPSFEM_RUN_TOKEN"]
+    link.send("hello", hello)
     beams, saved, dt_s, steps = {}, {}, None, 0
     welcomed = False
     while True:
@@ -281,7 +351,7 @@ def main(endpoint):
                 return 0
         except Exception as exc:  # answer the request with an error, as docs/protocol.md asks
             link.reply(msg, "error", {"code": "solver_error", "reason": f"external_beam: {exc}",
-                                      "ref_kind": kind, "ref_seq": msg["seq"]})
+                                      "ref_kind": kind})
 
 
 if __name__ == "__main__":

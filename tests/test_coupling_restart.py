@@ -31,7 +31,7 @@ def test_restart_from_checkpoint_in_one_process_is_bitwise(tmp_path):
     assert run_coupled(load_scene("dam_break_plate", SETS), full, quiet=True).status == "completed"
     part = tmp_path / "part"
     shutil.copytree(full, part)
-    for p in sorted((part / "checkpoints").glob("*.pkl"))[2:]:  # keep windows 10 and 20
+    for p in sorted((part / "checkpoints").glob("*.ckpt"))[2:]:  # keep windows 10 and 20
         p.unlink()
     r = subprocess.run(MPSFEM + ["run", "--restart", str(part), "--single-process", "--quiet"],
                        capture_output=True, text=True, timeout=120, cwd=ROOT)
@@ -48,9 +48,9 @@ def test_killed_three_process_run_restarts_and_matches(tmp_path):
                          + [a for kv in SETS for a in ("--set", kv)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     deadline = time.monotonic() + 90
-    while time.monotonic() < deadline and not (out / "checkpoints" / "window_0000020.pkl").exists():
+    while time.monotonic() < deadline and not (out / "checkpoints" / "window_0000020.ckpt").exists():
         time.sleep(0.05)
-    assert (out / "checkpoints" / "window_0000020.pkl").exists()
+    assert (out / "checkpoints" / "window_0000020.ckpt").exists()
     # kill the fluid process that our launcher started (a peer dying mid-run)
     fluid = [c for c in _children(p.pid) if "fluid\0--connect" in _cmdline(c)]
     assert len(fluid) == 1

@@ -362,7 +362,7 @@ def test_garbage_gets_error_replies_and_hub_keeps_serving(closing, caplog):
     s = peer(closing, h.endpoint, "structure", hub_timeout=5.0)
     s.hello(timeout=5)
     serve(s, 1)
-    assert h.request("structure", "advance", {"n": 1}, timeout=5).body == {"echo": {"n": 1}}
+    assert h.request("structure", "advance", {"n": 1}, timeout=5).body == {"echo": {"n": 1}, "ref_seq": 1}
     refusals = [r for r in caplog.records if "refused message" in r.getMessage()]
     assert len(refusals) >= 10
     assert all("\n" not in r.getMessage() for r in refusals)
