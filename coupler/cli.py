@@ -8,6 +8,7 @@
     mpsfem fluid --connect ENDPOINT        mpsfem structure --connect ENDPOINT
     mpsfem keygen DIR NAME
     mpsfem plot DIR [--times t1,t2,...] [--no-animation]
+    mpsfem export DIR [--vtk] [--csv] [--out DIR]
     mpsfem study SCENE --vary KEY=v1,v2,... [--vary ...] [--set KEY=VALUE ...] [--reference finest|data] [--jobs N] [--out DIR]
 
 A scene with a [fluid] and [[structures]] runs coupled: ``mpsfem run`` starts the
@@ -77,6 +78,11 @@ def _parser() -> argparse.ArgumentParser:
     pl.add_argument("dir", help="output folder of a run (holding results.h5); may still be running")
     pl.add_argument("--times", help="comma-separated times of the particle snapshots [s]")
     pl.add_argument("--no-animation", action="store_true", help="skip animation.gif")
+    ex = sub.add_parser("export", help="a run's results as VTK (.vtp + .pvd) and CSV files into DIR/export/")
+    ex.add_argument("dir", help="output folder of a run (holding results.h5); may still be running")
+    ex.add_argument("--vtk", action="store_true", help="particles and structures as VTP per frame + .pvd time index")
+    ex.add_argument("--csv", action="store_true", help="probes, tip histories and coupling windows as CSV")
+    ex.add_argument("--out", help="folder to write into (default DIR/export)")
     st = sub.add_parser("study", help="sweep scene keys, measure wall time and accuracy of each run")
     st.add_argument("scene")
     st.add_argument("--vary", action="append", default=[], metavar="KEY=v1,v2,...",
@@ -120,6 +126,8 @@ def main(argv=None) -> int:
             return _plot(args)
         if args.command == "study":
             return _study(args)
+        if args.command == "export":
+            return _export(args)
     except SceneError as exc:
         print(f"mpsfem: scene error: {exc}", file=sys.stderr)
         return EXIT_SCENE
@@ -310,6 +318,22 @@ def _plot(args) -> int:
         return EXIT_SCENE
     for n in notes:
         print(f"mpsfem plot: {n}", file=sys.stderr)
+    for p in files:
+        print(p)
+    return 0
+
+
+def _export(args) -> int:
+    from .export import ExportError, export_run
+
+    vtk, csv_ = (args.vtk, args.csv) if (args.vtk or args.csv) else (True, True)
+    try:
+        files, notes = export_run(args.dir, vtk=vtk, csv_=csv_, out=args.out)
+    except ExportError as exc:
+        print(f"mpsfem export: {exc}", file=sys.stderr)
+        return EXIT_SCENE
+    for n in notes:
+        print(f"mpsfem export: {n}", file=sys.stderr)
     for p in files:
         print(p)
     return 0
