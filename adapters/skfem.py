@@ -11,6 +11,13 @@ and a nodal load (F, M) at station i goes to the two face vertices as
 ``F/2 + c t`` and ``F/2 - c t`` with ``c = -M / h``: the same force and moment,
 so the transfer stays conservative. The plate uses ``nx = elements`` quadrilaterals
 along and ``ny = 2`` across, biquadratic, linear elasticity (small strains).
+
+The accelerations handed to the fluid (``a``, ``alpha``, used by eq. 16 to move the
+particles through the next window) are the mean over the last Newmark step,
+(a_n + a_n+1)/2 = (v_n+1 - v_n)/dt. The trapezoidal rule leaves the continuum's
+thickness modes undamped, and their step-to-step alternation in a_n+1, imposed on
+the particles, drove the serial-explicit Walhorn run unstable at t = 0.13 s; the
+mean cancels that alternation and keeps the velocity change of the step exactly.
 """
 from __future__ import annotations
 
@@ -39,6 +46,9 @@ class _Plate:
         self.ang0 = np.arctan2(d0[:, 1], d0[:, 0])
         self.h = p.thickness
         self.ndof = p.ndof
+        # acceleration at the start of the last step: the interface acceleration handed to eq. 16
+        # is the step's mean (a_n + a_n+1)/2 = (v_n+1 - v_n)/dt (see kinematics)
+        self.a_prev = p.a.copy()
 
     def _pair(self, vec):
         p = self.plate
@@ -54,7 +64,7 @@ class _Plate:
         d2 = (d ** 2).sum(1)
         perp = np.stack([-d[:, 1], d[:, 0]], 1)
         vl, vr = self._pair(p.v)
-        al, ar = self._pair(p.a)
+        al, ar = self._pair(0.5 * (p.a + self.a_prev))
         theta = np.arctan2(d[:, 1], d[:, 0]) - self.ang0
         theta = (theta + math.pi) % (2 * math.pi) - math.pi
         return {"x": 0.5 * (xl + xr), "theta": theta, "v": 0.5 * (vl + vr),
@@ -115,13 +125,16 @@ class SkfemAdapter(Participant):
             F = data_in.get("loads", {}).get(name)
             f = np.zeros(pl.ndof) if F is None else pl.load_vector(F)
             for _ in range(n_sub):
+                pl.a_prev = pl.plate.a.copy()
                 iters += int(pl.plate.advance(dt / n_sub, f))
         return {"kinematics": self.kinematics(), "output": self.output(),
                 "stats": {"steps": n_sub, "iterations": iters, "wall": time.perf_counter() - t0}}
 
     def _state(self):
-        return {n: p.plate.state() for n, p in self.plates.items()}
+        return {n: dict(p.plate.state(), a_prev=p.a_prev.copy()) for n, p in self.plates.items()}
 
     def _set_state(self, state):
         for n, p in self.plates.items():
-            p.plate.set_state(state[n])
+            st = dict(state[n])
+            p.a_prev = np.asarray(st.pop("a_prev", p.plate.a), float).copy()
+            p.plate.set_state(st)

@@ -7,15 +7,35 @@ from coupler.coupled_run import run_coupled
 from coupler.scene import load_scene
 
 
-def test_walhorn_obstacle_corner_peak_inside_the_reference_band():
-    """The top-left corner's first peak lies inside the Meduri/Ryzhakov band [0.0410, 0.0491] m,
-    near 0.2346 s (it peaked at 0.0367 m when the plate received ~70 % of the fluid's load)."""
+@pytest.fixture(scope="module")
+def walhorn_beam_rows():
     from coupler.verify_coupled import case_walhorn_obstacle
 
-    rows = case_walhorn_obstacle()
+    return case_walhorn_obstacle()
+
+
+def test_walhorn_obstacle_corner_peak_inside_the_reference_band(walhorn_beam_rows):
+    """The top-left corner's first peak lies inside the Meduri/Ryzhakov band [0.0410, 0.0491] m,
+    near 0.2346 s (it peaked at 0.0367 m when the plate received ~70 % of the fluid's load)."""
+    rows = walhorn_beam_rows
     assert all(r["pass"] for r in rows), rows
     peak = rows[0]["computed"]
     assert 0.0410 <= peak <= 0.0491
+
+
+def test_walhorn_obstacle_skfem_continuum_agrees_with_the_beam(walhorn_beam_rows, tmp_path):
+    """Swapping the structure solver (structure.adapter = skfem, plane-strain continuum) runs the
+    Walhorn case to 0.4 s (it diverged at 0.13-0.16 s) and its corner peak is within 10 % of the beam's."""
+    from coupler.verify_coupled import top_left_corner
+
+    sc = load_scene("walhorn_obstacle", ["structure.adapter=skfem"])
+    res = run_coupled(sc, tmp_path, quiet=True)
+    assert res.status == "completed", res.message
+    with h5py.File(tmp_path / "results.h5") as f:
+        dx = top_left_corner(f["structure/obstacle/nodes"][()], sc["structures"][0]["thickness"])
+        t = f["structure/obstacle/time"][()]
+    assert t[-1] == pytest.approx(0.4)
+    assert dx.max() == pytest.approx(walhorn_beam_rows[0]["computed"], rel=0.10)
 
 
 @pytest.mark.slow

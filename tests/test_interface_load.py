@@ -129,3 +129,23 @@ def test_fluid_and_structure_forces_balance(tmp_path_factory, layers, scheme):
     ff = np.mean([w["interface"]["force_fluid"][0] for w in r["late"]])
     fp = np.mean([w["interface"]["force_face"][0] for w in r["late"]])
     assert fp == pytest.approx(ff, rel=0.05)
+
+
+def test_force_balance_is_recorded_per_window(tmp_path):
+    """results.h5 /coupling/windows has the fluid's and the structure's resultant of every window."""
+    import h5py
+
+    from coupler.coupled_run import run_coupled
+
+    sc = load_scene("dam_break_plate", ["scene.t_end=0.3"])
+    res = run_coupled(sc, tmp_path, quiet=True)
+    assert res.status == "completed", res.message
+    with h5py.File(tmp_path / "results.h5") as f:
+        g = f["coupling/windows"]
+        ff = np.stack([g["force_fluid_x"][()], g["force_fluid_y"][()]], axis=1)
+        fs = np.stack([g["force_structure_x"][()], g["force_structure_y"][()]], axis=1)
+        fp = g["force_face_x"][()]
+    assert len(ff) == 30
+    assert np.abs(ff[:, 0]).max() > 10.0  # the surge hits the plate before 0.3 s
+    np.testing.assert_allclose(fs, ff, rtol=1e-9, atol=1e-9)
+    assert np.abs(fp).max() > 10.0
