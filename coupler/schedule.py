@@ -36,13 +36,17 @@ left the fluid behind), the run is stopped with
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import logging
 import math
 import time
 
 import numpy as np
 
+log = logging.getLogger("mpsfem")
+
 SCHEMES = ("serial-explicit", "parallel-explicit", "implicit")
 ACCELERATORS = ("aitken", "iqn-ils", "constant")
+NONCONVERGENCE = ("stop", "warn")
 
 
 class CouplingError(RuntimeError):
@@ -67,12 +71,17 @@ class Settings:
     relaxation: float = 0.5
     tolerance: float = 1e-4
     max_iterations: int = 30
-    iqn_columns: int = 20
+    iqn_columns: int = 50
+    iqn_reuse: int = 8
+    iqn_filter: float = 1e-3
     instability_growth: float = 1.5
     instability_windows: int = 6
     instability_floor: float = 1e-3
     instability_limit: float = 0.5
-    stop_on_nonconvergence: bool = False
+    oscillation_windows: int = 12
+    oscillation_threshold: float = 0.02
+    acceleration_relaxation: float = 1.0
+    on_nonconvergence: str = "stop"
 
     @property
     def dt_structure(self) -> float:
@@ -125,29 +134,67 @@ class LocalHandle:
 
 
 class RemoteHandle:
-    """A participant behind the hub (another process, maybe another machine)."""
+    """A participant behind the hub (another process, maybe another machine).
 
-    def __init__(self, name, hub, timeout=3600.0):
+    Every reply must name its request (window and ``ref_seq``; transport.ReplyMismatch
+    otherwise). A peer that stays alive (heartbeats) but does not answer is reported by name
+    (PeerLost) once a request has waited ``factor`` times the slowest answer so far, at least
+    ``floor`` seconds (``first`` before anything was measured)."""
+
+    def __init__(self, name, hub, floor=60.0, factor=20.0, first=600.0):
         self.name = name
         self.hub = hub
-        self.timeout = timeout
+        self.floor, self.factor, self.first = float(floor), float(factor), float(first)
+        self.slowest = None
         self._window = (0, 0.0)
+        self._pending = None
+
+    def bound(self) -> float:
+        """Seconds a request may wait for its answer."""
+        return self.first if self.slowest is None else max(self.floor, self.factor * self.slowest)
+
+    def _wait(self, kind, window, seq, t0):
+        from .transport import PeerLost, TransportTimeout
+
+        limit = self.bound()
+        try:
+            msg = self.hub.recv_reply(self.name, kind, window, seq, max(0.0, t0 + limit - time.perf_counter()))
+        except TransportTimeout:
+            ref = (f"{self.factor:g} x the slowest answer so far, {self.slowest:.3g} s, at least {self.floor:g} s"
+                   if self.slowest is not None else "nothing measured yet")
+            raise PeerLost(self.name, f"alive but no {kind} for window {window} after {limit:.3g} s "
+                                      f"(limit: {ref})") from None
+        took = time.perf_counter() - t0
+        self.slowest = took if self.slowest is None else max(self.slowest, took)
+        return msg
 
     def _request(self, kind, body, window=0, t=0.0):
-        return self.hub.request(self.name, kind, body, window=window, time=t, timeout=self.timeout)
+        from .transport import REPLY_KIND
+
+        t0 = time.perf_counter()
+        seq = self.hub.send(self.name, kind, body, window=window, time=float(t))
+        return self._wait(REPLY_KIND[kind], window, seq, t0)
 
     def initialize(self, config):
-        return self._request("config", {"config": config}).body.get("interface", {})
+        t0 = time.perf_counter()
+        seq = self.hub.send(self.name, "config", {"config": config})
+        from .transport import PeerLost, TransportTimeout
+
+        try:  # building the solver is not a step: it only gets the first-answer bound
+            return self.hub.recv_reply(self.name, "config", 0, seq, self.first).body.get("interface", {})
+        except TransportTimeout:
+            raise PeerLost(self.name, f"alive but no config answer after {self.first:g} s") from None
 
     def start(self, window, t, dt, data):
         self._window = (window, t)
-        self.hub.send(self.name, "advance", {"dt": float(dt), "data": data}, window=window, time=float(t))
+        t0 = time.perf_counter()
+        seq = self.hub.send(self.name, "advance", {"dt": float(dt), "data": data}, window=window, time=float(t))
+        self._pending = (window, seq, t0)
 
     def finish(self):
-        from .transport import _check_reply
-
-        msg = self.hub.recv(self.name, self.timeout)
-        return _check_reply(self.name, msg, "result").body.get("data", {})
+        window, seq, t0 = self._pending
+        self._pending = None
+        return self._wait("result", window, seq, t0).body.get("data", {})
 
     def advance(self, window, t, dt, data):
         self.start(window, t, dt, data)
@@ -204,41 +251,124 @@ def _unpack(d: np.ndarray, names, sizes, scale) -> dict:
 
 
 class Aitken:
-    """Aitken's dynamic relaxation: omega_k = -omega_{k-1} r_{k-1}.(r_k - r_{k-1}) / |r_k - r_{k-1}|^2."""
+    """Aitken's dynamic relaxation (Kuettler & Wall 2008), one factor per field.
 
-    def __init__(self, omega0):
+    For each group g of interface unknowns, given by an orthonormal basis P_g (the normal
+    displacement, the tangential displacement and the rotation of each structure), the
+    relaxation factor follows
+    omega_k = -omega_{k-1} (P r_{k-1}).(P (r_k - r_{k-1})) / |P (r_k - r_{k-1})|^2 and
+    d_{k+1} = d_k + sum_g omega_g P_g P_g^T r_k; with ``groups=None`` one factor for all
+    unknowns (the textbook method). One factor must stay below 2 / (1 + lambda_max) of the
+    strongest added-mass mode, and the unknowns the fluid barely feels (rotations, axial
+    motion) then converge by only 1 - omega an iteration; a factor per field lets each go at
+    its own rate (measured on the toy, docs/coupling.md). A factor computed from a difference
+    at round-off level (|P dr|^2 <= 1e-20 |P r|^2) or one that is not finite keeps the last one.
+    """
+
+    def __init__(self, omega0, groups=None):
         self.omega0 = omega0
+        self.groups = groups
+        self.reset()
 
     def reset(self):
         self.prev_r = None
         self.omega = self.omega0
+        self.omegas = [self.omega0] * (len(self.groups) if self.groups else 1)
+
+    def forget(self):
+        """Drop what was learnt in this window (after an iterate that a solver could not take)."""
+        self.reset()
+
+    def _parts(self, r):
+        if not self.groups:
+            return [r]
+        return [P.T @ r for P in self.groups]
 
     def update(self, d, d_tilde):
         r = d_tilde - d
+        parts = self._parts(r)
         if self.prev_r is not None:
-            dr = r - self.prev_r
-            den = float(dr @ dr)
-            if den > 0:
-                self.omega = -self.omega * float(self.prev_r @ dr) / den
+            for g, (rp, rc) in enumerate(zip(self._parts(self.prev_r), parts)):
+                dr = rc - rp
+                den = float(dr @ dr)
+                if den > 0.0 and den > 1e-20 * float(rc @ rc):
+                    w = -self.omegas[g] * float(rp @ dr) / den
+                    if math.isfinite(w):
+                        self.omegas[g] = w
         self.prev_r = r
-        return d + self.omega * r
+        self.omega = self.omegas[0]
+        if not self.groups:
+            return d + self.omegas[0] * r
+        out = d.copy()
+        for P, w, rg in zip(self.groups, self.omegas, parts):
+            out += w * (P @ rg)
+        return out
+
+
+def _filtered_qr(V, eps):
+    """QR of the columns of V (newest first) with the QR2 filter of Haelterman et al. (2016).
+
+    A column whose part orthogonal to the columns kept before it is below ``eps`` times its
+    own norm is dropped (it adds no new direction, only noise). Returns (Q, R, kept indices)."""
+    qs, rs, kept = [], [], []
+    for j in range(V.shape[1]):
+        v = V[:, j].copy()
+        nv = float(np.linalg.norm(v))
+        if nv == 0.0:
+            continue
+        col = np.zeros(len(qs) + 1)
+        for _ in range(2):  # Gram-Schmidt twice ("twice is enough") for orthogonality
+            for i, q in enumerate(qs):
+                a = float(q @ v)
+                v -= a * q
+                col[i] += a
+        nr = float(np.linalg.norm(v))
+        if nr < eps * nv:
+            continue
+        col[-1] = nr
+        qs.append(v / nr)
+        rs.append(col)
+        kept.append(j)
+    k = len(qs)
+    R = np.zeros((k, k))
+    for j, col in enumerate(rs):
+        R[:len(col), j] = col
+    Q = np.stack(qs, axis=1) if qs else np.zeros((V.shape[0], 0))
+    return Q, R, kept
 
 
 class IQNILS:
     """Interface quasi-Newton with inverse Jacobian from a least-squares model (IQN-ILS).
 
     With the columns V = [r_{i+1} - r_i], W = [d~_{i+1} - d~_i] of this window's
-    iterations (and of the last ``reuse`` windows), solve min |V c + r_k| and set
-    d_{k+1} = d~_k + W c; without columns yet, relax with omega0 (Degroote, Bathe &
-    Vierendeels 2009; reuse of earlier windows as in their IQN-ILS(q)).
+    iterations (newest first) and of the last ``reuse`` windows, solve min |V c + r_k| and
+    set d_{k+1} = d~_k + W c; without columns yet, relax with omega0 (Degroote, Bathe &
+    Vierendeels 2009; reuse of earlier windows as in their IQN-ILS(q)). The least-squares
+    problem is solved through a QR decomposition that drops nearly dependent columns
+    (drop tolerance ``filter``; the QR2 filter of Haelterman, Bogaers, Scheufele, Uekermann
+    & Mehl 2016), which keeps reused columns from making the model singular.
+
+    Safeguard: when an iterate's residual exceeds ``growth`` times the smallest one of the
+    window while the model that produced it used columns of earlier windows, those columns
+    (which no longer fit, e.g. at the start of an impact) are dropped and the model goes on
+    with this window's own secants. The secant of the bad iterate itself is kept: it is what
+    teaches the model the strong added-mass direction. (Dropping it and relaxing again from
+    the best iterate, the rule of commit 381e048, repeats the same diverging step whenever one
+    relaxation already overshoots, i.e. at added-mass ratios above about 2 / omega0.)
     """
 
-    def __init__(self, omega0, columns=20, reuse=8):
+    def __init__(self, omega0, columns=50, reuse=8, filter=1e-3, growth=2.0):
         self.omega0 = omega0
         self.columns = columns
         self.reuse = reuse
+        self.filter = filter
+        self.growth = growth
         self.history = []  # (V, W) column lists of earlier windows
         self.V, self.W = [], []
+        self.prev = None
+        self.best = math.inf
+        self.used_history = False
+        self.dropped = 0  # how often the reused columns were dropped
 
     def reset(self):
         if self.V:
@@ -246,25 +376,44 @@ class IQNILS:
             self.history = self.history[-self.reuse:] if self.reuse > 0 else []
         self.V, self.W = [], []
         self.prev = None
+        self.best = math.inf
+        self.used_history = False
+
+    def forget(self):
+        """Drop the whole model, this window's secants and the reused ones (after a failed iterate)."""
+        self.V, self.W = [], []
+        self.history = []
+        self.prev = None
+        self.used_history = False
 
     def update(self, d, d_tilde):
         r = d_tilde - d
+        rn = float(np.linalg.norm(r))
         if self.prev is not None:
             pr, pd = self.prev
             self.V.append(r - pr)
             self.W.append(d_tilde - pd)
         self.prev = (r, d_tilde)
-        V = self.V[::-1][: self.columns]
-        W = self.W[::-1][: self.columns]
+        if self.used_history and rn > self.growth * self.best:
+            self.history = []
+            self.dropped += 1
+        self.best = min(self.best, rn)
+        V = self.V[::-1]
+        W = self.W[::-1]
+        own = len(V)
         for hv, hw in reversed(self.history):
             V = V + hv[::-1]
             W = W + hw[::-1]
+        V, W = V[: self.columns], W[: self.columns]
+        self.used_history = False
         if not V:
             return d + self.omega0 * r
-        V = np.stack(V[: self.columns], axis=1)
-        W = np.stack(W[: self.columns], axis=1)
-        c, *_ = np.linalg.lstsq(V, -r, rcond=1e-12)
-        return d_tilde + W @ c
+        Q, R, kept = _filtered_qr(np.stack(V, axis=1), self.filter)
+        if not kept:
+            return d + self.omega0 * r
+        self.used_history = any(j >= own for j in kept)
+        c = np.linalg.solve(R, -(Q.T @ r))
+        return d_tilde + np.stack([W[j] for j in kept], axis=1) @ c
 
 
 class Constant:
@@ -272,6 +421,9 @@ class Constant:
         self.omega = omega0
 
     def reset(self):
+        pass
+
+    def forget(self):
         pass
 
     def update(self, d, d_tilde):
@@ -291,9 +443,30 @@ class WindowRecord:
     wall_structure: float
     bytes: int
     wall: float
+    converged: int = 1  # 0: an implicit window that reached max_iterations (accepted with "warn")
+    load: float = 0.0  # window load along the structures' initial normals, summed (N/m)
+    # force balance of the window, summed over the structures (N/m): the pressure force the fluid's
+    # particles exert on the structure particles (minus what the fluid loses, eq. 3), the resultant
+    # of the nodal loads handed to the structure, and the integral of the wetted face pressures
+    force_fluid_x: float = 0.0
+    force_fluid_y: float = 0.0
+    force_structure_x: float = 0.0
+    force_structure_y: float = 0.0
+    force_face_x: float = 0.0
+    force_face_y: float = 0.0
 
     FIELDS = ("window", "t", "fluid_steps", "structure_steps", "iterations", "residual", "wall_fluid",
-              "wall_structure", "bytes", "wall")
+              "wall_structure", "bytes", "wall", "converged", "load", "force_fluid_x", "force_fluid_y",
+              "force_structure_x", "force_structure_y", "force_face_x", "force_face_y")
+
+    def set_forces(self, interface: dict, loads: dict) -> None:
+        """Fill the force-balance fields from the fluid's ``interface`` output and the window loads."""
+        ff = sum((np.asarray(v["force_fluid"], float)[:2] for v in interface.values()), np.zeros(2))
+        fp = sum((np.asarray(v["force_face"], float)[:2] for v in interface.values()), np.zeros(2))
+        fs = sum((np.asarray(F, float)[:, :2].sum(axis=0) for F in loads.values()), np.zeros(2))
+        self.force_fluid_x, self.force_fluid_y = float(ff[0]), float(ff[1])
+        self.force_structure_x, self.force_structure_y = float(fs[0]), float(fs[1])
+        self.force_face_x, self.force_face_y = float(fp[0]), float(fp[1])
 
 
 class Coupling:
@@ -318,6 +491,8 @@ class Coupling:
         self.window = 0
         self.time = 0.0
         self.checkpointer = None
+        self.nonconverged = 0  # implicit windows that reached max_iterations
+        self.oscillation = None  # the explicit-coupling limit cycle, once detected (dict)
 
     # --------------------------------------------------------------- setup
     def initialize(self, fluid_config: dict, structure_config: dict):
@@ -334,11 +509,40 @@ class Coupling:
                       for st in s_desc.get("structures", [])}
         self.thickness = min([float(st["thickness"]) for st in s_desc.get("structures", [])] or [1.0])
         self.last_loads = {n: np.zeros((self.sizes[n], 3)) for n in self.names}
-        acc = {"aitken": Aitken, "iqn-ils": IQNILS, "constant": Constant}[self.s.accelerator]
-        self.acc = acc(self.s.relaxation) if acc is not IQNILS else IQNILS(self.s.relaxation, self.s.iqn_columns)
+        self.normals = {}
+        for st in s_desc.get("structures", []):
+            t_ = np.asarray(st.get("direction", (0.0, 1.0)), float)
+            t_ = t_ / max(float(np.hypot(*t_)), 1e-300)
+            self.normals[st["name"]] = np.array([-t_[1], t_[0]])
+        if self.s.accelerator == "iqn-ils":
+            self.acc = IQNILS(self.s.relaxation, self.s.iqn_columns, self.s.iqn_reuse, self.s.iqn_filter)
+        elif self.s.accelerator == "aitken":
+            self.acc = Aitken(self.s.relaxation, self._field_groups(s_desc.get("structures", [])))
+        else:
+            self.acc = Constant(self.s.relaxation)
         self.on_start(f_desc, s_desc)
         self.traffic()
         return f_desc, s_desc
+
+    def _field_groups(self, structures):
+        """Orthonormal bases of the normal displacement, tangential displacement and rotation of
+        each structure in the packed vector d: the fields of :class:`Aitken`."""
+        n = sum(3 * self.sizes[nm] for nm in self.names)
+        groups, i = [], 0
+        for st in structures:
+            nn = self.sizes[st["name"]]
+            t = np.asarray(st.get("direction", (0.0, 1.0)), float)
+            t = t / max(float(np.hypot(*t)), 1e-300)
+            for axis in (np.array([-t[1], t[0]]), t):
+                P = np.zeros((n, nn))
+                for j in range(nn):
+                    P[i + 2 * j:i + 2 * j + 2, j] = axis
+                groups.append(P)
+            P = np.zeros((n, nn))
+            P[i + 2 * nn:i + 3 * nn, :] = np.eye(nn)
+            groups.append(P)
+            i += 3 * nn
+        return groups or None
 
     @property
     def n_windows(self) -> int:
@@ -382,16 +586,22 @@ class Coupling:
             wf, ws = fo["stats"].get("wall", 0.0), so["stats"].get("wall", 0.0)
         else:
             fo, so, iters, res, wf, ws = self._implicit_window(w, t, dt)
+        converged = s.scheme != "implicit" or res <= s.tolerance
+        if not converged:
+            self._nonconverged(w, t + dt, res)
         self.last_loads = fo["loads"]
-        self.kin = so["kinematics"]
+        self.kin = self._relaxed(so["kinematics"]) if s.scheme != "implicit" else so["kinematics"]
         rec = WindowRecord(w, t + dt, int(fo["stats"].get("steps", 0)), int(so["stats"].get("steps", 0)), iters,
-                           float(res), float(wf), float(ws), int(self.traffic()), time.perf_counter() - t0)
+                           float(res), float(wf), float(ws), int(self.traffic()), time.perf_counter() - t0,
+                           int(converged), self._normal_load(fo["loads"]))
+        rec.set_forces(fo.get("interface", {}), fo["loads"])
         self.records.append(rec)
         self.window += 1
         self.time = t + dt
         self.on_window(rec, fo, so)
         if s.scheme != "implicit":
             self._check_instability(rec)
+            self._check_oscillation()
         if self.checkpointer is not None:
             self.checkpointer.after_window(self, bool(fo["stats"].get("checkpoint_exact", True)))
         return rec
@@ -409,8 +619,76 @@ class Coupling:
     def import_state(self, st: dict) -> None:
         for k in self.STATE:
             setattr(self, k, st[k])
+        self.nonconverged = sum(1 for r in self.records if not getattr(r, "converged", 1))
         self.fluid.import_(st["fluid"])
         self.structure.import_(st["structure"])
+
+    def _relaxed(self, kin):
+        """Kinematics for eq. (16) with the accelerations under-relaxed (explicit schemes):
+        a* = beta a_{n+1} + (1 - beta) a*_n, likewise alpha; positions and velocities unchanged.
+        beta = coupling.acceleration_relaxation (1 = the structure's own acceleration)."""
+        b = self.s.acceleration_relaxation
+        if b >= 1.0:
+            return kin
+        out = {}
+        for name, k in kin.items():
+            prev = self.kin.get(name, k)
+            k = dict(k)
+            for q in ("a", "alpha"):
+                k[q] = b * np.asarray(k[q], float) + (1.0 - b) * np.asarray(prev[q], float)
+            out[name] = k
+        return out
+
+    def _check_oscillation(self):
+        """Explicit limit cycle: the window-to-window change of the load flips sign in each of the
+        last ``oscillation_windows`` windows and its median exceeds ``oscillation_threshold``
+        times the mean |load| of those windows. Reported once (log, results.h5)."""
+        s = self.s
+        m = s.oscillation_windows
+        if self.oscillation is not None or m <= 0 or len(self.records) < m + 2:
+            return
+        L = np.array([r.load for r in self.records[-(m + 2):]])
+        dL = np.diff(L)
+        if not np.all(dL[1:] * dL[:-1] < 0.0):
+            return
+        mean = float(np.abs(L[1:]).mean())
+        swing = float(np.median(np.abs(dL[1:])))
+        rel = swing / max(mean, 1e-300)
+        if rel < s.oscillation_threshold:
+            return
+        w = self.records[-1].window
+        self.oscillation = {"window": w, "t": self.records[-1].t, "swing": swing, "relative_swing": rel,
+                            "mean_load": float(L[1:].mean()), "windows": m}
+        self.oscillation["message"] = (
+            f"explicit-coupling oscillation from window {w - m} to {w} (t = {self.records[-1].t:.6g} s): the "
+            f"window load alternates up and down every window, swing {swing:.3g} N/m = {100 * rel:.2g} % of its "
+            f"mean {self.oscillation['mean_load']:.4g} N/m. The structure's acceleration (without the water's "
+            f"added mass) imposed through eq. (16) drives a limit cycle: use [coupling] scheme = \"implicit\", a "
+            f"smaller coupling.k, or coupling.acceleration_relaxation < 1")
+        log.warning("%s", self.oscillation["message"])
+
+    def _normal_load(self, loads) -> float:
+        """Resultant of the window load along each structure's initial normal, summed (N/m)."""
+        out = 0.0
+        for name, nrm in self.normals.items():
+            F = np.asarray(loads.get(name, np.zeros((1, 2))), float)
+            out += float(F[:, :2].sum(axis=0) @ nrm)
+        return out
+
+    def _nonconverged(self, w, t_end, res):
+        """An implicit window reached max_iterations: count it, log it, stop unless told to warn."""
+        s = self.s
+        self.nonconverged += 1
+        what = (f"implicit coupling did not converge in window {w} (t = {t_end:.6g} s): interface residual "
+                f"{res:.3g} > tolerance {s.tolerance:g} after {s.max_iterations} iterations "
+                f"({s.accelerator})")
+        log.warning("%s; %d window(s) not converged so far", what, self.nonconverged)
+        if s.on_nonconvergence == "stop":
+            advice = ("raise coupling.max_iterations"
+                      + (", use coupling.accelerator = \"iqn-ils\"" if s.accelerator != "iqn-ils" else "")
+                      + ", a smaller coupling.k (shorter windows) or a looser coupling.tolerance; "
+                        "or set coupling.on_nonconvergence = \"warn\" to accept such windows (counted in results.h5)")
+            raise CouplingError(f"{what}. The run stopped: {advice}.", status="diverged")
 
     def _explicit_residual(self, start, dt, so) -> float:
         """max |x_structure - x_eq16| / thickness at the window end (eq. 16 applied k times)."""
@@ -491,9 +769,7 @@ class Coupling:
                 # the iterate was too far off for a solver (e.g. the fluid diverged): forget the
                 # quasi-Newton model and step back towards the last completed iterate
                 fallbacks += 1
-                self.acc.reset()
-                if hasattr(self.acc, "history"):
-                    self.acc.history = []
+                self.acc.forget()
                 d0, dt0 = last
                 d = d0 + 0.5 ** fallbacks * s.relaxation * (dt0 - d0)
                 continue
@@ -508,23 +784,8 @@ class Coupling:
             if res <= s.tolerance:
                 return fo, so, it, res, wf, ws
             last = (d, d_tilde)
-            rn = float(np.linalg.norm(r))
-            if best is not None and rn > 2.0 * best[0]:
-                # the model (e.g. secants reused from earlier windows) sent the iterate the wrong
-                # way: forget it and relax from the best iterate of this window
-                self.acc.reset()
-                if hasattr(self.acc, "history"):
-                    self.acc.history = []
-                d = best[1] + s.relaxation * (best[2] - best[1])
-                continue
-            if best is None or rn < best[0]:
-                best = (rn, d, d_tilde)
             d = self.acc.update(d, d_tilde)
-        if s.stop_on_nonconvergence:
-            raise CouplingError(f"implicit coupling did not converge in window {w} (t = {t:.6g} s): residual "
-                                f"{res:.3g} > tolerance {s.tolerance:g} after {s.max_iterations} iterations",
-                                status="diverged")
-        return fo, so, s.max_iterations, res, wf, ws
+        return fo, so, it, res, wf, ws
 
     def finalize(self):
         out = {}
