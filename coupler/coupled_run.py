@@ -50,6 +50,9 @@ def settings(sc: dict) -> Settings:
     return Settings(k=cp["k"], dt_fluid=sc["fluid"]["dt"], t_end=sc["scene"]["t_end"], scheme=cp["scheme"],
                     accelerator=cp["accelerator"], relaxation=cp["relaxation"], tolerance=cp["tolerance"],
                     max_iterations=cp["max_iterations"], iqn_columns=cp["iqn_columns"],
+                    iqn_reuse=cp["iqn_reuse"], iqn_filter=cp["iqn_filter"], on_nonconvergence=cp["on_nonconvergence"],
+                    oscillation_windows=cp["oscillation_windows"], oscillation_threshold=cp["oscillation_threshold"],
+                    acceleration_relaxation=cp["acceleration_relaxation"],
                     instability_growth=cp["instability_growth"], instability_windows=cp["instability_windows"],
                     instability_floor=cp["instability_floor"], instability_limit=cp["instability_limit"])
 
@@ -81,7 +84,7 @@ class Recorder:
         g = self.writer.f.create_group("coupling/windows")
         self.cols = {}
         for name in WindowRecord.FIELDS:
-            dtype = "i8" if name in ("window", "fluid_steps", "structure_steps", "iterations", "bytes") else "f8"
+            dtype = "i8" if name in ("window", "fluid_steps", "structure_steps", "iterations", "bytes", "converged") else "f8"
             self.cols[name] = g.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(1024,))
         self.buf = []
         self.theta = {}
@@ -264,7 +267,9 @@ def _drive(sc, out, fluid, structure, quiet, mode, traffic=None, restart=None) -
         rec.close(status, wall_time=wall, steps=sum(r.fluid_steps for r in coupling.records),
                   removed_particles=getattr(rec, "removed", 0),
                   windows=len(coupling.records), message=message, seconds_fluid=totals["fluid"],
-                  seconds_structure=totals["structure"])
+                  seconds_structure=totals["structure"],
+                  nonconverged_windows=coupling.nonconverged,
+                  oscillation=(coupling.oscillation or {}).get("message", ""))
         log.info("status %s after %d windows, t = %.6g s, wall %.2f s (fluid %.2f s, structure %.2f s); %s",
                  status, len(coupling.records), coupling.time, wall, totals["fluid"], totals["structure"], stats)
     steps = sum(r.fluid_steps for r in coupling.records)

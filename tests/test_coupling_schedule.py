@@ -1,4 +1,6 @@
 """Coupling schedule: eq. 15 window mean, k:1 step counts, dt checks, added-mass detection, implicit."""
+import logging
+
 import numpy as np
 import pytest
 
@@ -6,12 +8,17 @@ from adapters import create
 from adapters.mps import MPSAdapter
 from coupler.coupled_run import participant_configs, run_coupled
 from coupler.scene import SceneError, load_scene
-from coupler.schedule import AddedMassInstability, Coupling, LocalHandle, Settings
+from coupler.schedule import (AddedMassInstability, Aitken, Coupling, CouplingError, LocalHandle, Settings, _pack,
+                              _unpack)
 
 import h5py
 
 BEAM = {"name": "plate", "root": [0.0, 0.0], "direction": [0.0, 1.0], "length": 1.0, "thickness": 0.05,
         "elements": 10, "density": 1000.0, "youngs_modulus": 1e7, "rayleigh": [0.0, 0.0], "geometry": "linear"}
+
+
+# still water 0.2 m deep on the left of the dam_break_plate plate only (its left face at x = 0.48 m)
+ONE_SIDED = ["fluid.regions.0.box=[[0.0, 0.0], [0.48, 0.2]]", "output.frames=false", "coupling.checkpoint_interval=0"]
 
 
 def _toy(ratio, scheme, accelerator="iqn-ils", t_end=0.3, tol=1e-6, k=5):
@@ -100,6 +107,126 @@ def test_implicit_converges_where_explicit_fails(accelerator, mean_iter):
     tip, tip_ref = c.kin["plate"]["x"][-1], ref.kin["plate"]["x"][-1]
     assert abs(tip[0] - tip_ref[0]) < 1e-5 * abs(tip_ref[0])
     assert abs(tip_ref[0]) > 1e-3
+
+
+def _reference_tip(ratio, t_end=0.3, k=5):
+    """Tip x of the toy solved window by window with the exact interface Jacobian: the toy is
+    linear, so d = S(F(d)) is J d + b; J by unit perturbations of each unknown, then one solve."""
+    c = _toy(ratio, "implicit", "constant", t_end=t_end, k=k)
+    dt = k * 0.002
+    tips = []
+    for w in range(c.n_windows):
+        c.fluid.save()
+        c.structure.save()
+        start = c.kin
+        d0 = _pack(start, c.names, c.scale)
+
+        def fs(d):
+            c.fluid.restore()
+            c.structure.restore()
+            fo = c.fluid.advance(w, w * dt, dt, {"kinematics": start, "end": _unpack(d, c.names, c.sizes, c.scale)})
+            so = c.structure.advance(w, w * dt, dt, {"loads": fo["loads"]})
+            return _pack(so["kinematics"], c.names, c.scale), so
+
+        f0, _ = fs(d0)
+        J = np.stack([fs(d0 + e)[0] - f0 for e in np.eye(len(d0))], axis=1)
+        d = np.linalg.solve(np.eye(len(d0)) - J, f0 - J @ d0)
+        d_tilde, so = fs(d)
+        assert np.linalg.norm(d_tilde - d) <= 1e-6 * np.linalg.norm(d - d0)  # converged to round-off
+        c.kin = so["kinematics"]
+        tips.append(c.kin["plate"]["x"][-1, 0] - BEAM["root"][0])
+    return np.array(tips)
+
+
+# mean iterations a window measured on the toy at tolerance 1e-6 (docs/coupling.md): iqn-ils 3.9, 5.1,
+# 5.9 at ratios 5, 100, 1000; aitken 10.5, 36.3, 55.9 (it needs more than the default 30 at 100 and 1000)
+@pytest.mark.parametrize("accelerator,ratio,mean_iter,max_iter", [
+    ("iqn-ils", 5.0, 5.0, 30), ("iqn-ils", 100.0, 7.0, 30), ("iqn-ils", 1000.0, 8.0, 30),
+    ("aitken", 5.0, 13.0, 30), ("aitken", 100.0, 45.0, 80), ("aitken", 1000.0, 70.0, 100)])
+def test_implicit_converges_at_any_added_mass_ratio(accelerator, ratio, mean_iter, max_iter):
+    """Every window converges at m_a/m_s = 5, 100 and 1000, and the tip follows the exact
+    (monolithic) solution of the same windows; before the fix, ratio 100 hit the 30-iteration cap
+    in every window and the tip grew to 1e97 m."""
+    c = _toy(ratio, "implicit", accelerator)
+    c.s.max_iterations = max_iter
+    tips = []
+    for _ in range(c.n_windows):
+        c.step_window()
+        tips.append(c.kin["plate"]["x"][-1, 0] - BEAM["root"][0])
+    assert len(c.records) == 30
+    assert max(r.residual for r in c.records) <= 1e-6
+    assert np.mean([r.iterations for r in c.records]) < mean_iter
+    ref = _reference_tip(ratio)
+    # bounded: within the static deflection p L^4 / (8 EI) = 0.12 m, and the exact solution's
+    assert np.abs(ref).max() < 0.12
+    assert np.abs(np.array(tips) - ref).max() < 1e-4 * np.abs(ref).max()
+    assert c.nonconverged == 0 and all(r.converged == 1 for r in c.records)
+
+
+def test_single_aitken_factor_is_slow_where_one_per_field_is_not():
+    """The textbook Aitken (one factor for all unknowns) at m_a/m_s = 100 misses 30 iterations
+    where the per-field factors converge (the rotations and axial motion, which the toy fluid does
+    not load, converge only by 1 - omega an iteration under the one small factor)."""
+    one = _toy(100.0, "implicit", "aitken", t_end=0.1)
+    one.acc = Aitken(0.5)
+    one.s.on_nonconvergence = "warn"
+    one.run()
+    per_field = _toy(100.0, "implicit", "aitken", t_end=0.1)
+    per_field.s.max_iterations = 80
+    per_field.run()
+    assert one.nonconverged >= 5
+    assert per_field.nonconverged == 0
+
+
+class _Messages(logging.Handler):
+    def __init__(self):
+        super().__init__(logging.WARNING)
+        self.messages = []
+
+    def emit(self, record):
+        self.messages.append(record.getMessage())
+
+
+def test_nonconvergence_stops_by_default_and_warn_counts():
+    c = _toy(100.0, "implicit", "iqn-ils")
+    c.s.max_iterations = 3
+    with pytest.raises(CouplingError) as e:
+        c.run()
+    msg = str(e.value)
+    assert e.value.status == "diverged"
+    assert "did not converge in window 0" in msg and "coupling.max_iterations" in msg
+    assert 'on_nonconvergence = "warn"' in msg
+    assert c.records == [] and c.nonconverged == 1  # the unconverged window is not accepted
+    w = _toy(100.0, "implicit", "iqn-ils", t_end=0.05)
+    w.s.max_iterations, w.s.on_nonconvergence = 3, "warn"
+    seen = _Messages()
+    logging.getLogger("mpsfem").addHandler(seen)
+    try:
+        w.run()
+    finally:
+        logging.getLogger("mpsfem").removeHandler(seen)
+    bad = [r for r in w.records if not r.converged]
+    assert len(w.records) == 5 and w.nonconverged == len(bad) >= 1
+    assert all(r.iterations == 3 and r.residual > 1e-6 for r in bad)
+    warned = [m for m in seen.messages if "did not converge" in m]
+    assert len(warned) == len(bad) and "residual" in warned[0]
+
+
+@pytest.mark.parametrize("policy", ["stop", "warn"])
+def test_nonconverged_windows_in_results(tmp_path, policy):
+    sc = load_scene("dam_break_plate", ONE_SIDED + ["scene.t_end=0.02", "coupling.scheme=\"implicit\"",
+                                                    "coupling.tolerance=1e-14", "coupling.max_iterations=2",
+                                                    f"coupling.on_nonconvergence=\"{policy}\""])
+    res = run_coupled(sc, tmp_path, quiet=True)
+    with h5py.File(tmp_path / "results.h5") as f:
+        status, n_bad = f.attrs["status"], int(f.attrs["nonconverged_windows"])
+        conv = f["coupling/windows/converged"][()]
+    if policy == "stop":
+        assert res.status == status == "diverged" and "coupling.max_iterations" in res.message
+        assert n_bad == 1 and len(conv) == 0
+    else:
+        assert res.status == status == "completed"
+        assert n_bad == len(conv) == 2 and not conv.any()
 
 
 def test_parallel_explicit_lags_the_load_by_one_window():
