@@ -149,3 +149,36 @@ def test_force_balance_is_recorded_per_window(tmp_path):
     assert np.abs(ff[:, 0]).max() > 10.0  # the surge hits the plate before 0.3 s
     np.testing.assert_allclose(fs, ff, rtol=1e-9, atol=1e-9)
     assert np.abs(fp).max() > 10.0
+
+
+def test_wet_face_disordered_by_a_surge_then_settled_carries_the_hydrostatic_load(tmp_path):
+    """A column 0.8 m high collapses onto a fixed one-sided plate (the wet face is hit and its
+    particles disordered), then sloshes down: over 2-4 s the mean load is within 5 % of
+    rho g H^2 / 2 for the mean depth H. The load comes from the fluid's pressures (eq. 3 pairs),
+    so wet face particles taken for free surface (P = 0) still receive the fluid's push."""
+    from adapters.mps import MPSAdapter
+
+    path = tmp_path / "surge.toml"
+    path.write_text(SCENE.replace("box = [[0.0, 0.0], [0.48, 0.5]]",
+                                  "box = [[0.0, 0.0], [0.2, 0.8]]\n[[fluid.regions]]\nbox = [[0.2, 0.0], [0.48, 0.36]]")
+                    .replace("[0.0, 0.0], [1.0, 0.8]", "[0.0, 0.0], [1.0, 1.0]"))
+    sc = load_scene(str(path), [])
+    ne, h = 14, 0.06
+    nodes = np.array([[0.51, L / ne * i] for i in range(ne + 1)])
+    z = np.zeros(ne + 1)
+    kin = {"plate": {"x": nodes, "theta": z, "v": np.zeros((ne + 1, 2)), "omega": z,
+                     "a": np.zeros((ne + 1, 2)), "alpha": z}}
+    st = {"name": "plate", "root": [0.51, 0.0], "direction": [0.0, 1.0], "length": L, "thickness": h,
+          "n_elements": ne}
+    a = MPSAdapter()
+    dt = sc["fluid"]["dt"]
+    a.initialize({"scene": sc, "dt": dt, "structures": [dict(st, nodes=nodes)], "kinematics": kin})
+    n_fluid = a.solver.n_fluid
+    depth = n_fluid * L0 * L0 / 0.48  # the pool's mean depth (no particle leaves the closed pool)
+    window, loads = 10 * dt, []
+    for w in range(int(round(4.0 / window))):
+        out = a.advance(w, w * window, window, {"kinematics": kin})
+        if (w + 1) * window > 2.0:
+            loads.append(out["loads"]["plate"][:, 0].sum())
+    assert a.solver.n_fluid == n_fluid
+    assert np.mean(loads) == pytest.approx(RHO * G * depth ** 2 / 2, rel=0.05)
