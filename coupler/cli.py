@@ -7,7 +7,7 @@
     mpsfem coupler SCENE --bind ENDPOINT [--out DIR] [--set KEY=VALUE ...]
     mpsfem fluid --connect ENDPOINT        mpsfem structure --connect ENDPOINT
     mpsfem keygen DIR NAME
-    mpsfem plot DIR [--times t1,t2,...] [--no-animation]
+    mpsfem plot DIR [--times t1,t2,...] [--no-animation] [--format png|pdf|svg] [--dpi N] [--magnify M]
     mpsfem export DIR [--vtk] [--csv] [--out DIR]
     mpsfem study SCENE --vary KEY=v1,v2,... [--vary ...] [--set KEY=VALUE ...] [--reference finest|data] [--jobs N] [--out DIR]
 
@@ -74,10 +74,14 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("cases", nargs="*", help="case names (default: all); see --list")
     f.add_argument("--json", action="store_true", help="print JSON instead of a table")
     f.add_argument("--list", action="store_true", help="list the case names")
-    pl = sub.add_parser("plot", help="PNG figures (and a GIF) of a run into DIR/plots/ (needs .[plot])")
+    pl = sub.add_parser("plot", help="figures (PNG, PDF or SVG, and a GIF) of a run into DIR/plots/ (needs .[plot])")
     pl.add_argument("dir", help="output folder of a run (holding results.h5); may still be running")
     pl.add_argument("--times", help="comma-separated times of the particle snapshots [s]")
     pl.add_argument("--no-animation", action="store_true", help="skip animation.gif")
+    pl.add_argument("--format", default="png", help="png (default), pdf or svg: every figure but the GIF")
+    pl.add_argument("--dpi", type=float, default=150, help="resolution of PNGs and of the GIF's frames (default 150)")
+    pl.add_argument("--magnify", type=float, default=1.0,
+                    help="draw structure deflections this many times their size (default 1)")
     ex = sub.add_parser("export", help="a run's results as VTK (.vtp + .pvd) and CSV files into DIR/export/")
     ex.add_argument("dir", help="output folder of a run (holding results.h5); may still be running")
     ex.add_argument("--vtk", action="store_true", help="particles and structures as VTP per frame + .pvd time index")
@@ -312,7 +316,8 @@ def _plot(args) -> int:
               file=sys.stderr)
         return EXIT_SCENE
     try:
-        files, notes = plot_run(args.dir, times=parse_times(args.times), animation=not args.no_animation)
+        files, notes = plot_run(args.dir, times=parse_times(args.times), animation=not args.no_animation,
+                                fmt=args.format, dpi=args.dpi, magnify=args.magnify)
     except PlotError as exc:
         print(f"mpsfem plot: {exc}", file=sys.stderr)
         return EXIT_SCENE

@@ -170,11 +170,14 @@ class ResultsWriter:
                 view["next"] = (math.floor(t / step + 1e-9) + 1) * step
 
     def _structure_view(self, name, k, sample):
-        """``/xdmf/structure/<name>/<k>``: XYZ points, displacement from the straight beam,
+        """``/xdmf/structure/<name>/<k>``: XYZ points, displacement from the straight beam (from the
+    first sample where the attrs do not give the beam),
         rotation (nodes) and element-mean bending moment ``EI (theta_{e+1} - theta_e) / l_e``."""
         view = self._struct_view[name]
         g = self.f.require_group(f"xdmf/structure/{name}").create_group(f"{k:06d}")
         pts = _xyz(sample["nodes"])
+        if view["reference"] is None:  # no root/direction/length attrs: displacement from the first sample
+            view["reference"] = np.asarray(sample["nodes"], dtype="f8")
         g.create_dataset("points", data=pts)
         g.create_dataset("displacement", data=pts - _xyz(view["reference"]))
         if "rotation" in sample:

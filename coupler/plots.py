@@ -1,4 +1,4 @@
-"""``mpsfem plot DIR``: figures of one run's results.h5, written as PNGs into ``DIR/plots/``.
+"""``mpsfem plot DIR``: figures of one run's results.h5, written into ``DIR/plots/`` (PNG by default).
 
 * ``snapshot_NN_t<time>.png`` and ``snapshots.png`` (all of them as panels): particles at the
   frames nearest to the requested times, fluid coloured by pressure on one colour scale, wall
@@ -16,6 +16,14 @@
 * ``animation.gif``: the particle frames (matplotlib's PillowWriter; skipped with a note when
   pillow is missing, or with ``--no-animation``).
 
+Options: ``--format png|pdf|svg`` (every figure but the GIF), ``--dpi`` (raster output: PNG and
+the GIF's frames are drawn at it; default 150), ``--magnify M`` (structure deflections drawn M times
+their size in the snapshots, the animation and structure_shapes, said in the titles). Pressure
+is coloured with viridis (perceptually uniform, Smith & van der Walt 2015) on one scale for all
+snapshots and the animation: from min(0, the 0.5th percentile) to the 99.5th percentile of the
+fluid pressure over the snapshot frames and up to 12 frames evenly spaced over the run. Axes never use an offset
+("1e-6 + 2.9999e-1"): tick labels are the plain values.
+
 The file is opened read-only without HDF5 file locking, so a run still in progress can be
 plotted: everything is drawn from what has been flushed so far (frames whose datasets are not
 all there yet are skipped; time series of unequal lengths are cut to the shortest).
@@ -31,6 +39,10 @@ import numpy as np
 PAPER_TIMES = (0.5, 0.75, 1.0, 1.5, 2.5, 3.75, 6.25, 10.0)
 FRAME_FIELDS = ("position", "pressure", "kind")
 MAX_ANIMATION_FRAMES = 150
+FORMATS = ("png", "pdf", "svg")
+PRESSURE_CMAP = "viridis"
+NORM_FRAMES = 12  # frames evenly spaced over the run that set the shared pressure scale
+_OPTS = {"format": "png", "dpi": 150, "magnify": 1.0}  # set by plot_run for the one call
 
 
 class PlotError(Exception):
@@ -124,8 +136,33 @@ def structure_series(f) -> dict:
     for name in grp:
         d = _series(grp[name], ("time", "nodes", "tip", "R", "theta", "load_factor"))
         if "time" in d and len(d["time"]):
+            ref = _reference_line(grp[name].attrs, d["nodes"].shape[1]) if "nodes" in d else None
+            d["reference"] = d["nodes"][0] if ref is None and "nodes" in d else ref
             out[name] = d
     return out
+
+
+def _reference_line(attrs, n_nodes):
+    from .output import _reference_line as ref
+
+    try:
+        return ref(attrs, n_nodes)
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def magnified(nodes, reference, factor: float):
+    """Centre-line nodes with the deflection from ``reference`` scaled by ``factor``."""
+    nodes = np.asarray(nodes, float)
+    if reference is None or factor == 1.0:
+        return nodes
+    ref = np.asarray(reference, float)[..., : nodes.shape[-1]]
+    return ref + factor * (nodes - ref)
+
+
+def _magnify_label():
+    m = _OPTS["magnify"]
+    return "" if m == 1.0 else f", deflection x {m:g}"
 
 
 def probe_data(f) -> dict:
@@ -185,7 +222,7 @@ def parse_times(text) -> list:
 
 
 # --------------------------------------------------------------------------- drawing
-KIND_STYLE = {1: ("#b8b8b8", "wall"), 2: ("#7a7a7a", "dummy"), 3: ("#c000c0", "structure surface")}  # 3: not a colour of jet
+KIND_STYLE = {1: ("#b8b8b8", "wall"), 2: ("#7a7a7a", "dummy"), 3: ("#e8112d", "structure surface")}  # 3: not a colour of viridis
 
 
 def _marker_area(ax, fig, spacing):
@@ -224,11 +261,11 @@ def draw_particles(ax, fig, frame, spacing, norm, cmap, structs, t, bounds):
     sc = ax.scatter(pos[sel, 0], pos[sel, 1], s=s, c=p[sel], cmap=cmap, norm=norm, linewidths=0, zorder=2)
     for name, d in structs.items():
         j = nearest(d["time"], t)
-        xy = d["nodes"][j]
+        xy = magnified(d["nodes"][j], d.get("reference"), _OPTS["magnify"])
         halo = [patheffects.Stroke(linewidth=4.0, foreground="black"), patheffects.Normal()]
         ax.plot(xy[:, 0], xy[:, 1], "-", color="white", lw=2.0, zorder=4, label=name, path_effects=halo)
         ax.plot(xy[-1, 0], xy[-1, 1], "o", color="white", mec="black", ms=4, zorder=5)
-    ax.set_title(f"t = {t:.4g} s", fontsize=9)
+    ax.set_title(f"t = {t:.4g} s{_magnify_label() if structs else ''}", fontsize=9)
     ax.set_xlabel("x [m]", fontsize=8)
     ax.set_ylabel("y [m]", fontsize=8)
     ax.tick_params(labelsize=7)
@@ -280,11 +317,13 @@ def plot_structures(structs, outdir, files):
         for c, j in enumerate(idx):
             when = (f"load factor {d['load_factor'][j]:.3g}" if "load_factor" in d
                     else f"t = {d['time'][j]:.3g} s")
-            ax.plot(d["nodes"][j, :, 0], d["nodes"][j, :, 1], "-", color=cmap(c / max(1, len(idx) - 1)),
-                    label=f"{name}, {when}")
+            xy = magnified(d["nodes"][j], d.get("reference"), _OPTS["magnify"])
+            ax.plot(xy[:, 0], xy[:, 1], "-", color=cmap(c / max(1, len(idx) - 1)), label=f"{name}, {when}")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
+    if _OPTS["magnify"] != 1.0:
+        ax.set_title(f"centre lines (deflection x {_OPTS['magnify']:g})", fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
@@ -353,16 +392,17 @@ def _two_panels(structs, top, bottom, path):
 
 
 def _save(fig, path):
+    """Save in the chosen format (the name's suffix follows it) at the chosen dpi, and close."""
     import matplotlib.pyplot as plt
 
-    fig.savefig(path, dpi=110)
+    path = Path(path).with_suffix("." + _OPTS["format"])
+    fig.savefig(path, dpi=_OPTS["dpi"])
     plt.close(fig)
     return path
 
 
-def plot_snapshots(f, sc, index, times, structs, outdir, files, notes):
-    import matplotlib.pyplot as plt
-
+def snapshot_picks(sc, index, times, notes):
+    """Indices into ``index`` of the frames nearest to ``times`` (those beyond the run noted)."""
     ftimes = [t for t, _ in index]
     picks = []
     for t in times:
@@ -373,14 +413,25 @@ def plot_snapshots(f, sc, index, times, structs, outdir, files, notes):
         j = nearest(ftimes, t)
         if j not in picks:
             picks.append(j)
+    return picks
+
+
+def shared_norm(f, index, picks):
+    """The one pressure scale of the snapshots and the animation (see the module docstring)."""
+    k = np.unique(np.round(np.linspace(0, len(index) - 1, min(NORM_FRAMES, len(index)))).astype(int))
+    return _pressure_norm([read_frame(f, index[j][1]) for j in sorted(set(k.tolist()) | set(picks))])
+
+
+def plot_snapshots(f, sc, index, picks, structs, outdir, files, norm):
+    import matplotlib.pyplot as plt
+
     if not picks:
         return
-    for old in outdir.glob("snapshot_*.png"):  # those of an earlier call
+    for old in outdir.glob(f"snapshot_*.{_OPTS['format']}"):  # those of an earlier call
         old.unlink()
     frames = [read_frame(f, index[j][1]) for j in picks]
     spacing = sc.get("fluid", {}).get("spacing", 0.01)
-    norm = _pressure_norm(frames)
-    cmap = plt.get_cmap("jet")
+    cmap = plt.get_cmap(PRESSURE_CMAP)
     bounds = _bounds(frames[0], structs)
     aspect = (bounds[1][1] - bounds[0][1]) / max(bounds[1][0] - bounds[0][0], 1e-12)
     for n, (j, fr) in enumerate(zip(picks, frames)):
@@ -402,7 +453,7 @@ def plot_snapshots(f, sc, index, times, structs, outdir, files, notes):
     files.append(_save(fig, outdir / "snapshots.png"))
 
 
-def write_animation(f, sc, index, structs, outdir, files, notes):
+def write_animation(f, sc, index, structs, outdir, files, notes, norm):
     import matplotlib.pyplot as plt
 
     try:
@@ -417,9 +468,7 @@ def write_animation(f, sc, index, structs, outdir, files, notes):
         picks.append(len(index) - 1)
     first = read_frame(f, index[picks[0]][1])
     spacing = sc.get("fluid", {}).get("spacing", 0.01)
-    sample = [first, read_frame(f, index[picks[len(picks) // 2]][1]), read_frame(f, index[picks[-1]][1])]
-    norm = _pressure_norm(sample)
-    cmap = plt.get_cmap("jet")
+    cmap = plt.get_cmap(PRESSURE_CMAP)
     bounds = _bounds(first, structs)
     aspect = (bounds[1][1] - bounds[0][1]) / max(bounds[1][0] - bounds[0][0], 1e-12)
     fig, ax = plt.subplots(figsize=(6.4, max(2.5, min(7.0, 5.0 * aspect + 1.0))))
@@ -427,7 +476,7 @@ def write_animation(f, sc, index, structs, outdir, files, notes):
     path = outdir / "animation.gif"
     writer = PillowWriter(fps=10)
     cbar = None
-    with writer.saving(fig, str(path), dpi=80):
+    with writer.saving(fig, str(path), dpi=min(_OPTS["dpi"], 100)):
         for j in picks:
             ax.clear()
             fr = first if j == picks[0] else read_frame(f, index[j][1])
@@ -439,13 +488,30 @@ def write_animation(f, sc, index, structs, outdir, files, notes):
     files.append(path)
 
 
-def plot_run(target, times=None, animation: bool = True):
+def plot_run(target, times=None, animation: bool = True, fmt: str = "png", dpi: float = 150,
+             magnify: float = 1.0):
     """Write the figures of one run into ``<folder>/plots/``; return (files, notes)."""
     if not have_matplotlib():
         raise ImportError("matplotlib")
+    if fmt not in FORMATS:
+        raise PlotError(f"--format must be one of {', '.join(FORMATS)} (got {fmt!r})")
+    if not (math.isfinite(dpi) and 10 <= dpi <= 2400):
+        raise PlotError(f"--dpi must be a number from 10 to 2400 (got {dpi:g})")
+    if not (math.isfinite(magnify) and magnify > 0):
+        raise PlotError(f"--magnify must be a number > 0 (got {magnify:g})")
     import matplotlib
 
     matplotlib.use("Agg")
+    saved = dict(_OPTS)
+    _OPTS.update(format=fmt, dpi=dpi, magnify=float(magnify))
+    try:
+        with matplotlib.rc_context({"axes.formatter.useoffset": False}):
+            return _plot_run(target, times, animation)
+    finally:
+        _OPTS.update(saved)
+
+
+def _plot_run(target, times, animation):
     h5 = results_path(target)
     outdir = h5.parent / "plots"
     outdir.mkdir(exist_ok=True)
@@ -459,9 +525,12 @@ def plot_run(target, times=None, animation: bool = True):
         index = frame_index(f)
         structs = structure_series(f)
         probes = probe_data(f)
+        norm = None
         if index:
             ts = default_times(sc, [t for t, _ in index]) if times is None else times
-            plot_snapshots(f, sc, index, ts, structs, outdir, files, notes)
+            picks = snapshot_picks(sc, index, ts, notes)
+            norm = shared_norm(f, index, picks)
+            plot_snapshots(f, sc, index, picks, structs, outdir, files, norm)
         elif sc.get("fluid"):
             notes.append("no particle frames in results.h5 (output.frames = false, or none written yet)")
         if structs:
@@ -471,7 +540,7 @@ def plot_run(target, times=None, animation: bool = True):
         if index and is_dam_break(sc):
             plot_surge_front(f, sc, index, outdir, files)
         if index and animation:
-            write_animation(f, sc, index, structs, outdir, files, notes)
+            write_animation(f, sc, index, structs, outdir, files, notes, norm)
     finally:
         f.close()
     return files, notes

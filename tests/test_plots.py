@@ -176,7 +176,7 @@ def test_partial_datasets_are_cut_or_skipped(tmp_path):
         part["position"] = np.zeros((4, 2))  # pressure and kind not written yet
     with plots.open_results(path) as f:
         s = plots.structure_series(f)["beam"]
-        assert {len(v) for v in s.values()} == {9}
+        assert {len(v) for k, v in s.items() if k != "reference"} == {9}
         assert plots.frame_index(f) == [(0.0, "000000")]
 
 
@@ -189,3 +189,101 @@ def test_plot_bad_input(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(plots, "have_matplotlib", lambda: False)
     rc, out, err = _cli(capsys, "plot", tmp_path)
     assert rc == 2 and "matplotlib is not installed" in err and len(err.strip().splitlines()) == 1
+
+
+# --------------------------------------------------------------------------- options and style
+@pytest.fixture(scope="module")
+def plate_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("pv") / "pv"
+    assert cli.main(["run", "plate_vibration", "--out", str(out), "--quiet", "--set", "scene.t_end=0.3"]) == 0
+    return out
+
+
+def test_plot_formats_and_dpi(dam_break_run, capsys):
+    from PIL import Image
+
+    for fmt, magic in (("svg", b"<svg"), ("pdf", b"%PDF")):
+        rc, out, err = _cli(capsys, "plot", dam_break_run, "--format", fmt, "--no-animation", "--times", "0.05")
+        assert rc == 0, err
+        files = _written(out)
+        assert files and all(p.suffix == "." + fmt for p in files)
+        for p in files:
+            head = p.read_bytes()[:400]
+            assert magic in head, p
+    sizes = {}
+    for dpi in (50, 100):
+        rc, out, err = _cli(capsys, "plot", dam_break_run, "--dpi", dpi, "--no-animation", "--times", "0.05")
+        assert rc == 0, err
+        with Image.open(dam_break_run / "plots" / "probes.png") as im:
+            sizes[dpi] = im.size
+    assert sizes[100][0] == 2 * sizes[50][0] and sizes[100][1] == 2 * sizes[50][1]  # a fixed figure size in inches
+    for bad in (["--format", "jpg"], ["--dpi", "0"], ["--magnify", "-2"]):
+        rc, out, err = _cli(capsys, "plot", dam_break_run, *bad)
+        assert rc == 2 and out == "" and len(err.strip().splitlines()) == 1 and bad[0] in err
+
+
+def test_one_viridis_scale_for_snapshots_and_animation(dam_break_run, capsys, monkeypatch):
+    seen = []
+    original = plots.draw_particles
+
+    def spy(ax, fig, frame, spacing, norm, cmap, *rest):
+        seen.append((norm.vmin, norm.vmax, cmap.name))
+        return original(ax, fig, frame, spacing, norm, cmap, *rest)
+
+    monkeypatch.setattr(plots, "draw_particles", spy)
+    rc, out, err = _cli(capsys, "plot", dam_break_run, "--times", "0.02,0.09")
+    assert rc == 0, err
+    assert len(seen) == 2 + 2 + 11  # two snapshots, their panels, 11 animation frames
+    assert len(set(seen)) == 1, set(seen)
+    vmin, vmax, cmap = seen[0]
+    assert cmap == "viridis"
+    assert vmin <= 0.0 < vmax and vmax > 100.0  # hydrostatic-scale pressures of the dam break
+
+
+def _figures_saved(monkeypatch):
+    """Capture every figure as it is saved: {file name: figure drawn}."""
+    figs = {}
+    original = plots._save
+
+    def spy(fig, path):
+        fig.canvas.draw()
+        figs[Path(path).stem] = fig
+        return original(fig, path)
+
+    monkeypatch.setattr(plots, "_save", spy)
+    return figs
+
+
+def test_no_offset_notation(plate_run, capsys, monkeypatch):
+    """R of the vibrating plate stays within a few micrometres of 3 m: matplotlib's default
+    would label that axis '+2.99999' offsets; every axis shows plain values."""
+    figs = _figures_saved(monkeypatch)
+    rc, _, err = _cli(capsys, "plot", plate_run)
+    assert rc == 0, err
+    with h5py.File(plate_run / "results.h5", "r") as f:
+        R = f["structure/plate/R"][()]
+    assert R.max() - R.min() < 1e-3 * R.max()  # the case where an offset would be used
+    for name, fig in figs.items():
+        for ax in fig.axes:
+            for axis in (ax.xaxis, ax.yaxis):
+                assert axis.get_major_formatter().get_offset() == "", (name, axis)
+
+
+def test_magnify_scales_the_drawn_deflection(plate_run, capsys, monkeypatch):
+    with h5py.File(plate_run / "results.h5", "r") as f:
+        nodes = f["structure/plate/nodes"][()]
+        root, direction, length = (f["structure/plate"].attrs[k] for k in ("root", "direction", "length"))
+    ref_tip = root + length * direction
+    tips = {}
+    for m in (1, 25):
+        figs = _figures_saved(monkeypatch)
+        rc, _, err = _cli(capsys, "plot", plate_run, "--magnify", m)
+        assert rc == 0, err
+        ax = figs["structure_shapes"].axes[0]
+        tips[m] = np.array([[ln.get_xdata()[-1], ln.get_ydata()[-1]] for ln in ax.get_lines()])
+        if m != 1:
+            assert f"deflection x {m}" in ax.get_title()
+    deflection = tips[1] - ref_tip
+    assert np.abs(deflection).max() > 1e-3  # the plate does bend
+    np.testing.assert_allclose(tips[25] - ref_tip, 25 * deflection, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(tips[1][-1], nodes[-1, -1], atol=1e-12)  # unmagnified: the true shape
