@@ -65,6 +65,9 @@ def _parse_dtype(s) -> np.dtype:
 def _enc(obj, classes: dict, depth: int):
     if depth > MAX_DEPTH:
         raise StateError(f"state nested deeper than {MAX_DEPTH} levels")
+    if isinstance(obj, np.generic):  # before float: np.float64 is a float subclass
+        a = np.asarray(obj)
+        return {_T: "np", "dtype": _dtype_str(a.dtype), "data": a.tobytes()}
     if obj is None or isinstance(obj, (bool, str, bytes)):
         return obj
     if isinstance(obj, int):
@@ -76,9 +79,6 @@ def _enc(obj, classes: dict, depth: int):
     if isinstance(obj, np.ndarray):
         a = np.ascontiguousarray(obj)
         return {_T: "nd", "dtype": _dtype_str(a.dtype), "shape": list(a.shape), "data": a.tobytes()}
-    if isinstance(obj, np.generic):
-        a = np.asarray(obj)
-        return {_T: "np", "dtype": _dtype_str(a.dtype), "data": a.tobytes()}
     if isinstance(obj, (bytearray, memoryview)):
         return bytes(obj)
     if isinstance(obj, tuple):

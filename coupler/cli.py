@@ -33,6 +33,10 @@ EXIT_DIVERGED = 3
 EXIT_INTERRUPTED = 130
 
 
+class UsageError(ValueError):
+    """A bad flag or flag combination (e.g. CURVE settings): one line naming the flag, exit 2."""
+
+
 def _parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -56,7 +60,10 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     c.add_argument("--quiet", action="store_true")
     c.add_argument("--curve-secret", help="CURVE: the coupler's *.key_secret file (tcp across machines)")
-    c.add_argument("--curve-authorized", help="CURVE: folder of the peers' authorised *.key files")
+    c.add_argument("--curve-authorized", help="CURVE: folder of the peers' authorised *.key files "
+                   "(NAME.key or NAME.*.key admits its key as the peer NAME only)")
+    c.add_argument("--insecure", action="store_true",
+                   help="allow a non-loopback --bind without CURVE (unencrypted, unauthenticated)")
     for role in ("fluid", "structure"):
         pr = sub.add_parser(role, help=f"the {role} process of a coupled run (gets its scene from the coupler)")
         pr.add_argument("--connect", required=True, help="the coupler's endpoint, e.g. tcp://HOST:5555")
@@ -135,6 +142,9 @@ def main(argv=None) -> int:
     except SceneError as exc:
         print(f"mpsfem: scene error: {exc}", file=sys.stderr)
         return EXIT_SCENE
+    except UsageError as exc:
+        print(f"mpsfem {args.command}: {exc}", file=sys.stderr)
+        return EXIT_SCENE
     except KeyboardInterrupt:
         print("mpsfem: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -183,14 +193,14 @@ def _coupler(args) -> int:
     if "coupling" not in sc:
         raise SceneError("", f"scene {sc['scene']['name']!r} is not coupled (it needs a [fluid] and [[structures]])")
     out = Path(args.out) if args.out else Path("runs") / sc["scene"]["name"]
-    curve = None
-    if args.curve_secret:
-        from .transport import CurveServer
-
-        curve = CurveServer.from_files(args.curve_secret, args.curve_authorized)
-    elif sc["coupling"]["curve_keys"]:
+    curve = _coupler_curve(args)
+    if curve is None and sc["coupling"]["curve_keys"]:
         curve = coupled_run.curve_server(sc["coupling"]["curve_keys"])
-    res = coupled_run.run_coupler(sc, out, args.bind, quiet=args.quiet, curve=curve, restart=restart)
+    _check_bind(args.bind, curve is not None, args.insecure)
+    from .transport import TOKEN_ENV
+
+    res = coupled_run.run_coupler(sc, out, args.bind, quiet=args.quiet, curve=curve, restart=restart,
+                                  token=os.environ.get(TOKEN_ENV) or None)
     if res.status != "completed":
         print(f"mpsfem coupler: run {res.status}: {res.message}", file=sys.stderr)
         return EXIT_DIVERGED if res.status == "diverged" else EXIT_INTERRUPTED
@@ -200,14 +210,82 @@ def _coupler(args) -> int:
     return 0
 
 
+def _coupler_curve(args):
+    """The coupler's CurveServer from --curve-secret/--curve-authorized (both or neither)."""
+    from .transport import CurveServer, load_authorized_roles
+
+    if not args.curve_secret and not args.curve_authorized:
+        return None
+    if not args.curve_secret:
+        raise UsageError("--curve-authorized needs --curve-secret (the coupler's *.key_secret file)")
+    if not args.curve_authorized:
+        raise UsageError("--curve-secret needs --curve-authorized (the folder of the peers' *.key files)")
+    public, secret = _secret_pair(args.curve_secret)
+    try:
+        keys, roles = load_authorized_roles(args.curve_authorized)
+    except (OSError, ValueError) as exc:
+        raise UsageError(f"--curve-authorized: {_reason(exc)}") from None
+    return CurveServer(public, secret, keys, roles)
+
+
+def _secret_pair(path):
+    """(public, secret) of a *.key_secret file given with --curve-secret."""
+    from .transport import load_keypair
+
+    try:
+        public, secret = load_keypair(path)
+    except (OSError, ValueError) as exc:
+        raise UsageError(f"--curve-secret: {_reason(exc)}") from None
+    if secret is None:
+        raise UsageError(f"--curve-secret: {path} has no secret-key line (a public .key file, not a .key_secret?)")
+    return public, secret
+
+
+def _reason(exc) -> str:
+    if isinstance(exc, OSError):
+        return f"{exc.filename}: {exc.strerror}" if exc.filename else str(exc)
+    return str(exc)
+
+
+def _check_bind(bind: str, curve: bool, insecure: bool) -> None:
+    """A tcp bind beyond loopback without CURVE needs --insecure, and then warns loudly."""
+    import ipaddress
+
+    if not bind.startswith("tcp://") or curve:
+        return
+    host = bind[len("tcp://"):].rsplit(":", 1)[0].strip("[]")
+    try:
+        loopback = host == "localhost" or ipaddress.ip_address(host).is_loopback
+    except ValueError:  # "*", an interface name or a host name: not provably loopback
+        loopback = False
+    if loopback:
+        return
+    if not insecure:
+        raise UsageError(f"--bind {bind}: a non-loopback address without CURVE would accept anyone on the "
+                         "network, unencrypted; give --curve-secret and --curve-authorized (see mpsfem keygen), "
+                         "or --insecure to accept the risk")
+    print(f"mpsfem coupler: WARNING: --bind {bind} without CURVE (--insecure): traffic is unencrypted and "
+          "anyone who can reach this port can join or read the run", file=sys.stderr)
+
+
 def _peer(args) -> int:
     from adapters.peer import serve
 
     curve = None
-    if args.curve_secret:
-        from .transport import CurveClient
+    if args.curve_secret or args.curve_server:
+        from .transport import CurveClient, load_keypair
 
-        curve = CurveClient.from_files(args.curve_secret, args.curve_server)
+        if not args.curve_secret:
+            raise UsageError("--curve-server needs --curve-secret (this peer's *.key_secret file)")
+        if not args.curve_server:
+            raise UsageError("--curve-secret needs --curve-server (the coupler's public *.key file)")
+        public, secret = _secret_pair(args.curve_secret)
+        try:
+            server = load_keypair(args.curve_server)[0]
+        except (OSError, ValueError) as exc:
+            raise UsageError(f"--curve-server: {_reason(exc)}") from None
+        curve = CurveClient(public, secret, server)
+
     return serve(args.connect, args.command, timeout=args.timeout, curve=curve)
 
 

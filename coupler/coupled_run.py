@@ -297,20 +297,23 @@ def restart_scene(out) -> tuple[dict, Path]:
 
     path = checkpoint.latest(out)
     if path is None:
-        raise SceneError("", f"{out} has no checkpoints (checkpoints/window_*.pkl) to restart from")
-    st = checkpoint.load(path)
+        raise SceneError("", f"{out} has no checkpoints (checkpoints/window_*{checkpoint.SUFFIX}) to restart from")
+    try:
+        st = checkpoint.load(path)
+    except checkpoint.CheckpointError as exc:
+        raise SceneError("--restart", str(exc)) from None
     return resolve(parse_toml(st["scene"], str(path))), path
 
 
 def run_coupler(sc: dict, out, bind: str, quiet: bool = False, curve=None, ready_file=None,
-                restart=None) -> RunResult:
+                restart=None, token=None) -> RunResult:
     """The coupler process: bind, wait for both peers, run the schedule, write results."""
     from .transport import Hub, PeerLost, TransportTimeout
 
     out = Path(out)
     setup_logging(out, quiet)
     cp = sc["coupling"]
-    hub = Hub(bind, ["fluid", "structure"], peer_timeout=cp["heartbeat_timeout"], curve=curve)
+    hub = Hub(bind, ["fluid", "structure"], peer_timeout=cp["heartbeat_timeout"], curve=curve, token=token)
     try:
         if ready_file:
             Path(ready_file).write_text(hub.endpoint)
@@ -340,10 +343,13 @@ def curve_server(folder):
     d = Path(folder)
     try:
         public, secret = load_keypair(d / "coupler.key_secret")
-        peers = frozenset(load_keypair(d / f"{r}.key")[0] for r in ("fluid", "structure"))
+        roles = {r: frozenset([load_keypair(d / f"{r}.key")[0]]) for r in ("fluid", "structure")}
     except (OSError, ValueError) as exc:
         raise SceneError("coupling.curve_keys", f"cannot read the CURVE keys in {d}: {exc}") from None
-    return CurveServer(public, secret, peers)
+    if secret is None:
+        raise SceneError("coupling.curve_keys", f"{d / 'coupler.key_secret'} has no secret-key line")
+    # each key joins as its own role only
+    return CurveServer(public, secret, roles["fluid"] | roles["structure"], roles)
 
 
 # --------------------------------------------------------------------------- launcher
@@ -383,7 +389,7 @@ def launch(scene: str, overrides, sc: dict, out, quiet: bool = False, stream=sys
             + (["--quiet"] if quiet else [])}
     timeout = ["--timeout", str(cp["heartbeat_timeout"])]
     for role in ("fluid", "structure"):
-        if sc[role]["adapter"] == "external":
+        if sc[role]["adapter"] == "external":  # its keys and the run token come in the environment
             cmds[role] = list(sc[role]["command"]) + [endpoint]
         else:
             cmds[role] = base + [role, "--connect", endpoint] + timeout
@@ -395,6 +401,19 @@ def launch(scene: str, overrides, sc: dict, out, quiet: bool = False, stream=sys
     pumps = []
     env = dict(os.environ)
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
+    # a fresh per-run token: a hello without it is refused (nobody else can join as fluid or
+    # structure, CURVE or not); external programs also get their CURVE key files here
+    import secrets
+
+    from .transport import TOKEN_ENV
+    env[TOKEN_ENV] = secrets.token_hex(16)
+    envs = {}
+    for role in ("fluid", "structure"):
+        envs[role] = dict(env)
+        if cp["curve_keys"] and sc[role]["adapter"] == "external":
+            keys = Path(cp["curve_keys"])
+            envs[role].update(MPSFEM_CURVE_SECRET=str(keys / f"{role}.key_secret"),
+                              MPSFEM_CURVE_SERVER=str(keys / "coupler.key"))
     status = None
     try:
         for name, cmd in cmds.items():
@@ -402,7 +421,7 @@ def launch(scene: str, overrides, sc: dict, out, quiet: bool = False, stream=sys
             # own sessions: a Ctrl-C reaches this launcher only, which then stops the coupler
             # (which finalizes the peers) once, in order
             procs[name] = subprocess.Popen(cmd, stdout=pipe, stderr=subprocess.STDOUT if pipe else None,
-                                           stdin=subprocess.DEVNULL, text=True, env=env, start_new_session=True)
+                                           stdin=subprocess.DEVNULL, text=True, env=envs.get(name, env), start_new_session=True)
             if pipe:
                 th = threading.Thread(target=_pump, args=(name, procs[name].stdout, stream), daemon=True)
                 th.start()
