@@ -26,3 +26,14 @@ def test_python_md_examples_run(tmp_path, monkeypatch, capsys):
     assert np.isfinite(ns["probe_p"]).all() and len(ns["probe_t"]) == ns["result"].steps
     assert ns["run"].solver.time == pytest.approx(0.05, abs=1e-12)
     assert out.strip().splitlines()[-1].startswith("completed")
+
+
+def test_readme_python_api_example_runs(tmp_path, monkeypatch, capsys):
+    text = (DOC.parents[1] / "README.md").read_text()
+    section = text.split("## Python API", 1)[1].split("\n## ", 1)[0]
+    (code,) = re.findall(r"```python\n(.*?)```", section, re.S)
+    monkeypatch.chdir(tmp_path)
+    ns = {}
+    exec(compile(code, "README.md", "exec"), ns)
+    assert (tmp_path / "runs/db/results.h5").is_file()
+    assert ns["solver"].steps == 1 and ns["solver"].pressure.max() > 100.0
