@@ -11,107 +11,30 @@ fix of the PPE rows of dry structure particles the plate received about 0.68 of 
 import numpy as np
 import pytest
 
-from adapters import create
-from coupler.coupled_run import participant_configs, settings
-from coupler.schedule import Coupling, LocalHandle
 from coupler.scene import load_scene
+from coupler.verify_coupled import (ONE_SIDED_CASES, ONE_SIDED_PLATE, euler_bernoulli_triangle_tip,
+                                    one_sided_plate)
 
 L0, H, L, RHO, G = 0.02, 0.5, 0.7, 1000.0, 9.81
-SCENE = """
-[scene]
-name = "one_sided_plate"
-t_end = 1.5
-output_interval = 0.1
-[fluid]
-spacing = 0.02
-[[fluid.regions]]
-box = [[0.0, 0.0], [0.48, 0.5]]
-[tank]
-interior = [[0.0, 0.0], [1.0, 0.8]]
-[[structures]]
-name = "plate"
-root = [0.51, 0.0]
-direction = [0.0, 1.0]
-length = 0.7
-thickness = 0.06
-density = 2500.0
-youngs_modulus = 1.0e8
-poisson_ratio = 0.0
-elements = 14
-rayleigh = [15.0, 0.0]
-geometry = "linear"
-[coupling]
-k = 10
-checkpoint_interval = 0.0
-"""
-
-# (layers, scheme): the explicit runs use a heavy plate (30 t/m^3), whose added-mass ratio keeps
-# the serial-explicit scheme stable; the 2-layer plate is stiffer so that both bend ~6-9 mm
-CASES = {
-    (3, "serial-explicit"): ["structures.0.density=30000.0"],
-    (2, "serial-explicit"): ["structures.0.density=30000.0", "structures.0.youngs_modulus=5e8"],
-    (3, "implicit"): [],
-    (2, "implicit"): ["structures.0.youngs_modulus=5e8"],
-}
-
-
-def one_sided_plate_scene(tmp, layers, scheme, extra=()):
-    h = layers * L0
-    path = tmp / "one_sided_plate.toml"
-    path.write_text(SCENE)
-    return load_scene(str(path), [f"structures.0.thickness={h}", f"structures.0.root=[{0.48 + h / 2},0.0]",
-                                  f"coupling.scheme='{scheme}'", *extra])
-
-
-def euler_bernoulli_tip(E, h):
-    """Tip deflection of a cantilever of length L under the load rho g (H - y) on 0 <= y <= H."""
-    EI = E * h ** 3 / 12.0
-    q0 = RHO * G * H
-    return q0 * H ** 4 / (30.0 * EI) + q0 * H ** 3 / (24.0 * EI) * (L - H)
-
-
+CASES = ONE_SIDED_CASES
 _RUNS = {}
 
 
-def settled(tmp_path_factory, layers, scheme):
-    """Window means over the second half of the run (the start-up sloshing has decayed)."""
-    key = (layers, scheme)
-    if key in _RUNS:
-        return _RUNS[key]
-    sc = one_sided_plate_scene(tmp_path_factory.mktemp("plate"), layers, scheme, CASES[key])
-    fluid = LocalHandle("fluid", create("fluid", "mps"))
-    structure = LocalHandle("structure", create("structure", "beam"))
-    rec = []
-
-    def on_window(r, fo, so):
-        s = fluid.p.solver
-        pos, _, p = s.structure_state()
-        nodes = so["kinematics"]["plate"]["x"]
-        rec.append({"t": r.t, "load": fo["loads"]["plate"].copy(), "tip": nodes[-1, 0] - nodes[0, 0],
-                    "p": p * s.structure_wetted() if hasattr(s, "structure_wetted") else p, "pos": pos,
-                    "interface": fo.get("interface", {}).get("plate")})
-
-    c = Coupling(settings(sc), fluid, structure, on_window=on_window)
-    c.initialize(*participant_configs(sc))
-    c.run()
-    late = [r for r in rec if r["t"] > 0.75]
-    bi = fluid.p.interfaces[0]
-    out = {"sc": sc, "bi": bi, "late": late,
-           "load": np.mean([r["load"] for r in late], axis=0),
-           "tip": float(np.mean([r["tip"] for r in late])),
-           "p": np.mean([r["p"] for r in late], axis=0), "pos": late[-1]["pos"]}
-    _RUNS[key] = out
-    return out
+def settled(layers, scheme):
+    """Window means over 0.75-1.5 s (the start-up sloshing has decayed), one run per case."""
+    if (layers, scheme) not in _RUNS:
+        _RUNS[layers, scheme] = one_sided_plate(layers, scheme)
+    return _RUNS[layers, scheme]
 
 
 @pytest.mark.parametrize("layers,scheme", list(CASES))
-def test_one_sided_plate_carries_the_hydrostatic_load(tmp_path_factory, layers, scheme):
-    r = settled(tmp_path_factory, layers, scheme)
+def test_one_sided_plate_carries_the_hydrostatic_load(layers, scheme):
+    r = settled(layers, scheme)
     st = r["sc"]["structures"][0]
     resultant = r["load"][:, 0].sum()  # towards +x, the dry side
     assert resultant == pytest.approx(RHO * G * H ** 2 / 2, rel=0.03)
-    assert r["tip"] == pytest.approx(euler_bernoulli_tip(st["youngs_modulus"], st["thickness"]), rel=0.05)
-    bi, pos, p = r["bi"], r["pos"], r["p"]
+    assert r["tip"] == pytest.approx(euler_bernoulli_triangle_tip(st["youngs_modulus"], st["thickness"]), rel=0.05)
+    bi, pos, p = r["interface_map"], r["pos"], r["p"]
     wet = bi.left & (pos[:, 1] > 0.1) & (pos[:, 1] < 0.4)  # away from the root and the surface
     assert wet.sum() >= 10
     np.testing.assert_allclose(p[wet], RHO * G * (H - pos[wet, 1]), rtol=0.05)
@@ -119,10 +42,10 @@ def test_one_sided_plate_carries_the_hydrostatic_load(tmp_path_factory, layers, 
 
 
 @pytest.mark.parametrize("layers,scheme", [(3, "serial-explicit"), (2, "implicit")])
-def test_fluid_and_structure_forces_balance(tmp_path_factory, layers, scheme):
+def test_fluid_and_structure_forces_balance(layers, scheme):
     """The structure receives what the fluid loses (eq. 3 pair forces), window by window; the
     integral of the wetted face pressures agrees with it within 5 %."""
-    r = settled(tmp_path_factory, layers, scheme)
+    r = settled(layers, scheme)
     for w in r["late"]:
         f_fluid = w["interface"]["force_fluid"]
         np.testing.assert_allclose(w["load"][:, :2].sum(axis=0), f_fluid, rtol=1e-9, atol=1e-9)
@@ -159,7 +82,7 @@ def test_wet_face_disordered_by_a_surge_then_settled_carries_the_hydrostatic_loa
     from adapters.mps import MPSAdapter
 
     path = tmp_path / "surge.toml"
-    path.write_text(SCENE.replace("box = [[0.0, 0.0], [0.48, 0.5]]",
+    path.write_text(ONE_SIDED_PLATE.replace("box = [[0.0, 0.0], [0.48, 0.5]]",
                                   "box = [[0.0, 0.0], [0.2, 0.8]]\n[[fluid.regions]]\nbox = [[0.2, 0.0], [0.48, 0.36]]")
                     .replace("[0.0, 0.0], [1.0, 0.8]", "[0.0, 0.0], [1.0, 1.0]"))
     sc = load_scene(str(path), [])
