@@ -22,11 +22,12 @@ def _still_water_with_plate(thickness=0.03):
 def test_plate_in_still_water_feels_hydrostatic_pressure():
     a, kin, desc = _still_water_with_plate()
     assert desc["n_structure_particles"] == 60
-    out, acc, n = None, 0.0, 0
-    for w in range(80):  # 0.4 s; mean pressure over the last 0.2 s (the start-up waves decay)
+    acc, load, n = 0.0, 0.0, 0
+    for w in range(80):  # 0.4 s; mean pressure and load over the last 0.2 s (the start-up waves decay)
         out = a.advance(w, w * 5e-3, 5e-3, {"kinematics": kin})
         if w >= 40:
             acc = acc + a.solver.structure_state()[2]
+            load = load + out["loads"]["plate"]
             n += 1
     pos, vel, _ = a.solver.structure_state()
     p = acc / n
@@ -40,7 +41,7 @@ def test_plate_in_still_water_feels_hydrostatic_pressure():
         assert np.allclose(p[sel], hydro, rtol=0.1), (layer, p[sel], hydro)
     # no wet structure particle (interior layer included) taken for a free surface
     assert not s.surface[s._struct_idx][wet].any()
-    F = out["loads"]["plate"]
+    F = load / n
     # both faces wet: the lateral forces cancel; the end face pushes down with about p(top) h
     assert abs(F[:, 0].sum()) < 0.02 * 1000 * 9.81 * 0.3 * 0.2
     assert F[:, 1].sum() == pytest.approx(-1000 * 9.81 * 0.1 * 0.03, rel=0.25)
