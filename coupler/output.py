@@ -14,7 +14,7 @@ Layout of results.h5::
         M_e = EI (theta_{e+1} - theta_e) / l_e follows)
     /xdmf/...              what the XDMF files point at and results.h5 does not already hold in
         that form: polyvertex connectivity per particle count, 3-component velocities of 2D
-        frames, and per listed structure sample the centre line as XYZ points with
+        frames (float32: a view for ParaView; the frame's own velocity stays float64), and per listed structure sample the centre line as XYZ points with
         displacement, rotation and bending moment (see :meth:`ResultsWriter._write_xdmf`)
 
 Every frame is flushed when written, so a run that stops early (divergence,
@@ -271,12 +271,14 @@ class ResultsWriter:
 
     def _xdmf_frame_data(self, idx: int, n: int, vel):
         """What results.xdmf needs beyond the frame itself: the connectivity of ``n`` particles
-        (one dataset per particle count) and, in 2D, the velocity with a zero z component."""
+        (one dataset per particle count) and, in 2D, the velocity with a zero z component, as
+        float32: the Xdmf3 readers take neither a HyperSlab nor a Function of the frame's own
+        (n, 2) velocity, so this copy is what a 3-component vector costs, halved."""
         if n not in self._polyvertex:
             self.f.create_dataset(f"xdmf/polyvertex/{n}", data=np.arange(n, dtype="i4"))
             self._polyvertex.add(n)
         if self.dim == 2:
-            self.f.create_dataset(f"xdmf/fluid/{idx:06d}/velocity", data=_xyz(vel))
+            self.f.create_dataset(f"xdmf/fluid/{idx:06d}/velocity", data=_xyz(vel).astype("f4"))
 
     def _write_xdmf(self):
         """A temporal collection of Polyvertex grids (one vertex cell per particle) pointing into
@@ -293,7 +295,7 @@ class ResultsWriter:
                          f'{_h5item(f"{h5}:/xdmf/polyvertex/{n}", (n,), "Int", 4)}</Topology>'
                          f'<Geometry GeometryType="{geo}">{_h5item(base + "/position", (n, self.dim))}</Geometry>'
                          f'<Attribute Name="velocity" AttributeType="Vector" Center="Node">'
-                         f'{_h5item(vel, (n, 3))}</Attribute>'
+                         f'{_h5item(vel, (n, 3), "Float", 4 if self.dim == 2 else 8)}</Attribute>'
                          f'<Attribute Name="pressure" AttributeType="Scalar" Center="Node">'
                          f'{_h5item(base + "/pressure", (n,))}</Attribute>'
                          f'<Attribute Name="kind" AttributeType="Scalar" Center="Node">'

@@ -91,8 +91,8 @@ def check_particles(read, h5):
         assert t == pytest.approx(th, abs=1e-12)
         assert d["cells"] == n and d["cell_types"] == {2}  # VTK_POLY_VERTEX of one point per particle
         np.testing.assert_array_equal(d["points"], _pad3(fr["position"]))
-        assert d["velocity"].shape == (n, 3)
-        np.testing.assert_array_equal(d["velocity"], _pad3(fr["velocity"]))
+        assert d["velocity"].shape == (n, 3)  # float32 in 2D (a view; results.h5 keeps float64)
+        np.testing.assert_array_equal(d["velocity"], _pad3(fr["velocity"]).astype(np.float32))
         np.testing.assert_array_equal(d["pressure"], fr["pressure"])
         np.testing.assert_array_equal(d["kind"], fr["kind"])
     assert np.abs(h5[-1][1]["velocity"]).max() > 0.01 and h5[-1][1]["pressure"].max() > 10.0  # real fields
@@ -177,7 +177,7 @@ def test_xdmf_readable_while_the_run_goes(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     got = json.loads(res.stdout.strip().splitlines()[-1])
     np.testing.assert_array_equal(np.array(got["results"][1]), _pad3(pos))
-    np.testing.assert_array_equal(np.array(got["results"][2]), _pad3(vel))
+    np.testing.assert_array_equal(np.array(got["results"][2]), _pad3(vel).astype(np.float32))
     np.testing.assert_allclose(np.array(got["structure"][2])[:, 1], 0.01 * np.arange(5), atol=1e-15)
     w.close("completed")
 
@@ -240,7 +240,7 @@ def test_paraview_readers_coupled_run(coupled_run, tmp_path):
             n = len(fr["pressure"])
             assert t == pytest.approx(th) and npts == ncells == n, reader
             assert arrays["velocity"][0] == [n, 3], reader
-            assert arrays["velocity"][1] == pytest.approx(np.abs(fr["velocity"]).sum(), rel=1e-12), reader
+            assert arrays["velocity"][1] == pytest.approx(np.abs(fr["velocity"]).sum(), rel=1e-6), reader
             assert arrays["pressure"][1] == pytest.approx(np.abs(fr["pressure"]).sum(), rel=1e-12), reader
             assert arrays["kind"][0] == [n], reader
         for _, t, npts, ncells, arrays in struct:
@@ -262,7 +262,7 @@ def test_meshio_time_series_reader(coupled_run):
             t, pd, _ = r.read_data(k)
             assert t == pytest.approx(th)
             np.testing.assert_array_equal(pd["pressure"], fr["pressure"])
-            np.testing.assert_array_equal(pd["velocity"], _pad3(fr["velocity"]))
+            np.testing.assert_array_equal(pd["velocity"], _pad3(fr["velocity"]).astype(np.float32))
     with meshio.xdmf.TimeSeriesReader(str(coupled_run / "structure.xdmf")) as r:
         pts, cells = r.read_points_cells()
         assert cells[0].type == "line" and r.num_steps == 3
