@@ -119,7 +119,12 @@ def serve(endpoint: str, role: str, *, timeout: float = 5.0, curve=None, stream=
             except Exception as exc:  # a bug or an unexpected solver failure: report it, keep serving
                 log.exception("%s failed on %s", role, kind)
                 link.reply(msg, "error", error_body("solver_error", f"{role}: {type(exc).__name__}: {exc}", msg))
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM/SIGHUP (coupler/signals.py): tell the coupler
+        try:
+            link.send("error", error_body("interrupted", f"the {role} process was stopped ({exc or 'SIGINT'})"))
+            time.sleep(0.1)
+        except Exception:
+            pass
         return 130
     finally:
         link.close()

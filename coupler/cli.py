@@ -16,7 +16,9 @@ coupler, the fluid and the structure as three processes (``--single-process``
 runs the same schedule in one process, without sockets); see docs/coupling.md.
 
 A scene error is one line on stderr and exit code 2, never a traceback.
-A diverged run exits with code 3, an interrupted one with 130.
+A diverged run exits with code 3, an interrupted one with 130, a failed one (a write error, an
+unexpected exception: the reason is in results.h5 and run.log) with 1. An output folder that
+cannot be written, or whose results.h5 is open elsewhere, is one line naming --out and exit 2.
 """
 from __future__ import annotations
 
@@ -26,11 +28,23 @@ import os
 from pathlib import Path
 import sys
 
+from .output import OutputError, check_out_folder
 from .scene import SceneError, builtin_scenes, load_scene, parse_toml, read_scene_text
 
 EXIT_SCENE = 2
 EXIT_DIVERGED = 3
 EXIT_INTERRUPTED = 130
+EXIT_FAILED = 1
+
+
+def _where(out: Path) -> str:
+    """Where the results are, said only when the file exists."""
+    h5 = Path(out) / "results.h5"
+    return f"results so far are in {h5}" if h5.is_file() else f"no results were written to {out}"
+
+
+def _exit_code(status: str) -> int:
+    return {"completed": 0, "diverged": EXIT_DIVERGED, "interrupted": EXIT_INTERRUPTED}.get(status, EXIT_FAILED)
 
 
 class UsageError(ValueError):
@@ -142,6 +156,9 @@ def main(argv=None) -> int:
     except SceneError as exc:
         print(f"mpsfem: scene error: {exc}", file=sys.stderr)
         return EXIT_SCENE
+    except OutputError as exc:
+        print(f"mpsfem: {exc}", file=sys.stderr)
+        return EXIT_SCENE
     except UsageError as exc:
         print(f"mpsfem {args.command}: {exc}", file=sys.stderr)
         return EXIT_SCENE
@@ -171,8 +188,8 @@ def _restart(args) -> int:
     else:
         res = coupled_run.launch(None, [], sc, out, quiet=args.quiet, restart=True)
     if res.status != "completed":
-        print(f"mpsfem: run {res.status}: {res.message}; results so far are in {out}/results.h5", file=sys.stderr)
-        return EXIT_DIVERGED if res.status == "diverged" else EXIT_INTERRUPTED
+        print(f"mpsfem: run {res.status}: {res.message}; {_where(out)}", file=sys.stderr)
+        return _exit_code(res.status)
     if not args.quiet:
         print(f"mpsfem: completed to t = {res.time:.4g} s (restarted from {path.name}); results in "
               f"{out}/results.h5", file=sys.stderr)
@@ -199,11 +216,12 @@ def _coupler(args) -> int:
     _check_bind(args.bind, curve is not None, args.insecure)
     from .transport import TOKEN_ENV
 
+    check_out_folder(out)
     res = coupled_run.run_coupler(sc, out, args.bind, quiet=args.quiet, curve=curve, restart=restart,
                                   token=os.environ.get(TOKEN_ENV) or None)
     if res.status != "completed":
         print(f"mpsfem coupler: run {res.status}: {res.message}", file=sys.stderr)
-        return EXIT_DIVERGED if res.status == "diverged" else EXIT_INTERRUPTED
+        return _exit_code(res.status)
     if not args.quiet:
         print(f"mpsfem coupler: completed {res.steps} fluid steps to t = {res.time:.4g} s in "
               f"{res.wall_time:.1f} s; results in {out}/results.h5", file=sys.stderr)
@@ -285,8 +303,10 @@ def _peer(args) -> int:
         except (OSError, ValueError) as exc:
             raise UsageError(f"--curve-server: {_reason(exc)}") from None
         curve = CurveClient(public, secret, server)
+    from .signals import handled
 
-    return serve(args.connect, args.command, timeout=args.timeout, curve=curve)
+    with handled(raise_now=True):  # SIGTERM/SIGHUP stop the peer like Ctrl-C
+        return serve(args.connect, args.command, timeout=args.timeout, curve=curve)
 
 
 def _run(args) -> int:
@@ -304,6 +324,7 @@ def _run(args) -> int:
     else:
         from .fluid_run import run_fluid as runner
 
+    check_out_folder(out)
     if not args.quiet:
         print(f"mpsfem: running {sc['scene']['name']} -> {out}/results.h5", file=sys.stderr)
         if has_fluid:
@@ -318,8 +339,11 @@ def _run(args) -> int:
               file=sys.stderr)
         return EXIT_DIVERGED
     if res.status == "interrupted":
-        print(f"mpsfem: {res.message}; results so far are in {out}/results.h5", file=sys.stderr)
+        print(f"mpsfem: {res.message}; {_where(out)}", file=sys.stderr)
         return EXIT_INTERRUPTED
+    if res.status != "completed":
+        print(f"mpsfem: run {res.status}: {res.message}; {_where(out)}", file=sys.stderr)
+        return EXIT_FAILED
     if not args.quiet:
         xdmf = "".join(f" and {out}/{n}" for n in ("results.xdmf", "structure.xdmf") if (out / n).exists())
         print(f"mpsfem: completed {res.steps} steps to t = {res.time:.4g} s in {res.wall_time:.1f} s; "

@@ -35,6 +35,7 @@ from .fluid_run import RunResult, setup_logging
 from .output import ResultsWriter
 from .progress import Progress
 from .scene import to_toml
+from . import signals
 from .schedule import (AddedMassInstability, Coupling, CouplingError, LocalHandle, RemoteHandle, Settings,
                        WindowRecord)
 
@@ -77,8 +78,10 @@ class Recorder:
         self.sc = sc
         self.restarting = restarting
         self.out = Path(out)
+        # a restart writes beside the earlier results.h5 and swaps only once the copy is complete
         self.writer = ResultsWriter(out, to_toml(sc), sc["scene"]["dim"], [p["name"] for p in sc["probes"]],
-                                    write_xdmf=sc["output"]["xdmf"] and sc["output"]["frames"], extra_attrs={"run": "coupled", "processes": mode})
+                                    write_xdmf=sc["output"]["xdmf"] and sc["output"]["frames"],
+                                    extra_attrs={"run": "coupled", "processes": mode}, defer_swap=restarting)
         self.writer.structure_xdmf = sc["output"]["xdmf"]
         self.writer.structure_xdmf_interval = sc["scene"]["output_interval"]
         g = self.writer.f.create_group("coupling/windows")
@@ -86,6 +89,7 @@ class Recorder:
         for name in WindowRecord.FIELDS:
             dtype = "i8" if name in ("window", "fluid_steps", "structure_steps", "iterations", "bytes", "converged") else "f8"
             self.cols[name] = g.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(1024,))
+        self.writer.reserve_chunks(len(self.cols) * 1024 * 8)
         self.buf = []
         self.theta = {}
         self.last_flush = time.perf_counter()
@@ -112,8 +116,11 @@ class Recorder:
         self._frames(f_desc.get("frames", []))
         w.flush()
 
-    def replay(self, path, window: int, t: float):
-        """Copy what an earlier run wrote up to the checkpoint (time t, windows < window)."""
+    def replay(self, path, window: int, t: float, records=()):
+        """Copy what an earlier run wrote up to the checkpoint (time t, windows < window).
+
+        ``records``: the window records the checkpoint carries; those the earlier file never
+        received (it flushes them every 2 s, a crash loses the rest) are taken from there."""
         import h5py
 
         eps = 1e-9 * max(1.0, abs(t))
@@ -140,6 +147,14 @@ class Recorder:
                 cols = {k: f[f"coupling/windows/{k}"][()] for k in WindowRecord.FIELDS}
                 for k in np.flatnonzero(cols["window"] < window):
                     self.buf.append(WindowRecord(*[cols[c][k].item() for c in WindowRecord.FIELDS]))
+        have = {r.window for r in self.buf}
+        self.buf.extend(r for r in records if r.window < window and r.window not in have)
+        self.buf.sort(key=lambda r: r.window)
+        self.flush()
+
+    def replay_records(self, records, window: int):
+        """Without an earlier results.h5: the window records the checkpoint carries."""
+        self.buf.extend(r for r in records if r.window < window)
         self.flush()
 
     def _frames(self, frames):
@@ -172,43 +187,73 @@ class Recorder:
 
     def flush(self):
         if self.buf:
-            n0 = self.cols["window"].shape[0]
-            for name, ds in self.cols.items():
-                ds.resize((n0 + len(self.buf),))
-                ds[n0:] = [getattr(r, name) for r in self.buf]
-            self.buf.clear()
+            self.writer._need(len(self.buf) * 8 * len(self.cols) + self.writer._pending_bytes())
+            self.writer._guard("the window records", self._flush_rows)
         self.writer.flush()
         self.last_flush = time.perf_counter()
 
+    def _flush_rows(self):
+        n0 = self.cols["window"].shape[0]
+        for name, ds in self.cols.items():
+            ds.resize((n0 + len(self.buf),))
+            ds[n0:] = [getattr(r, name) for r in self.buf]
+        self.buf.clear()
+
     def close(self, status, **attrs):
-        if self.writer.f.id.valid:
-            self.flush()
-        self.writer.close(status, **attrs)
+        """Close results.h5 with ``status``; returns the reason when writing failed (else None)."""
+        from .output import WriteError
+
+        problem = None
+        if self.writer.broken is None and self.writer.f.id.valid:
+            try:
+                self.flush()
+            except WriteError as exc:
+                problem = str(exc)
+                self.buf.clear()
+        return self.writer.close(status, **attrs) or problem
 
 
 # --------------------------------------------------------------------------- the schedule loop
 def _drive(sc, out, fluid, structure, quiet, mode, traffic=None, restart=None) -> RunResult:
     from . import checkpoint
 
+    from .output import WriteError
+
     t_wall = time.perf_counter()
     st = settings(sc)
     ckpt, previous = None, None
     if restart is not None:
-        ckpt = checkpoint.load(restart)
-        previous = Path(out) / "results.before_restart.h5"
-        if (Path(out) / "results.h5").exists():
-            os.replace(Path(out) / "results.h5", previous)
-    rec = Recorder(sc, out, mode, restarting=ckpt is not None)
+        try:
+            ckpt = checkpoint.load(restart)
+        except checkpoint.CheckpointError as exc:
+            from .scene import SceneError
+
+            raise SceneError("--restart", str(exc)) from None
+        # the earlier results stay where they are until the new file holds all that is kept
+        previous = Path(out) / "results.h5"
+    try:
+        rec = Recorder(sc, out, mode, restarting=ckpt is not None)
+    except WriteError as exc:
+        log.error("failed: cannot write the results: %s", exc)
+        for h in (fluid, structure):  # tell the peers
+            try:
+                h.finalize()
+            except Exception:
+                pass
+        return RunResult("failed", f"cannot write the results: {exc.strerror or exc}", 0, 0.0, 0.0, {})
     coupling = Coupling(st, fluid, structure, on_window=rec.on_window, on_start=rec.on_start, traffic=traffic)
     cp = sc["coupling"]
     if cp["checkpoint_interval"] > 0 or cp["checkpoint_windows"] > 0:
         coupling.checkpointer = checkpoint.Checkpointer(out, cp["checkpoint_interval"], cp["checkpoint_windows"],
                                                         cp["checkpoint_keep"], to_toml(sc),
-                                                        extra=lambda: {"theta": dict(rec.theta)})
+                                                        extra=lambda: _before_checkpoint(rec))
     fcfg, scfg = participant_configs(sc)
     progress = Progress(sc["scene"]["t_end"], sc["scene"]["name"], quiet)
-    status, message = "completed", ""
+    status, message = "failed", ""
     totals = {"fluid": 0.0, "structure": 0.0}
+    signal_guard = signals.handled(raise_now=True)
+    sig = signal_guard.__enter__()
+    gone = None
 
     def show(c):
         r = c.records[-1]
@@ -229,52 +274,98 @@ def _drive(sc, out, fluid, structure, quiet, mode, traffic=None, restart=None) -
         if ckpt is not None:
             coupling.import_state(ckpt)
             if previous is not None and previous.exists():
-                rec.replay(previous, coupling.window, coupling.time)
+                rec.replay(previous, coupling.window, coupling.time, records=coupling.records)
+            else:
+                rec.replay_records(coupling.records, coupling.window)
             rec.theta.update(ckpt.get("extra", {}).get("theta", {}))
+            rec.writer.commit()  # written, flushed: now it replaces the earlier file
             totals["steps"] = sum(r.fluid_steps for r in coupling.records)
             log.info("restarted from %s at window %d, t = %.6g s", restart, coupling.window, coupling.time)
             if not quiet:
                 print(f"mpsfem: restarting from {restart} (window {coupling.window}, t = {coupling.time:.6g} s)",
                       file=sys.stderr)
         coupling.run(progress=show)
+        if coupling.time >= st.t_end * (1 - 1e-9):
+            status = "completed"
+        else:
+            message = f"the schedule stopped at t = {coupling.time:.6g} s before t_end = {st.t_end:g} s"
     except AddedMassInstability as exc:
         status, message = "diverged", str(exc)
     except CouplingError as exc:
         status, message = exc.status if exc.status in ("diverged", "interrupted") else "diverged", str(exc)
-    except KeyboardInterrupt:
-        status, message = "interrupted", f"interrupted at t = {coupling.time:.6g} s"
+    except WriteError as exc:
+        status, message = "failed", f"cannot write the results or a checkpoint at t = {coupling.time:.6g} s: " \
+                                    f"{exc.strerror or exc}"
+    except KeyboardInterrupt as exc:
+        from .fluid_run import stop_status
+
+        status, message = stop_status(exc, sig, coupling.time)
     except Exception as exc:
         from adapters.base import AdapterError
         from .transport import PeerLost, RemoteError, TransportError
 
-        if isinstance(exc, PeerLost):
+        if sig.received is not None:
+            from .fluid_run import stop_status
+
+            status, message = stop_status(exc, sig, coupling.time)
+        elif isinstance(exc, PeerLost):
             status, message = "interrupted", f"the {exc.name} process was lost ({exc.reason})"
+        elif isinstance(exc, RemoteError) and exc.code == "interrupted":
+            status, message = "interrupted", f"the {exc.name} process was stopped: {exc.reason}"
+            gone = exc.name  # it has said goodbye: no finalize to wait for
         elif isinstance(exc, RemoteError):
             status, message = "diverged", f"the {exc.name} participant failed: {exc.reason}"
         elif isinstance(exc, (AdapterError, TransportError)):
             status, message = "diverged", str(exc)
-        else:
-            raise
+        elif isinstance(exc, OSError):  # e.g. a checkpoint that does not fit (removed: the previous one stays)
+            status, message = "failed", f"cannot write at t = {coupling.time:.6g} s: {exc}"
+        else:  # a bug or an unexpected failure: recorded as such, the traceback goes to run.log
+            status, message = "failed", f"{type(exc).__name__}: {exc} (at t = {coupling.time:.6g} s; traceback in run.log)"
+            log.exception("unexpected failure")
     finally:
         progress.done()
         if status != "completed":
             log.error("%s: %s", status, message)
-        stats = coupling.finalize()
+        if gone is None:
+            stats = coupling.finalize()
+        else:
+            stats = {gone: {"error": "stopped"}}
+            for h in (coupling.fluid, coupling.structure):
+                if h.name != gone:
+                    try:
+                        stats[h.name] = h.finalize()
+                    except Exception as exc:  # already gone too
+                        stats[h.name] = {"error": str(exc)}
         wall = time.perf_counter() - t_wall
         if coupling.checkpointer is not None:
-            rec.writer.set_attr("checkpoints_written", len(coupling.checkpointer.written))
-            rec.writer.set_attr("seconds_checkpoints", coupling.checkpointer.seconds)
-        rec.close(status, wall_time=wall, steps=sum(r.fluid_steps for r in coupling.records),
-                  removed_particles=getattr(rec, "removed", 0),
-                  windows=len(coupling.records), message=message, seconds_fluid=totals["fluid"],
-                  seconds_structure=totals["structure"],
-                  nonconverged_windows=coupling.nonconverged,
-                  oscillation=(coupling.oscillation or {}).get("message", ""))
+            try:
+                rec.writer.set_attr("checkpoints_written", len(coupling.checkpointer.written))
+                rec.writer.set_attr("seconds_checkpoints", coupling.checkpointer.seconds)
+            except WriteError:
+                pass
+        problem = rec.close(status, wall_time=wall, steps=sum(r.fluid_steps for r in coupling.records),
+                            removed_particles=getattr(rec, "removed", 0),
+                            windows=len(coupling.records), message=message, seconds_fluid=totals["fluid"],
+                            seconds_structure=totals["structure"], t_final=float(coupling.time),
+                            nonconverged_windows=coupling.nonconverged,
+                            oscillation=(coupling.oscillation or {}).get("message", ""))
+        if problem:
+            log.error("results: %s", problem)
+            if status == "completed":
+                status, message = "failed", problem
+        signal_guard.__exit__(None, None, None)
         log.info("status %s after %d windows, t = %.6g s, wall %.2f s (fluid %.2f s, structure %.2f s); %s",
                  status, len(coupling.records), coupling.time, wall, totals["fluid"], totals["structure"], stats)
     steps = sum(r.fluid_steps for r in coupling.records)
     return RunResult(status, message, steps, coupling.time, wall,
                      {"fluid": totals["fluid"], "structure": totals["structure"]})
+
+
+def _before_checkpoint(rec: Recorder) -> dict:
+    """Flush results.h5 before a checkpoint is written (so the file holds every window the
+    checkpoint covers); the extra data of the checkpoint."""
+    rec.flush()
+    return {"theta": dict(rec.theta)}
 
 
 def run_coupled(sc: dict, out, quiet: bool = False, restart=None) -> RunResult:
@@ -284,7 +375,7 @@ def run_coupled(sc: dict, out, quiet: bool = False, restart=None) -> RunResult:
     from adapters import create
 
     out = Path(out)
-    setup_logging(out, quiet)
+    setup_logging(out, quiet, append=restart is not None)
     fluid = LocalHandle("fluid", create("fluid", sc["fluid"]["adapter"]))
     structure = LocalHandle("structure", create("structure", sc["structure"]["adapter"]))
     return _drive(sc, out, fluid, structure, quiet, "single", restart=restart)
@@ -311,7 +402,7 @@ def run_coupler(sc: dict, out, bind: str, quiet: bool = False, curve=None, ready
     from .transport import Hub, PeerLost, TransportTimeout
 
     out = Path(out)
-    setup_logging(out, quiet)
+    setup_logging(out, quiet, append=restart is not None)
     cp = sc["coupling"]
     hub = Hub(bind, ["fluid", "structure"], peer_timeout=cp["heartbeat_timeout"], curve=curve, token=token)
     try:
@@ -374,9 +465,18 @@ def _pump(name, stream, sink):
 def launch(scene: str, overrides, sc: dict, out, quiet: bool = False, stream=sys.stderr,
            restart: bool = False) -> RunResult:
     """``mpsfem run`` of a coupled scene: three processes, one display, torn down together."""
+    from .output import check_out_folder
+    from .scene import SceneError
+
     out = Path(out)
     t0 = time.perf_counter()
     cp = sc["coupling"]
+    for role in ("fluid", "structure"):
+        if sc[role]["adapter"] == "external":
+            prog = sc[role]["command"][0]
+            if shutil.which(prog) is None:
+                raise SceneError(f"{role}.command", f"program {prog!r} not found (not on PATH, not an executable file)")
+    check_out_folder(out)
     tmp = tempfile.mkdtemp(prefix="mpsfem-")
     if cp["transport"] == "ipc":
         endpoint = f"ipc://{tmp}/coupler.ipc"
@@ -415,15 +515,20 @@ def launch(scene: str, overrides, sc: dict, out, quiet: bool = False, stream=sys
             envs[role].update(MPSFEM_CURVE_SECRET=str(keys / f"{role}.key_secret"),
                               MPSFEM_CURVE_SERVER=str(keys / "coupler.key"))
     status = None
+    guard = signals.handled(raise_now=True)  # SIGTERM/SIGHUP like Ctrl-C: stop the three in order
+    guard.__enter__()
     try:
         for name, cmd in cmds.items():
             pipe = None if name == "coupler" else subprocess.PIPE
             # own sessions: a Ctrl-C reaches this launcher only, which then stops the coupler
-            # (which finalizes the peers) once, in order
+            # (which finalizes the peers) once, in order; a launcher that dies (even by SIGKILL)
+            # takes them along: each gets SIGTERM from the kernel (PR_SET_PDEATHSIG)
             procs[name] = subprocess.Popen(cmd, stdout=pipe, stderr=subprocess.STDOUT if pipe else None,
-                                           stdin=subprocess.DEVNULL, text=True, env=envs.get(name, env), start_new_session=True)
-            if pipe:
-                th = threading.Thread(target=_pump, args=(name, procs[name].stdout, stream), daemon=True)
+                                           stdin=subprocess.DEVNULL, text=True, env=envs.get(name, env),
+                                           start_new_session=True, preexec_fn=_die_with_parent())
+        for name, pr in procs.items():  # the pumps start after the forks (preexec_fn and threads)
+            if pr.stdout is not None:
+                th = threading.Thread(target=_pump, args=(name, pr.stdout, stream), daemon=True)
                 th.start()
                 pumps.append(th)
         log_failed = {}
@@ -441,19 +546,40 @@ def launch(scene: str, overrides, sc: dict, out, quiet: bool = False, stream=sys
             if deadline is not None and time.monotonic() > deadline:
                 procs["coupler"].terminate()
             time.sleep(0.1)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         status = "interrupted"
-        stream.write("mpsfem: interrupted; stopping the coupler, fluid and structure\n")
+        how = f" by {exc.signame}" if isinstance(exc, signals.Interrupted) else ""
+        stream.write(f"mpsfem: interrupted{how}; stopping the coupler, fluid and structure\n")
         c = procs.get("coupler")
-        if c is not None and c.poll() is None:
-            c.send_signal(signal.SIGINT)
+        if c is not None and c.poll() is None:  # the same signal, so that its status names it
+            c.send_signal(getattr(signal, getattr(exc, "signame", "SIGINT"), signal.SIGINT))
         _wait_all(procs, cp["heartbeat_timeout"] + 10.0)
     finally:
         _wait_all(procs, cp["heartbeat_timeout"] + 10.0)
         for th in pumps:
             th.join(timeout=2.0)
         shutil.rmtree(tmp, ignore_errors=True)
+        guard.__exit__(None, None, None)
     return _result_from_file(out, status, time.perf_counter() - t0, {n: p.returncode for n, p in procs.items()})
+
+
+def _die_with_parent():
+    """preexec_fn: the child gets SIGTERM when the launcher dies (Linux; elsewhere None)."""
+    if not sys.platform.startswith("linux"):
+        return None
+    import ctypes
+
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+    parent = os.getpid()
+
+    def child():
+        prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+        if os.getppid() != parent:  # the launcher died before prctl
+            os._exit(1)
+    return child
 
 
 def _wait_all(procs, grace):

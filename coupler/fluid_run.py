@@ -16,8 +16,9 @@ import numpy as np
 from fluid_mps import Divergence, MPSParameters, MPSSolver, PHASES
 from fluid_mps import geometry
 
-from .output import ResultsWriter
+from .output import ResultsWriter, WriteError, check_out_folder
 from .progress import Progress
+from . import signals
 from .scene import to_toml
 
 log = logging.getLogger("mpsfem")
@@ -84,14 +85,25 @@ class RunResult:
     phase_seconds: dict
 
 
-def setup_logging(out: Path, quiet: bool):
-    out.mkdir(parents=True, exist_ok=True)
+class _LogFile(logging.FileHandler):
+    """run.log: a full disk loses log lines, never the run (no "--- Logging error ---" dumps)."""
+
+    def handleError(self, record):
+        pass
+
+
+def setup_logging(out: Path, quiet: bool, append: bool = False):
+    """Start run.log in ``out`` (checked first: a folder that cannot be written, or whose
+    results.h5 is open elsewhere, raises :class:`~coupler.output.OutputError` before anything
+    in it is touched)."""
+    out = Path(out)
+    check_out_folder(out)
     logger = logging.getLogger("mpsfem")
     logger.setLevel(logging.INFO)
     for h in list(logger.handlers):
         logger.removeHandler(h)
         h.close()
-    fh = logging.FileHandler(out / "run.log", mode="w")
+    fh = _LogFile(out / "run.log", mode="a" if append else "w")
     fh.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
     logger.addHandler(fh)
     logger.propagate = False
@@ -163,11 +175,17 @@ class FluidRun:
         return self.running
 
     def finish(self, status: str = "completed", message: str = "") -> RunResult:
+        """Close the output with ``status``; "completed" only when t_end was reached (else "failed")."""
         solver = self.solver
         self.progress.done()
+        if status == "completed" and self.running:
+            status, message = "failed", f"the run stopped at t = {solver.time:.6g} s before t_end = {self.t_end:g} s"
         wall = time.perf_counter() - self.t_wall
-        self.writer.close(status, wall_time=wall, steps=solver.steps, removed_particles=solver.removed_total,
-                          message=message, **{f"seconds_{k}": v for k, v in self.phase.items()})
+        problem = self.writer.close(status, wall_time=wall, steps=solver.steps, removed_particles=solver.removed_total,
+                                    message=message, t_final=float(solver.time),
+                                    **{f"seconds_{k}": v for k, v in self.phase.items()})
+        if problem:
+            status, message = "failed", message if status == "failed" else (f"{message}; {problem}" if message else problem)
         log.info("status %s after %d steps, t = %.6g s, wall %.2f s, removed %d particles; %s",
                  status, solver.steps, solver.time, wall, solver.removed_total,
                  ", ".join(f"{k} {v:.2f} s" for k, v in self.phase.items()))
@@ -176,17 +194,38 @@ class FluidRun:
 
 def run_fluid(sc: dict, out, quiet: bool = False) -> RunResult:
     """Run a fluid-only scene to scene.t_end, writing ``out/results.h5`` and ``out/results.xdmf``."""
-    run = FluidRun(sc, out, quiet)
-    status, message = "completed", ""
-    try:
-        while run.running and run.advance():
-            pass
-    except Divergence as exc:
-        status, message = "diverged", str(exc)
-        log.error("diverged: %s", message)
-    except KeyboardInterrupt:
-        status, message = "interrupted", f"interrupted at t = {run.solver.time:.6g} s"
-        log.warning(message)
-    finally:
+    with signals.handled(raise_now=False) as sig:
+        try:
+            run = FluidRun(sc, out, quiet)
+        except WriteError as exc:
+            return RunResult("failed", f"cannot write the results: {exc.strerror or exc}", 0, 0.0, 0.0, {})
+        status, message = "failed", ""
+        try:
+            while run.running and run.advance():
+                sig.check()
+            sig.check()
+            status = "completed"
+        except Divergence as exc:
+            status, message = "diverged", str(exc)
+            log.error("diverged: %s", message)
+        except WriteError as exc:
+            status, message = "failed", f"cannot write the results at t = {run.solver.time:.6g} s: {exc.strerror or exc}"
+            log.error(message)
+        except BaseException as exc:  # noqa: B036 - every end records its true status
+            status, message = stop_status(exc, sig, run.solver.time)
+            (log.warning if status == "interrupted" else log.exception)("%s: %s", status, message)
+            if not isinstance(exc, (Exception, KeyboardInterrupt)):
+                run.finish(status, message)
+                raise
         result = run.finish(status, message)
     return result
+
+
+def stop_status(exc: BaseException, sig, t: float) -> tuple[str, str]:
+    """(status, message) of a run ended by ``exc``: "interrupted" for a signal (also when the
+    signal surfaced as another exception inside compiled code), else "failed" with the reason."""
+    if isinstance(exc, signals.Interrupted) or sig.received is not None:
+        return "interrupted", f"interrupted by {sig.received or exc.signame} at t = {t:.6g} s"
+    if isinstance(exc, KeyboardInterrupt):
+        return "interrupted", f"interrupted at t = {t:.6g} s"
+    return "failed", f"{type(exc).__name__}: {exc} (at t = {t:.6g} s; traceback in run.log)"

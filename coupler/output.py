@@ -33,8 +33,13 @@ Xdmf3 readers drop or crash on those), and every DataItem names its Format.
 """
 from __future__ import annotations
 
+import errno
+import fcntl
+import logging
 import math
+import os
 from pathlib import Path
+import shutil
 import time
 
 import h5py
@@ -43,11 +48,86 @@ import numpy as np
 from . import __version__
 
 
+class OutputError(Exception):
+    """The output folder cannot take the results (one line naming ``--out``, exit 2)."""
+
+    def __init__(self, reason: str, key: str = "--out"):
+        self.key = key
+        self.reason = reason
+        super().__init__(f"{key}: {reason}")
+
+
+class WriteError(OSError):
+    """Writing the results failed (the run stops with status "failed" and this reason)."""
+
+
+class DiskFull(WriteError):
+    """Too little free space for the next write (checked before writing)."""
+
+
+RESERVE_BYTES = 128 * 1024  # kept free for the final status and the XDMF index
+MARGIN_BYTES = 64 * 1024  # HDF5 metadata beside the data of one write
+
+
+def is_locked(path) -> bool:
+    """Whether another process holds ``path`` open through HDF5 (which flock()s the files it opens)."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as exc:
+        return exc.errno in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK)
+    else:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return False
+    finally:
+        os.close(fd)
+
+
+def check_out_folder(folder, key: str = "--out") -> None:
+    """Refuse (:class:`OutputError`) an output folder that cannot be created or written, or whose
+    results.h5 is open in another program: checked before anything in it is touched."""
+    d = Path(folder)
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot create the output folder {str(d)!r}: {exc.strerror or exc}", key) from None
+    if not d.is_dir():
+        raise OutputError(f"{str(d)!r} is not a folder", key)
+    probe = d / f".mpsfem-write-test-{os.getpid()}"
+    try:
+        with open(probe, "wb") as fh:
+            fh.write(b"x")
+    except OSError as exc:
+        raise OutputError(f"the output folder {str(d)!r} is not writable ({exc.strerror or exc})", key) from None
+    finally:
+        try:
+            probe.unlink()
+        except OSError:
+            pass
+    res = d / "results.h5"
+    if res.exists() and is_locked(res):
+        raise OutputError(f"{res} is open in another program (it holds HDF5's lock); close it there "
+                          "or choose another output folder (it is left untouched)", key)
+
+
+def free_bytes(folder) -> int:
+    try:
+        return shutil.disk_usage(folder).free
+    except OSError:
+        return 1 << 62
+
+
 class ResultsWriter:
-    """Append-only writer of one run's results."""
+    """Append-only writer of one run's results.
+
+    ``defer_swap``: the file stays under its temporary name (an earlier results.h5 is left
+    alone) until :meth:`commit`; a writer closed before that removes its file."""
 
     def __init__(self, folder, scene_toml: str, dim: int, probe_names=(), write_xdmf=True, extra_attrs=None,
-                 fluid=True):
+                 fluid=True, defer_swap: bool = False):
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.path = self.folder / "results.h5"
@@ -57,7 +137,26 @@ class ResultsWriter:
         self.xdmf_interval = 10.0  # s of wall time between rewrites of results.xdmf (and one at close)
         self._xdmf_at = -math.inf
         self.t0 = time.perf_counter()
-        self.f = h5py.File(self.path, "w")
+        self.broken = None  # the reason once a write failed: the file is not touched again
+        self._chunk_bytes = 0  # one new chunk of every resizable dataset (what a flush may allocate)
+        self._reserve = self.folder / ".results.reserve"
+        try:
+            n = min(RESERVE_BYTES, max(0, free_bytes(self.folder) // 8))
+            with open(self._reserve, "wb") as fh:
+                fh.write(b"\0" * n)
+        except OSError:
+            self._reserve.unlink(missing_ok=True)
+        self.tmp_path = self.folder / f".results.h5.{os.getpid()}.part"
+        self.committed = False
+        try:
+            self._need(MARGIN_BYTES)
+            self.f = h5py.File(self.tmp_path, "w")
+        except (OSError, RuntimeError) as exc:
+            self._reserve.unlink(missing_ok=True)
+            self.tmp_path.unlink(missing_ok=True)
+            if isinstance(exc, WriteError):
+                raise
+            raise WriteError(getattr(exc, "errno", None) or errno.EIO, f"cannot create {self.path}: {exc}") from None
         self.f.attrs["scene"] = scene_toml
         self.f.attrs["version"] = __version__
         self.f.attrs["status"] = "running"
@@ -83,10 +182,54 @@ class ResultsWriter:
                 g.create_dataset("time", shape=(0,), maxshape=(None,), dtype="f8", chunks=(4096,)),
                 g.create_dataset("pressure", shape=(0,), maxshape=(None,), dtype="f8", chunks=(4096,)),
             )
+            self._chunk_bytes += 2 * 4096 * 8
+        self.f.flush()
+        if not defer_swap:
+            self.commit()
+
+    # ------------------------------------------------------------- integrity
+    def commit(self):
+        """Give the file its name: rename it over results.h5 (a reader of an earlier file keeps
+        its own copy; nothing is truncated)."""
+        if not self.committed:
+            os.replace(self.tmp_path, self.path)
+            self.committed = True
+
+    def _need(self, nbytes: int):
+        """Raise :class:`DiskFull` unless ``nbytes`` plus the margin fit on the disk (outside the reserve)."""
+        free = free_bytes(self.folder)
+        need = int(nbytes) + MARGIN_BYTES
+        if free < need:
+            raise DiskFull(errno.ENOSPC, f"no space left for the results in {self.folder}: {free} bytes free, "
+                                         f"{need} needed for the next write; stopped before writing it")
+
+    def _guard(self, what: str, fn, *args):
+        """Run one HDF5 write; any failure marks the file broken (never touched again)."""
+        if self.broken:
+            raise WriteError(errno.EIO, self.broken)
+        try:
+            return fn(*args)
+        except DiskFull:
+            raise
+        except (OSError, RuntimeError, ValueError) as exc:
+            self.broken = f"writing {what} to {self.path} failed: {exc}"
+            raise WriteError(getattr(exc, "errno", None) or errno.EIO, self.broken) from None
 
     # ------------------------------------------------------------------ frames
     def frame(self, t: float, pos, vel, pressure, kind):
         """Write one particle frame and flush."""
+        # the frame, and its XDMF companions (3-component velocity, connectivity) once more
+        nbytes = 2 * (sum(np.asarray(a).size * 8 for a in (pos, vel, pressure)) + np.asarray(kind).size)
+        self._need(nbytes + self._pending_bytes())
+        self._guard("a frame", self._frame, t, pos, vel, pressure, kind)
+        self.flush()
+        if self.write_xdmf and time.perf_counter() - self._xdmf_at >= self.xdmf_interval:
+            try:
+                self._write_xdmf()
+            except OSError:
+                pass  # only the index: it is written again at the close
+
+    def _frame(self, t, pos, vel, pressure, kind):
         idx = len(self._frame_meta)
         g = self.frames.create_group(f"{idx:06d}")
         g.attrs["time"] = float(t)
@@ -187,7 +330,23 @@ class ResultsWriter:
                 g.create_dataset("bending_moment", data=bending_moment(rot, view["EI"], view["length"]))
         view["listed"].append((k, float(sample["time"]), len(pts), sorted(g)))
 
+    def _pending_bytes(self) -> int:
+        """Bytes a flush may write now: the buffered samples (three times, for their XDMF views)
+        plus one new chunk per resizable dataset."""
+        n = sum(16 * len(ts) for ts, _ in self._probe_buf.values())
+        for ds, buf in self._struct.values():
+            n += 3 * sum(len(buf["time"]) * 8 * int(np.prod(d.shape[1:], dtype=int)) for d in ds.values())
+        return n + self._chunk_bytes
+
     def flush(self):
+        self._need(self._pending_bytes())
+        self._guard("the buffered samples", self._flush)
+
+    def reserve_chunks(self, nbytes: int):
+        """Count ``nbytes`` more as what one flush may allocate (datasets created outside this class)."""
+        self._chunk_bytes += int(nbytes)
+
+    def _flush(self):
         self._flush_structures()
         for name, (ts, ps) in self._probe_buf.items():
             if not ts:
@@ -205,27 +364,58 @@ class ResultsWriter:
         self._maybe_write_structure_xdmf()
 
     def set_attr(self, key, value):
-        self.f.attrs[key] = value
+        if self.broken is None and self.f.id.valid:
+            self._guard(f"attribute {key}", self.f.attrs.__setitem__, key, value)
 
     def close(self, status: str, **attrs):
-        """Record the final status ("completed", "diverged", "interrupted") and close."""
-        if not self.f.id.valid:
-            return
-        self.flush()
-        self.f.attrs["status"] = status
-        for k, v in attrs.items():
-            self.f.attrs[k] = v
-        if self.structure_xdmf:  # the last sample is always listed
-            for name, (ds, _) in self._struct.items():
-                nt, listed = ds["time"].shape[0], self._struct_view[name]["listed"]
-                if nt and (not listed or listed[-1][0] != nt - 1):
-                    self._structure_view(name, nt - 1, {k: d[nt - 1] for k, d in ds.items()})
-        self.f.flush()
-        self.f.close()
-        if self.write_xdmf:
-            self._write_xdmf()
-        if self.structure_xdmf and any(v["listed"] for v in self._struct_view.values()):
-            self._write_structure_xdmf()
+        """Record the final status ("completed", "diverged", "interrupted", "failed") and close.
+
+        Never raises for a write failure: returns the reason (None when all went well); when
+        the file itself could not be written, its status stays what was last flushed. A writer
+        closed before :meth:`commit` removes its file (an earlier results.h5 stays)."""
+        self._reserve.unlink(missing_ok=True)  # room for the final status
+        if self.broken is not None or not self.f.id.valid:
+            return self.broken
+        problem = None
+        try:
+            self.flush()
+        except WriteError as exc:  # the buffered samples are dropped; the status is still recorded
+            problem = str(exc)
+            if self.broken is not None:
+                return problem
+            for _, buf in self._struct.values():
+                for v in buf.values():
+                    v.clear()
+            for ts, ps in self._probe_buf.values():
+                ts.clear()
+                ps.clear()
+        try:
+            self.f.attrs["status"] = status
+            for k, v in attrs.items():
+                self.f.attrs[k] = v
+            if problem:
+                self.f.attrs["message"] = f"{attrs['message']}; {problem}" if attrs.get("message") else problem
+            if self.structure_xdmf and problem is None:  # the last sample is always listed
+                for name, (ds, _) in self._struct.items():
+                    nt, listed = ds["time"].shape[0], self._struct_view[name]["listed"]
+                    if nt and (not listed or listed[-1][0] != nt - 1):
+                        self._structure_view(name, nt - 1, {k: d[nt - 1] for k, d in ds.items()})
+            self.f.flush()
+            self.f.close()
+        except (OSError, RuntimeError, ValueError) as exc:
+            self.broken = f"writing the final status to {self.path} failed: {exc}"
+            return self.broken
+        if not self.committed:
+            self.tmp_path.unlink(missing_ok=True)
+            return problem
+        try:
+            if self.write_xdmf:
+                self._write_xdmf()
+            if self.structure_xdmf and any(v["listed"] for v in self._struct_view.values()):
+                self._write_structure_xdmf()
+        except OSError as exc:
+            problem = problem or f"cannot write the XDMF index: {exc}"
+        return problem
 
     # ------------------------------------------------------------------- xdmf
     def _maybe_write_structure_xdmf(self):
@@ -313,8 +503,12 @@ def _h5item(path: str, shape, number: str = "Float", precision: int = 8) -> str:
 def _replace_text(path: Path, text: str):
     """Write ``text`` to ``path`` through a temporary file and a rename (a reader never sees half)."""
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+    try:
+        tmp.write_text(text)
+        tmp.replace(path)
+    except OSError as exc:  # an index only (rebuilt at the next rewrite): never stops the run
+        tmp.unlink(missing_ok=True)
+        logging.getLogger("mpsfem").warning("cannot write %s: %s", path.name, exc)
 
 
 def _xyz(a) -> np.ndarray:

@@ -35,8 +35,9 @@ import structure_fem as sf
 from structure_fem.loads import Load
 
 from .fluid_run import RunResult, setup_logging
-from .output import ResultsWriter
+from .output import ResultsWriter, WriteError
 from .progress import Progress
+from . import signals
 from .scene import SceneError, to_toml
 
 log = logging.getLogger("mpsfem")
@@ -205,9 +206,12 @@ def run_structure(sc: dict, out, quiet: bool = False) -> RunResult:
     t_end = sc["scene"]["t_end"]
     static = p["static"]
     solvers = [build_solver(st, i, beam, p) for i, (st, beam, _) in enumerate(structs)]
-    writer = ResultsWriter(out, to_toml(sc), sc["scene"]["dim"], (), write_xdmf=False, fluid=False,
-                           extra_attrs={"run": "structure", "n_structures": len(structs),
-                                        "structure_static": static})
+    try:
+        writer = ResultsWriter(out, to_toml(sc), sc["scene"]["dim"], (), write_xdmf=False, fluid=False,
+                               extra_attrs={"run": "structure", "n_structures": len(structs),
+                                            "structure_static": static})
+    except WriteError as exc:
+        return RunResult("failed", f"cannot write the results: {exc.strerror or exc}", 0, 0.0, 0.0, {})
     writer.structure_xdmf = sc["output"]["xdmf"]
     writer.structure_xdmf_interval = 0.0 if static else sc["scene"]["output_interval"]
     recs = [_Recorder(writer, st["name"], beam, static) for st, beam, _ in structs]
@@ -216,7 +220,23 @@ def run_structure(sc: dict, out, quiet: bool = False) -> RunResult:
                  st["name"], beam.geometry, beam.length, beam.thickness, beam.n_elements, beam.EI,
                  beam.mass_per_length)
     progress = Progress(t_end, sc["scene"]["name"], quiet)
-    status, message = "completed", ""
+    with signals.handled(raise_now=False) as sig:
+        status, message, steps, t_now = _integrate(sc, structs, solvers, recs, writer, progress, sig)
+    wall = time.perf_counter() - t_wall
+    problem = writer.close(status, wall_time=wall, steps=steps, message=message, seconds_structure=wall,
+                           t_final=float(t_now))
+    if problem and status != "failed":
+        status, message = "failed", f"{message}; {problem}" if message else problem
+    log.info("status %s after %d steps, t = %.6g s, wall %.2f s", status, steps, t_now, wall)
+    return RunResult(status, message, steps, t_now, wall, {"structure": wall})
+
+
+def _integrate(sc, structs, solvers, recs, writer, progress, sig):
+    """The load stepping or time integration of :func:`run_structure`: (status, message, steps, t)."""
+    p = sc["structure"]
+    t_end = sc["scene"]["t_end"]
+    static = p["static"]
+    status, message = "failed", ""
     steps, t_now, current = 0, 0.0, ""
     last_flush = time.perf_counter()
     try:
@@ -237,6 +257,7 @@ def run_structure(sc: dict, out, quiet: bool = False) -> RunResult:
                     count[0] += 1
                     log.info("structure %s: load factor %.4g converged in %d Newton iterations", name, lam, it)
                     progress.update(lam * t_end, count[0], f"load factor {lam:.3g}")
+                    sig.check()
 
                 static_path(beam, load, n, p["newton_tolerance"], p["newton_max_iterations"], on_step=on_step)
                 steps = max(steps, count[0])
@@ -272,18 +293,23 @@ def run_structure(sc: dict, out, quiet: bool = False) -> RunResult:
                     writer.flush()
                     last_flush = time.perf_counter()
                 progress.update(t_now, steps, f"Newton {max(iters)} it")
+                sig.check()
+        sig.check()
+        status = "completed"
     except (sf.NewtonDivergence, StaticDivergence) as exc:
         status, message = "diverged", f"structure \"{current}\": {exc}"
         log.error("diverged: %s", message)
-    except KeyboardInterrupt:
-        status, message = "interrupted", f"interrupted at t = {t_now:.6g} s"
-        log.warning(message)
+    except WriteError as exc:
+        status, message = "failed", f"cannot write the results at t = {t_now:.6g} s: {exc.strerror or exc}"
+        log.error(message)
+    except (Exception, KeyboardInterrupt) as exc:
+        from .fluid_run import stop_status
+
+        status, message = stop_status(exc, sig, t_now)
+        (log.warning if status == "interrupted" else log.exception)("%s: %s", status, message)
     finally:
         progress.done()
-        wall = time.perf_counter() - t_wall
-        writer.close(status, wall_time=wall, steps=steps, message=message, seconds_structure=wall)
-        log.info("status %s after %d steps, t = %.6g s, wall %.2f s", status, steps, t_now, wall)
-    return RunResult(status, message, steps, t_now, wall, {"structure": wall})
+    return status, message, steps, t_now
 
 
 def structure_summary(sc: dict) -> str:

@@ -192,7 +192,9 @@ def _env(jobs: int = 1):
 
 
 def reusable(folder: Path, sc: dict) -> bool:
-    """Whether ``folder/results.h5`` is a completed run of exactly the scene ``sc``."""
+    """Whether ``folder/results.h5`` is a completed run of exactly the scene ``sc`` that reached
+    its t_end (``t_final``; a file without it, or short of t_end, is run again: earlier versions
+    could record a crashed run as "completed")."""
     import tomllib
 
     import h5py
@@ -202,6 +204,9 @@ def reusable(folder: Path, sc: dict) -> bool:
     try:
         with h5py.File(folder / "results.h5", "r", locking=False) as f:
             if f.attrs.get("status") != "completed":
+                return False
+            t_end = sc["scene"]["t_end"]
+            if "t_final" not in f.attrs or not float(f.attrs["t_final"]) >= t_end * (1 - 1e-9):
                 return False
             return tomllib.loads(f.attrs["scene"]) == tomllib.loads(to_toml(sc))
     except (OSError, KeyError, ValueError):
