@@ -82,16 +82,6 @@ class Progress:
         self.stream.flush()
         self.last, self.last_steps, self.last_time = now, steps, now
 
-    def note(self, text: str):
-        """A message of its own line (the status line, if any, is redrawn after it)."""
-        if self.quiet:
-            return
-        if self.tty and self.drawn:
-            self.stream.write("\r" + " " * min(self.drawn, self.columns() - 1) + "\r")
-            self.drawn = 0
-        self.stream.write(text + "\n")
-        self.stream.flush()
-
     def done(self):
         if self.tty and not self.quiet and self.drawn:
             self.stream.write("\n")
