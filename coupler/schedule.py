@@ -32,6 +32,21 @@ and exceeds ``instability_floor``, or when it exceeds ``instability_limit``
 (a structure that lands half a thickness away from its boundary particles has
 left the fluid behind), the run is stopped with
 :class:`AddedMassInstability`, which names the cause and suggests implicit coupling.
+
+Non-convergence (implicit): a window that reaches ``max_iterations`` is logged with its
+residual and counted (``Coupling.nonconverged``; results.h5 attribute ``nonconverged_windows``
+and ``/coupling/windows/converged``); with ``on_nonconvergence = "stop"`` (default) the run
+ends with :class:`CouplingError` (status "diverged") saying what to change, with "warn" the
+window is accepted.
+
+Oscillation (explicit schemes): the structure's acceleration, computed without the fluid's
+added mass, moves the boundary particles through eq. (16); a plate wet on one side can then sit
+in a limit cycle whose window load alternates up and down every window around an unbiased
+mean, which the growth test above does not see. When the window-to-window change of the load
+(``WindowRecord.load``, along the structures' initial normals) flips sign in each of the last
+``oscillation_windows`` windows and its median exceeds ``oscillation_threshold`` of the mean
+load, it is reported once (log and results.h5 attribute ``oscillation``) with the advice.
+``acceleration_relaxation`` beta < 1 hands eq. (16) beta a_{n+1} + (1 - beta) a*_n instead.
 """
 from __future__ import annotations
 

@@ -8,8 +8,8 @@ from adapters import create
 from adapters.mps import MPSAdapter
 from coupler.coupled_run import participant_configs, run_coupled
 from coupler.scene import SceneError, load_scene
-from coupler.schedule import (AddedMassInstability, Aitken, Coupling, CouplingError, LocalHandle, Settings, _pack,
-                              _unpack)
+from coupler.schedule import (AddedMassInstability, Aitken, Coupling, CouplingError, LocalHandle, Settings,
+                              WindowRecord, _pack, _unpack)
 
 import h5py
 
@@ -227,6 +227,77 @@ def test_nonconverged_windows_in_results(tmp_path, policy):
     else:
         assert res.status == status == "completed"
         assert n_bad == len(conv) == 2 and not conv.any()
+
+
+def _feed(loads, **settings):
+    """The oscillation detector of an explicit toy run fed window loads (N/m) one by one."""
+    c = _toy(0.3, "serial-explicit")
+    for k, v in settings.items():
+        setattr(c.s, k, v)
+    found = []
+    for w, L in enumerate(loads):
+        c.records.append(WindowRecord(w, 0.01 * (w + 1), 5, 1, 1, 0.0, 0.0, 0.0, 0, 0.0, 1, float(L)))
+        c._check_oscillation()
+        if c.oscillation is not None and not found:
+            found.append(w)
+    return c, found
+
+
+def test_oscillation_detector_on_window_loads():
+    n = np.arange(60)
+    rng = np.random.default_rng(1)
+    # a limit cycle (+-8 % about 200 N/m) starting at window 20 after a smooth ramp: found once,
+    # 12 windows of alternation after it started, with the swing and the advice
+    cyc = np.where(n < 20, 200.0 * n / 20, 200.0 + 16.0 * (-1.0) ** n)
+    c, found = _feed(cyc)
+    assert found == [20 + 12]
+    o = c.oscillation
+    assert o["swing"] == pytest.approx(32.0) and o["relative_swing"] == pytest.approx(0.16, rel=0.01)
+    assert 'scheme = "implicit"' in o["message"] and "coupling.k" in o["message"]
+    assert "acceleration_relaxation" in o["message"]
+    # not reported: white noise of the same size (alternates in runs of a few windows only), an
+    # alternation below the threshold (+-0.5 %), a growing or decaying smooth load, a cycle that
+    # is too short (8 windows), or the detector switched off
+    assert _feed(200.0 + 16.0 * rng.standard_normal(60))[1] == []
+    assert _feed(200.0 + 1.0 * (-1.0) ** n)[1] == []
+    assert _feed(200.0 * np.exp(0.05 * n))[1] == []
+    assert _feed(np.where((n > 30) & (n < 39), 200.0 + 16.0 * (-1.0) ** n, 200.0))[1] == []
+    assert _feed(cyc, oscillation_windows=0)[1] == []
+
+
+def _one_sided(tmp_path, name, *extra):
+    sc = load_scene("dam_break_plate", ONE_SIDED + ["scene.t_end=0.4"] + list(extra))
+    res = run_coupled(sc, tmp_path / name, quiet=True)
+    assert res.status == "completed", res.message
+    with h5py.File(tmp_path / name / "results.h5") as f:
+        return (str(f.attrs["oscillation"]), f["coupling/windows/load"][()], f["structure/plate/tip"][()],
+                (tmp_path / name / "run.log").read_text())
+
+
+def test_one_sided_plate_limit_cycle_detected_and_relaxed_away(tmp_path):
+    """Water 0.2 m deep on one side of the plate: serial-explicit coupling sits in a limit cycle
+    (the window load alternates between about 330 and 30 N/m, measured), reported once; with the
+    acceleration handed to eq. 16 under-relaxed (beta = 0.5) the cycle is gone and the response is
+    the implicit one."""
+    osc, L, tip, log = _one_sided(tmp_path, "explicit")
+    assert "oscillation" in osc and 'scheme = "implicit"' in osc
+    assert log.count("explicit-coupling oscillation") == 1
+    swing = np.abs(np.diff(L[10:]))
+    assert np.median(swing) > 0.5 * np.abs(L[10:]).mean()
+    osc_r, L_r, tip_r, _ = _one_sided(tmp_path, "relaxed", "coupling.acceleration_relaxation=0.5")
+    osc_i, L_i, tip_i, _ = _one_sided(tmp_path, "implicit", "coupling.scheme=\"implicit\"",
+                                      "coupling.on_nonconvergence=\"warn\"")
+    assert osc_r == "" and osc_i == ""
+    assert np.median(np.abs(np.diff(L_r[10:]))) < 0.05 * np.abs(L_r[10:]).mean()
+    hydro = 0.5 * 1000.0 * 9.81 * 0.2 ** 2  # rho g H^2 / 2 on the wet face
+    for load in (L, L_r, L_i):  # the mean of the cycle is not biased
+        assert abs(np.abs(load[20:]).mean() - hydro) < 0.05 * hydro
+    defl = np.abs(tip_i[:, 0] - tip_i[0, 0]).max()
+    assert defl > 2e-3
+    off = np.abs(tip[:, 0] - tip_i[:, 0]).max()
+    off_r = np.abs(tip_r[:, 0] - tip_i[:, 0]).max()
+    print(f"deflection {defl:.3e}, explicit off {off:.3e}, relaxed off {off_r:.3e}")
+    assert off_r < 0.5 * off and off_r < 0.04 * defl
 
 
 def test_parallel_explicit_lags_the_load_by_one_window():
