@@ -41,6 +41,9 @@ from .schedule import (AddedMassInstability, Coupling, CouplingError, LocalHandl
 
 log = logging.getLogger("mpsfem")
 
+# error codes of a participant that mean a numerical divergence (anything else is "failed")
+DIVERGED_CODES = ("diverged", "bad_load")
+
 FLUID_SECTIONS = ("scene", "fluid", "tank", "walls", "probes", "output")
 STRUCTURE_SECTIONS = ("scene", "structure", "structures", "output")
 
@@ -313,10 +316,13 @@ def _drive(sc, out, fluid, structure, quiet, mode, traffic=None, restart=None) -
         elif isinstance(exc, RemoteError) and exc.code == "interrupted":
             status, message = "interrupted", f"the {exc.name} process was stopped: {exc.reason}"
             gone = exc.name  # it has said goodbye: no finalize to wait for
-        elif isinstance(exc, RemoteError):
-            status, message = "diverged", f"the {exc.name} participant failed: {exc.reason}"
-        elif isinstance(exc, (AdapterError, TransportError)):
-            status, message = "diverged", str(exc)
+        elif isinstance(exc, RemoteError):  # "diverged" only for a numerical divergence
+            status = "diverged" if exc.code in DIVERGED_CODES else "failed"
+            message = f"the {exc.name} participant failed: {exc.reason}"
+        elif isinstance(exc, AdapterError):
+            status, message = ("diverged" if exc.code in DIVERGED_CODES else "failed"), str(exc)
+        elif isinstance(exc, TransportError):  # a protocol error, a timeout: not a divergence
+            status, message = "failed", f"{type(exc).__name__}: {exc}"
         elif isinstance(exc, OSError):  # e.g. a checkpoint that does not fit (removed: the previous one stays)
             status, message = "failed", f"cannot write at t = {coupling.time:.6g} s: {exc}"
         else:  # a bug or an unexpected failure: recorded as such, the traceback goes to run.log
