@@ -324,7 +324,7 @@ def _drive(sc, out, fluid, structure, quiet, mode, traffic=None, restart=None) -
         elif isinstance(exc, TransportError):  # a protocol error, a timeout: not a divergence
             status, message = "failed", f"{type(exc).__name__}: {exc}"
         elif isinstance(exc, OSError):  # e.g. a checkpoint that does not fit (removed: the previous one stays)
-            status, message = "failed", f"cannot write at t = {coupling.time:.6g} s: {exc}"
+            status, message = "failed", f"{type(exc).__name__} at t = {coupling.time:.6g} s: {exc}"
         else:  # a bug or an unexpected failure: recorded as such, the traceback goes to run.log
             status, message = "failed", f"{type(exc).__name__}: {exc} (at t = {coupling.time:.6g} s; traceback in run.log)"
             log.exception("unexpected failure")
@@ -381,6 +381,7 @@ def run_coupled(sc: dict, out, quiet: bool = False, restart=None) -> RunResult:
     from adapters import create
 
     out = Path(out)
+    check_external_programs(sc)
     setup_logging(out, quiet, append=restart is not None)
     fluid = LocalHandle("fluid", create("fluid", sc["fluid"]["adapter"]))
     structure = LocalHandle("structure", create("structure", sc["structure"]["adapter"]))
@@ -477,11 +478,7 @@ def launch(scene: str, overrides, sc: dict, out, quiet: bool = False, stream=sys
     out = Path(out)
     t0 = time.perf_counter()
     cp = sc["coupling"]
-    for role in ("fluid", "structure"):
-        if sc[role]["adapter"] == "external":
-            prog = sc[role]["command"][0]
-            if shutil.which(prog) is None:
-                raise SceneError(f"{role}.command", f"program {prog!r} not found (not on PATH, not an executable file)")
+    check_external_programs(sc)
     check_out_folder(out)
     tmp = tempfile.mkdtemp(prefix="mpsfem-")
     if cp["transport"] == "ipc":
@@ -567,6 +564,18 @@ def launch(scene: str, overrides, sc: dict, out, quiet: bool = False, stream=sys
         shutil.rmtree(tmp, ignore_errors=True)
         guard.__exit__(None, None, None)
     return _result_from_file(out, status, time.perf_counter() - t0, {n: p.returncode for n, p in procs.items()})
+
+
+def check_external_programs(sc: dict) -> None:
+    """An ``external`` participant's program must exist before anything starts (SceneError
+    naming ``<role>.command``; before, a FileNotFoundError came after the 16 s start-up)."""
+    from .scene import SceneError
+
+    for role in ("fluid", "structure"):
+        if sc[role]["adapter"] == "external":
+            prog = sc[role]["command"][0]
+            if shutil.which(prog) is None:
+                raise SceneError(f"{role}.command", f"program {prog!r} not found (not on PATH, not an executable file)")
 
 
 def _die_with_parent():

@@ -113,6 +113,18 @@ def check_out_folder(folder, key: str = "--out") -> None:
                           "or choose another output folder (it is left untouched)", key)
 
 
+def _remove_stale_parts(folder: Path) -> None:
+    """Delete the temporary results of writers that were killed (their process is gone)."""
+    for part in folder.glob(".results.h5.*.part"):
+        try:
+            pid = int(part.name.split(".")[3])
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            part.unlink(missing_ok=True)
+        except (ValueError, IndexError, PermissionError, OSError):
+            pass
+
+
 def free_bytes(folder) -> int:
     try:
         return shutil.disk_usage(folder).free
@@ -146,6 +158,7 @@ class ResultsWriter:
                 fh.write(b"\0" * n)
         except OSError:
             self._reserve.unlink(missing_ok=True)
+        _remove_stale_parts(self.folder)
         self.tmp_path = self.folder / f".results.h5.{os.getpid()}.part"
         self.committed = False
         try:
@@ -380,7 +393,7 @@ class ResultsWriter:
         try:
             self.flush()
         except WriteError as exc:  # the buffered samples are dropped; the status is still recorded
-            problem = str(exc)
+            problem = f"the last buffered samples were not written: {exc.strerror or exc}"
             if self.broken is not None:
                 return problem
             for _, buf in self._struct.values():
@@ -393,7 +406,7 @@ class ResultsWriter:
             self.f.attrs["status"] = status
             for k, v in attrs.items():
                 self.f.attrs[k] = v
-            if problem:
+            if problem and status != "failed":  # a failed run's message already says why
                 self.f.attrs["message"] = f"{attrs['message']}; {problem}" if attrs.get("message") else problem
             if self.structure_xdmf and problem is None:  # the last sample is always listed
                 for name, (ds, _) in self._struct.items():

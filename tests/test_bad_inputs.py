@@ -107,10 +107,11 @@ def test_binary_scene_file(tmp_path, capsys):
     assert len(err.splitlines()) == 1 and "not a text file" in err, err
 
 
-def test_missing_external_program_is_refused_before_anything_starts(tmp_path, capsys):
+@pytest.mark.parametrize("mode", [[], ["--single-process"]], ids=["three", "single"])
+def test_missing_external_program_is_refused_before_anything_starts(tmp_path, capsys, mode):
     out = tmp_path / "run"
     rc = cli.main(["run", "dam_break_plate", "--out", str(out), "--quiet", "--set", "structure.adapter=external",
-                   "--set", 'structure.command=["mpsfem-no-such-program-xyz"]'])
+                   "--set", 'structure.command=["mpsfem-no-such-program-xyz"]'] + mode)
     err = capsys.readouterr().err.strip()
     assert rc == 2, err
     assert len(err.splitlines()) == 1 and "structure.command" in err and "not found" in err, err

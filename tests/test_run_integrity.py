@@ -73,6 +73,24 @@ def test_full_disk_stops_a_fluid_run_cleanly_and_keeps_its_frames(tmp_path):
         assert frames[-1][1]["pressure"].max() > 1000.0  # real data, not zeros
 
 
+@pytest.mark.parametrize("mode", ["--single-process", "three"])
+def test_full_disk_stops_a_coupled_run_cleanly(tmp_path, mode):
+    """Before: the coupler segfaulted. Now: exit 1, status "failed" naming the full disk."""
+    with tmpfs(tmp_path / "disk", 1 << 20) as disk:
+        out = disk / "run"
+        argv = ["run", "dam_break_plate", "--out", str(out), "--quiet"] + _sets(COUPLED)
+        r = subprocess.run(MPSFEM + argv + ([mode] if mode.startswith("--") else []),
+                           capture_output=True, text=True, timeout=120, cwd=ROOT)
+        assert r.returncode == 1, (r.returncode, r.stderr[-2000:])
+        assert "no space left" in r.stderr and "Traceback" not in r.stderr, r.stderr[-2000:]
+        with h5py.File(out / "results.h5", "r") as f:
+            assert f.attrs["status"] == "failed" and "no space left" in f.attrs["message"]
+            assert 0.0 < f.attrs["t_final"] < 0.5
+            n = len(f["coupling/windows/window"])
+            assert list(f["coupling/windows/window"][()]) == list(range(n))
+        assert not list(out.glob("checkpoints/*.tmp"))
+
+
 def test_a_checkpoint_that_does_not_fit_fails_the_run_and_leaves_no_partial_file(tmp_path, monkeypatch):
     """Before: the OSError of the checkpoint ended the run recorded as "completed" (33 of 51
     frames). Now: "failed" with the reason; the earlier checkpoints stay, no temporary is left."""
