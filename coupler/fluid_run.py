@@ -26,7 +26,7 @@ log = logging.getLogger("mpsfem")
 PARAM_KEYS = ("spacing", "density", "viscosity", "gravity", "re_ratio", "gamma", "surface_threshold",
               "surface_beta", "surface_beta_low", "gradient", "negative_pressure", "compressibility",
               "wall_neumann", "collision", "collision_distance", "restitution", "ppe_method",
-              "ppe_tolerance", "ppe_maxiter", "warm_start", "amg_rebuild_interval", "velocity_limit", "threads")
+              "ppe_tolerance", "ppe_maxiter", "ppe_residual_limit", "on_ppe_nonconvergence", "warm_start", "amg_rebuild_interval", "velocity_limit", "threads")
 
 
 def fluid_parameters(sc: dict) -> MPSParameters:
@@ -182,7 +182,8 @@ class FluidRun:
             status, message = "failed", f"the run stopped at t = {solver.time:.6g} s before t_end = {self.t_end:g} s"
         wall = time.perf_counter() - self.t_wall
         problem = self.writer.close(status, wall_time=wall, steps=solver.steps, removed_particles=solver.removed_total,
-                                    message=message, t_final=float(solver.time),
+                                    message=message, t_final=float(solver.time), ppe_missed=solver.ppe_missed,
+                                    ppe_failed=solver.ppe_failed, ppe_worst_residual=solver.ppe_worst,
                                     **{f"seconds_{k}": v for k, v in self.phase.items()})
         if problem:
             status, message = "failed", message if status == "failed" else (f"{message}; {problem}" if message else problem)

@@ -75,6 +75,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "ppe_method": Key("str", "amg", "", "PPE solver: \"amg\" (CG + reused smoothed-aggregation AMG, numba), \"pyamg\" (the same with pyamg and scipy's CG), \"ic0\", \"jacobi\", \"direct\".", choices=("amg", "pyamg", "ic0", "jacobi", "direct")),
         "ppe_tolerance": Key("float", 1.0e-8, "", "Relative residual at which the PPE iteration stops.", positive=True, maximum=1e-2),
         "ppe_maxiter": Key("int", 2000, "", "Iteration limit of the PPE solver.", positive=True),
+        "ppe_residual_limit": Key("float", 1.0e-5, "", "A PPE solve that stops at ppe_maxiter with a relative residual above ppe_tolerance is counted (results.h5 attributes ppe_missed, ppe_worst_residual); above max(ppe_residual_limit, ppe_tolerance) it has failed (see on_ppe_nonconvergence). Measured: every solve of the built-in scenes reaches 1e-8 in at most 17 iterations (docs/accuracy.md).", positive=True, maximum=1e-1),
+        "on_ppe_nonconvergence": Key("str", "stop", "", "A failed PPE solve (above ppe_residual_limit): \"stop\" ends the run with status \"diverged\" and says what to change; \"warn\" logs it, counts it (results.h5 attribute ppe_failed) and goes on.", choices=("stop", "warn")),
         "warm_start": Key("bool", True, "", "Start the PPE iteration from the previous pressure."),
         "amg_rebuild_interval": Key("int", 20, "steps", "Steps between AMG hierarchy rebuilds (and cell reordering of particles).", positive=True),
         "velocity_limit": Key("float", 0.0, "m/s", "Speed beyond which the run is declared diverged; 0 = 10 sqrt(2 g H) + 10 m/s.", minimum=0.0),

@@ -13,11 +13,16 @@ One step of :meth:`MPSSolver.step` from t to t + dt:
 
 The solver is a plain numerical object: arrays in, arrays out. It never
 writes files or prints; it raises :class:`Divergence` when the state stops
-being physical, before the state is overwritten with garbage.
+being physical, before the state is overwritten with garbage. A PPE solve that
+ends above ``ppe_tolerance`` (at ``ppe_maxiter``) is counted (``ppe_missed``);
+above ``max(ppe_residual_limit, ppe_tolerance)`` it is a failure (``ppe_failed``):
+:class:`Divergence` with ``on_ppe_nonconvergence = "stop"``, a warning record on
+the ``mpsfem.fluid`` logger with "warn".
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import logging
 import math
 import time
 
@@ -30,6 +35,8 @@ from .integrate import correct, outside, predict, state_health
 from .kernel import lattice_reference, weight
 from .neighbors import CellGrid, cell_order, neighbour_table
 from .ppe import PPESolver, build_system
+
+_log = logging.getLogger("mpsfem.fluid")  # records only; the application decides where they go
 
 
 def _use_threads(threads: int) -> None:
@@ -66,6 +73,8 @@ class MPSParameters:
     ppe_method: str = "amg"
     ppe_tolerance: float = 1.0e-8
     ppe_maxiter: int = 2000
+    ppe_residual_limit: float = 1.0e-5  # a solve that ends above max(this, ppe_tolerance) has failed
+    on_ppe_nonconvergence: str = "stop"  # "stop": Divergence; "warn": accepted, counted, logged
     warm_start: bool = True
     amg_rebuild_interval: int = 20
     velocity_limit: float = 0.0  # m/s; 0 = automatic
@@ -113,6 +122,10 @@ class MPSSolver:
         self.grid = CellGrid(self.domain[0], self.domain[1], params.re)
         self.ppe = PPESolver(params.ppe_method, params.ppe_tolerance, params.ppe_maxiter,
                              params.warm_start, params.amg_rebuild_interval)
+        # PPE solves that ended above ppe_tolerance (at ppe_maxiter), those above the limit too,
+        # and the largest such residual
+        self.ppe_missed = self.ppe_failed = 0
+        self.ppe_worst = 0.0
         n = len(pos)
         self.pos = np.ascontiguousarray(pos, dtype=float)
         self.vel = np.ascontiguousarray(vel, dtype=float)
@@ -228,9 +241,21 @@ class MPSSolver:
         x, iters, res = self.ppe.solve(indptr, indices, data, b, self.pressure_raw[:m])
         t5 = time.perf_counter()
         tm["ppe_solve"] = t5 - t4
-        if not np.isfinite(res) or res > max(1e3 * p.ppe_tolerance, 1e-5):
-            raise Divergence(f"pressure Poisson equation did not converge at t = {self.time + dt:.6g} s "
-                             f"(relative residual {res:.3g} after {iters} iterations)")
+        if not np.isfinite(res):
+            raise Divergence(f"pressure Poisson equation failed at t = {self.time + dt:.6g} s (residual {res})")
+        if res > p.ppe_tolerance:  # stopped at ppe_maxiter
+            self.ppe_missed += 1
+            self.ppe_worst = max(self.ppe_worst, float(res))
+            if res > max(p.ppe_residual_limit, p.ppe_tolerance):
+                self.ppe_failed += 1
+                what = (f"pressure Poisson equation did not converge at t = {self.time + dt:.6g} s (relative "
+                        f"residual {res:.3g} after {iters} iterations > fluid.ppe_residual_limit "
+                        f"{p.ppe_residual_limit:g})")
+                if p.on_ppe_nonconvergence == "stop":
+                    raise Divergence(f"{what}; raise fluid.ppe_maxiter, try another fluid.ppe_method or a smaller "
+                                     f"dt, or set fluid.on_ppe_nonconvergence = \"warn\" to accept such steps")
+                _log.warning("%s; accepted (fluid.on_ppe_nonconvergence = \"warn\"), %d such step(s) so far",
+                             what, self.ppe_failed)
         raw = np.zeros(len(pos))
         raw[:m] = x
         pressure = raw.copy()
