@@ -95,6 +95,11 @@ class Run:
     folder: Path | None = None
     error_name: str = ""
     reused: bool = False
+    # coupled runs: mean coupling iterations a window, implicit windows that did not converge,
+    # and whether the explicit-coupling oscillation was detected ("yes"/"") - None for fluid runs
+    mean_iterations: float | None = None
+    nonconverged: int | None = None
+    oscillation: str | None = None
 
 
 # --------------------------------------------------------------------------- input
@@ -223,6 +228,11 @@ def read_run(run: Run, h5: Path) -> str | None:
             run.steps = int(f.attrs["steps"]) if "steps" in f.attrs else None
             run.particles = int(f.attrs["n_particles"]) if "n_particles" in f.attrs else None
             run.message = str(f.attrs.get("message", ""))
+            if "coupling/windows/iterations" in f:
+                its = f["coupling/windows/iterations"][()]
+                run.mean_iterations = float(its.mean()) if len(its) else float("nan")
+                run.nonconverged = int(f.attrs.get("nonconverged_windows", 0))
+                run.oscillation = "yes" if str(f.attrs.get("oscillation", "")) else ""
             return str(f.attrs.get("status", ""))
     except OSError:
         return None
@@ -433,7 +443,9 @@ def _fmt(v, digits=4):
 def write_csv(path, runs, varies, ref_run, mode, order) -> Path:
     keys = [k for k, _ in varies]
     mnames = metric_names(runs)
+    coupled = any(r.nonconverged is not None for r in runs)
     head = (["run"] + keys + ["status", "wall_time_s", "process_s", "steps", "particles", "error"] + mnames
+            + (["mean_iterations", "nonconverged_windows", "oscillation"] if coupled else [])
             + ["order", "reference", "message"])
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
@@ -444,6 +456,7 @@ def write_csv(path, runs, varies, ref_run, mode, order) -> Path:
             w.writerow([r.name] + [vals[k] for k in keys]
                        + [r.status, _fmt(r.wall_time, 6), _fmt(r.process_s, 6), _fmt(r.steps), _fmt(r.particles),
                           _fmt(r.metrics.get("error"), 6)] + [_fmt(r.metrics.get(k), 6) for k in mnames]
+                       + ([_fmt(r.mean_iterations, 4), _fmt(r.nonconverged), r.oscillation or ""] if coupled else [])
                        + [_fmt(order.get(r.name), 4), "yes" if is_ref else "", r.message])
     return Path(path)
 
@@ -460,6 +473,9 @@ def markdown(runs, varies, ref_run, mode, kind, order, command="", metric=None) 
     lines += [f"Scene `{runs[0].scene['scene']['name']}` ({kind}); {ref_text}; error = {what}.", ""]
     parts = any(r.particles for r in runs)
     head = ["run"] + [f"`{k}`" for k in keys] + ["status", "wall [s]"] + (["particles"] if parts else []) + mnames
+    coupled = any(r.nonconverged is not None for r in runs)
+    if coupled:
+        head += ["it/window", "not converged", "oscillation"]
     if order:
         head.append("order")
     lines.append("| " + " | ".join(head) + " |")
@@ -469,6 +485,8 @@ def markdown(runs, varies, ref_run, mode, kind, order, command="", metric=None) 
         name = r.name + (" (ref)" if mode == "finest" and r is ref_run else "")
         row = [name] + [vals[k] for k in keys] + [r.status, _fmt(r.wall_time, 3)] + ([_fmt(r.particles)] if parts else [])
         row += [_fmt(r.metrics.get(k), 3) for k in mnames]
+        if coupled:
+            row += [_fmt(r.mean_iterations, 3), _fmt(r.nonconverged), r.oscillation or ""]
         if order:
             row.append(_fmt(order.get(r.name), 2))
         lines.append("| " + " | ".join(row) + " |")

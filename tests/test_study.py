@@ -142,3 +142,21 @@ def test_values_plan_and_finest():
 def test_pareto_front():
     pts = [(1.0, 0.5), (2.0, 0.6), (3.0, 0.1), (4.0, 0.1), (0.5, 0.9), (5.0, 0.01)]
     assert pareto_front(pts) == [4, 0, 2, 5]
+
+
+def test_coupled_rows_show_nonconvergence_and_oscillation(tmp_path, capsys):
+    """Plate wet on one side: the serial-explicit row shows the detected limit cycle, the implicit
+    row held to 2 iterations (accepted with "warn") its non-converged windows."""
+    out = tmp_path / "cp"
+    rc, stdout, err = _cli(capsys, "study", "dam_break_plate", "--vary", "coupling.scheme=serial-explicit,implicit",
+                           "--set", "fluid.regions.0.box=[[0.0, 0.0], [0.48, 0.2]]", "--set", "scene.t_end=0.25",
+                           "--set", "coupling.max_iterations=2", "--set", 'coupling.on_nonconvergence="warn"',
+                           "--set", "output.frames=false", "--out", out)
+    assert rc == 0, err
+    explicit, implicit = _rows(out)
+    assert explicit["status"] == implicit["status"] == "completed"
+    assert explicit["oscillation"] == "yes" and explicit["nonconverged_windows"] == "0"
+    assert float(explicit["mean_iterations"]) == 1.0
+    assert implicit["oscillation"] == "" and 0 < int(implicit["nonconverged_windows"]) <= 25
+    assert 1.0 < float(implicit["mean_iterations"]) <= 2.0
+    assert "| it/window | not converged | oscillation |" in stdout
