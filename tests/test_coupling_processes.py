@@ -176,22 +176,100 @@ def test_curve_keys_from_the_scene(tmp_path):
     r = subprocess.run(MPSFEM + ["run", "dam_break_plate", "--out", str(tmp_path / "run"), "--quiet"] + _sets(sets),
                        capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert r.returncode == 0, r.stderr
-    # a peer with a key the coupler does not know is never admitted
+
+
+@pytest.mark.parametrize("intruder", ["unknown_key", "fluid_key_as_structure"])
+def test_curve_intruder_is_never_admitted(tmp_path, intruder):
+    """The real fluid joins; the structure seat is taken by an intruder (a key the coupler does not
+    know, or the fluid's own key saying hello as the structure). Were the intruder admitted, the
+    run would go ahead and complete (exit 0): it must instead end with the structure missing."""
+    keys = tmp_path / "keys"
+    for name in ("coupler", "fluid", "structure"):
+        subprocess.run(MPSFEM + ["keygen", str(keys), name], check=True, capture_output=True, cwd=ROOT)
     subprocess.run(MPSFEM + ["keygen", str(tmp_path / "other"), "structure"], check=True, capture_output=True)
+    secret = {"unknown_key": tmp_path / "other" / "structure.key_secret",
+              "fluid_key_as_structure": keys / "fluid.key_secret"}[intruder]
+    sets = ["scene.t_end=0.05", "coupling.transport=tcp", f'coupling.curve_keys="{keys}"',
+            "coupling.start_timeout=12"]
     port = __import__("coupler.coupled_run", fromlist=["_free_port"])._free_port()
-    coupler = subprocess.Popen(MPSFEM + ["coupler", "dam_break_plate", "--bind", f"tcp://127.0.0.1:{port}", "--out",
-                                         str(tmp_path / "refused"), "--quiet"]
-                               + _sets(sets + ["coupling.start_timeout=4"]), stderr=subprocess.PIPE, text=True, cwd=ROOT)
-    intruder = subprocess.Popen(MPSFEM + ["structure", "--connect", f"tcp://127.0.0.1:{port}", "--curve-secret",
-                                          str(tmp_path / "other" / "structure.key_secret"), "--curve-server",
-                                          str(keys / "coupler.key")], stdout=subprocess.DEVNULL,
-                                stderr=subprocess.DEVNULL, cwd=ROOT)
+    ep = f"tcp://127.0.0.1:{port}"
+    coupler = subprocess.Popen(MPSFEM + ["coupler", "dam_break_plate", "--bind", ep, "--out", str(tmp_path / "refused"),
+                                         "--quiet"] + _sets(sets), stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    fluid = subprocess.Popen(MPSFEM + ["fluid", "--connect", ep, "--curve-secret", str(keys / "fluid.key_secret"),
+                                       "--curve-server", str(keys / "coupler.key")], stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL, cwd=ROOT)
+    thief = subprocess.Popen(MPSFEM + ["structure", "--connect", ep, "--curve-secret", str(secret), "--curve-server",
+                                       str(keys / "coupler.key")], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                             text=True, cwd=ROOT)
     try:
-        _, err = coupler.communicate(timeout=60)
+        _, err = coupler.communicate(timeout=90)
+        thief_out, _ = thief.communicate(timeout=30)
     finally:
-        intruder.kill()
-        intruder.wait()
+        for p in (fluid, thief, coupler):
+            if p.poll() is None:
+                p.kill()
+            p.wait()
     assert coupler.returncode == 130 and "did not connect" in err, err
+    assert "peers structure" in err and "fluid" not in err.split("did not connect")[1], err  # the fluid got in
+    assert thief.returncode == 2 and "refused" in thief_out, thief_out
+
+
+def test_curve_keys_reach_an_external_structure(tmp_path):
+    """With coupling.curve_keys, mpsfem run hands the external program its key files (environment)."""
+    keys = tmp_path / "keys"
+    for name in ("coupler", "fluid", "structure"):
+        subprocess.run(MPSFEM + ["keygen", str(keys), name], check=True, capture_output=True, cwd=ROOT)
+    sets = ["scene.t_end=0.05", "coupling.transport=tcp", f'coupling.curve_keys="{keys}"', "structures.0.geometry=linear",
+            "coupling.start_timeout=20"]
+    r = subprocess.run(MPSFEM + ["run", "dam_break_plate", "--out", str(tmp_path / "run"), "--quiet"]
+                       + _sets(sets + EXTERNAL), capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    tip, attrs = _tip(tmp_path / "run")
+    assert attrs["status"] == "completed" and attrs["processes"] == "three" and len(tip) == 6  # t = 0 and 5 windows
+
+
+def test_a_huge_stranger_message_during_a_run_changes_nothing(tmp_path):
+    """Issue 12 point 2: 2 million tiny map entries (18 MB) sent to the coupler's endpoint by a
+    connection that never said hello, mid-run: the run completes, bit for bit the run without it."""
+    import zmq
+
+    from test_security import _big_hello
+
+    big = _big_hello()
+    ep = f"ipc://{tmp_path}/c.ipc"
+    items = ["scene.t_end=0.4", "coupling.heartbeat_timeout=2.0"]
+    coupler = subprocess.Popen(MPSFEM + ["coupler", "dam_break_plate", "--bind", ep, "--out", str(tmp_path / "hit"),
+                                         "--quiet"] + _sets(items), stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    peers = [subprocess.Popen(MPSFEM + [role, "--connect", ep, "--timeout", "2"], cwd=ROOT,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for role in ("fluid", "structure")]
+    ctx = zmq.Context()
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            try:
+                with h5py.File(tmp_path / "hit" / "results.h5", "r", locking=False) as f:
+                    if f["structure/plate/time"].shape[0] > 2:
+                        break
+            except (OSError, KeyError):
+                pass
+            time.sleep(0.1)
+        s = ctx.socket(zmq.DEALER)
+        s.linger = 0
+        s.connect(ep)
+        s.send(big)
+        assert s.poll(20000)  # the stranger is answered (an error; only a live hub answers)
+        _, err = coupler.communicate(timeout=120)
+    finally:
+        ctx.destroy(linger=0)
+        for p in [coupler] + peers:
+            if p.poll() is None:
+                p.kill()
+            p.wait(timeout=10)
+    assert coupler.returncode == 0, err
+    assert run_coupled(load_scene("dam_break_plate", items), tmp_path / "ref", quiet=True).status == "completed"
+    tip_hit, attrs = _tip(tmp_path / "hit")
+    tip_ref, _ = _tip(tmp_path / "ref")
+    assert attrs["status"] == "completed" and np.array_equal(tip_hit, tip_ref)
 
 
 @pytest.mark.parametrize("scheme", ["parallel-explicit", "implicit"])

@@ -187,12 +187,12 @@ def test_a_huge_message_from_a_stranger_changes_nothing(tmp_path, closing):
         w += 1
         time.sleep(0.02)
     stop.set()
-    assert s.poll(2000), "the stranger got no answer"
-    err = msgpack.unpackb(s.recv(), raw=False)
-    assert err["kind"] == "error" and err["body"]["code"] == "too_large"
     assert h.lost == {} and all(lk.lost is None for lk in links.values())
     assert worst < 1.0, worst
     assert w > 10
+    assert s.poll(2000), "the stranger got no answer"
+    err = msgpack.unpackb(s.recv(), raw=False)
+    assert err["kind"] == "error" and err["body"]["code"] == "too_large"
 
 
 def test_msgpack_length_caps_refuse_before_decoding():
