@@ -190,7 +190,7 @@ def test_curve_intruder_is_never_admitted(tmp_path, intruder):
     secret = {"unknown_key": tmp_path / "other" / "structure.key_secret",
               "fluid_key_as_structure": keys / "fluid.key_secret"}[intruder]
     sets = ["scene.t_end=0.05", "coupling.transport=tcp", f'coupling.curve_keys="{keys}"',
-            "coupling.start_timeout=12"]
+            "coupling.start_timeout=20"]
     port = __import__("coupler.coupled_run", fromlist=["_free_port"])._free_port()
     ep = f"tcp://127.0.0.1:{port}"
     coupler = subprocess.Popen(MPSFEM + ["coupler", "dam_break_plate", "--bind", ep, "--out", str(tmp_path / "refused"),
