@@ -126,6 +126,18 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    rc = _main(argv)
+    from . import output
+
+    # as a program (not a call): an HDF5 file that broke on a failed write would crash at exit
+    if output.BROKEN and argv is None:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(rc)
+    return rc
+
+
+def _main(argv=None) -> int:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     args = _parser().parse_args(argv)
     try:

@@ -142,7 +142,11 @@ class FluidRun:
         self.frames_on = sc["output"]["frames"]
         self.eps = 1e-9 * self.t_end
         if self.frames_on:
-            self._save_frame()
+            try:
+                self._save_frame()
+            except WriteError as exc:  # not even the first frame fits: close the file as failed
+                self.writer.close("failed", message=f"cannot write the results: {exc.strerror or exc}", t_final=0.0)
+                raise
         self.next_frame = self.interval
 
     def _save_frame(self):

@@ -65,6 +65,10 @@ class DiskFull(WriteError):
     """Too little free space for the next write (checked before writing)."""
 
 
+#: writers whose file broke on a failed write: HDF5 would crash flushing them at exit, so the
+#: command line leaves with os._exit (coupler/cli.py) when this is not empty
+BROKEN: list = []
+
 RESERVE_BYTES = 128 * 1024  # kept free for the final status and the XDMF index
 MARGIN_BYTES = 64 * 1024  # HDF5 metadata beside the data of one write
 
@@ -226,6 +230,7 @@ class ResultsWriter:
             raise
         except (OSError, RuntimeError, ValueError) as exc:
             self.broken = f"writing {what} to {self.path} failed: {exc}"
+            BROKEN.append(self)
             raise WriteError(getattr(exc, "errno", None) or errno.EIO, self.broken) from None
 
     # ------------------------------------------------------------------ frames
@@ -388,6 +393,8 @@ class ResultsWriter:
         closed before :meth:`commit` removes its file (an earlier results.h5 stays)."""
         self._reserve.unlink(missing_ok=True)  # room for the final status
         if self.broken is not None or not self.f.id.valid:
+            if self.broken is not None and not self.committed:
+                self.tmp_path.unlink(missing_ok=True)  # our own temporary: the earlier results stay
             return self.broken
         problem = None
         try:
@@ -417,6 +424,9 @@ class ResultsWriter:
             self.f.close()
         except (OSError, RuntimeError, ValueError) as exc:
             self.broken = f"writing the final status to {self.path} failed: {exc}"
+            BROKEN.append(self)
+            if not self.committed:
+                self.tmp_path.unlink(missing_ok=True)
             return self.broken
         if not self.committed:
             self.tmp_path.unlink(missing_ok=True)
