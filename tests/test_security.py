@@ -149,6 +149,7 @@ def _big_hello(n=2_000_000) -> bytes:
 def test_a_huge_message_from_a_stranger_changes_nothing(tmp_path, closing):
     """Point 2: 2 million map entries (18 MB) from a connection that never said hello, during a
     live exchange: the hub keeps answering (round trips < 1 s), nobody is declared lost."""
+    big = _big_hello()  # before the hub starts: numpy's string ops hold the GIL for a while
     ep = f"ipc://{tmp_path}/h.ipc"
     h = Hub(ep, ["fluid", "structure"], heartbeat_interval=0.2, peer_timeout=1.5)
     closing(h)
@@ -170,7 +171,6 @@ def test_a_huge_message_from_a_stranger_changes_nothing(tmp_path, closing):
     threads = [threading.Thread(target=echo, args=(lk,), daemon=True) for lk in links.values()]
     for t in threads:
         t.start()
-    big = _big_hello()
     ctx = zmq.Context()
     closing(type("C", (), {"close": lambda self: ctx.destroy(linger=0)})())
     s = ctx.socket(zmq.DEALER)
@@ -450,3 +450,16 @@ def test_refused_message_log_is_rate_limited(tmp_path, closing, caplog):
     assert got == 500  # every message still gets its error reply
     lines = [r for r in caplog.records if "refused message" in r.getMessage()]
     assert 1 <= len(lines) <= 12, len(lines)
+
+
+# ------------------------------------------------------------------ the fuzz script itself
+def test_fuzz_script_bounded_run_finds_no_crash():
+    """benchmarks/fuzz_protocol.py with 1000 messages and no fault runs: 0 crashes, hangs, losses."""
+    r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "fuzz_protocol.py"), "--messages", "1000",
+                        "--seconds", "60", "--no-faults", "--json"], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert r.returncode == 0, r.stdout + r.stderr
+    import json
+
+    fz = json.loads(r.stdout)["fuzz"]
+    assert fz["messages"] + fz["peer_messages"] == 1000 and fz["checks"] >= 8
+    assert fz["crashes"] == fz["hangs"] == fz["lost"] == fz["example_crashes"] == fz["peer_crashes"] == 0

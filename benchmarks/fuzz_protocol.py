@@ -1,0 +1,464 @@
+"""Bounded fuzzing and fault injection of the wire protocol, on loopback only.
+
+    python benchmarks/fuzz_protocol.py [--messages 5000] [--seconds 120] [--seed 1] [--json]
+
+Part 1 (fuzz): a Hub (coupler/transport.py) serves two live peers ("fluid", "structure", each a
+PeerLink answering requests in a thread) on ipc in a temporary folder, while malformed messages
+are sent (a) by a stranger that never says hello, (b) on the registered connection of a third
+peer, and (c) by a raw ROUTER to a PeerLink and to examples/external_beam.py. Mutations: random
+bytes, truncations, bit flips and byte insertions of valid messages, header fields of the wrong
+type or range, unknown kinds and versions, replays and seq jumps, bad arrays (dtype, shape,
+length), deep nesting, extension types, huge declared lengths. After every 100 messages the live
+peers must still answer a request within 2 s and nobody may be declared lost. A "crash" is an
+exception escaping the transport (its background thread's error log included), a hang (a
+request not answered in time), a peer declared lost, or a dead example process.
+
+Part 2 (faults): each injected fault must end as documented (named, refused, or unchanged run):
+a peer killed (SIGKILL), a peer stopped (SIGSTOP), a result sent twice, a result of another
+window, a reply without ref_seq, a pickle state in restore, an 18 MB stranger message, a hello
+hijack without the run token, a stuck solver loop with live heartbeats.
+
+Prints a tally (and JSON with --json). Counts and time are bounded by the arguments.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+from pathlib import Path
+import pickle
+import random
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+import msgpack
+import numpy as np
+import zmq
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from coupler.protocol import Message, encode  # noqa: E402
+from coupler.transport import Hub, PeerLink, PeerLost, RemoteError, ReplyMismatch  # noqa: E402
+
+FAST = dict(heartbeat_interval=0.2)
+
+
+class _Errors(logging.Handler):
+    def __init__(self):
+        super().__init__(logging.ERROR)
+        self.records = []
+
+    def emit(self, record):
+        self.records.append(record.getMessage())
+
+
+def _valid(rng, sender="fuzz", seq=0):
+    kind = rng.choice(["hello", "config", "advance", "result", "save", "restore", "heartbeat", "error", "bye"])
+    body = {"a": np.arange(rng.randint(0, 6), dtype="<f8"), "tag": "w", "n": rng.randint(-5, 5)}
+    return encode(Message(sender, kind, rng.randint(0, 9), float(rng.random()), seq, body))
+
+
+def _header(**over):
+    m = {"version": 1, "sender": "fuzz", "kind": "heartbeat", "window": 0, "time": 0.0, "seq": 0, "body": {}}
+    m.update(over)
+    return msgpack.packb(m, use_bin_type=True)
+
+
+def mutate(rng, seq):
+    """One malformed (or borderline) payload."""
+    r = rng.randrange(14)
+    base = _valid(rng, seq=seq)
+    if r == 0:
+        return os.urandom(rng.randint(0, 300))
+    if r == 1:
+        return base[:rng.randint(0, len(base) - 1)]
+    if r == 2:
+        b = bytearray(base)
+        for _ in range(rng.randint(1, 8)):
+            i = rng.randrange(len(b))
+            b[i] ^= 1 << rng.randrange(8)
+        return bytes(b)
+    if r == 3:
+        i = rng.randrange(len(base))
+        return base[:i] + os.urandom(rng.randint(1, 6)) + base[i:]
+    if r == 4:
+        field = rng.choice(["version", "sender", "kind", "window", "time", "seq", "body"])
+        value = rng.choice([None, True, -1, 2**64 - 1, -(2**63), "x" * 70, 1.5, float("nan"), [], {}, b"\x00", 7])
+        return _header(**{field: value})
+    if r == 5:
+        return _header(kind=rng.choice(["explode", "", "HELLO", "advance\x00"]), version=rng.choice([1, 2, 0]))
+    if r == 6:  # bad arrays
+        arr = {"__nd__": rng.choice([True, False, 1]), "dtype": rng.choice(["<f8", ">f8", "<c16", "O", "|b1"]),
+               "shape": rng.choice([[2], [-1], [2**40, 2**40], ["2"], [3, 3]]), "data": os.urandom(rng.randint(0, 40))}
+        return _header(kind="result", body={"x": arr})
+    if r == 7:  # deep nesting
+        body = cur = {}
+        for _ in range(rng.randint(30, 200)):
+            cur["n"] = {}
+            cur = cur["n"]
+        try:
+            return _header(kind="result", body=body)
+        except Exception:
+            return b"\x81\xa1n" * 300
+    if r == 8:  # extension type, timestamp
+        return _header(kind="result", body={"t": msgpack.ExtType(rng.randint(0, 10), b"xx") if rng.random() < 0.8 else msgpack.Timestamp(1, 2)})
+    if r == 9:  # huge declared lengths (map32 / array32 / bin32 / str32 headers with no data)
+        return rng.choice([b"\xdf\xff\xff\xff\xff", b"\xdd\xff\xff\xff\xff", b"\xc6\xff\xff\xff\xff",
+                           b"\xdb\x7f\xff\xff\xff"]) + os.urandom(rng.randint(0, 20))
+    if r == 10:
+        return _header(seq=rng.choice([0, 10**6]), kind="heartbeat")
+    if r == 11:  # non-str keys
+        return msgpack.packb({1: 2, "version": 1}, use_bin_type=True)
+    if r == 12:
+        return msgpack.packb([1, 2, 3]) + b"trailing"
+    return _header(kind="result", body={"data": {"x": list(range(rng.randint(0, 50)))}}, seq=seq)
+
+
+def fuzz(n_messages, seconds, seed, tmp):
+    rng = random.Random(seed)
+    errors = _Errors()
+    logging.getLogger("coupler.transport").addHandler(errors)
+    logging.getLogger("coupler.transport").setLevel(logging.CRITICAL)  # refusals are expected
+    ep = f"ipc://{tmp}/fuzz.ipc"
+    tally = {"messages": 0, "crashes": 0, "hangs": 0, "lost": 0, "checks": 0, "example_messages": 0,
+             "example_crashes": 0, "peer_messages": 0, "peer_crashes": 0}
+    t_end = time.monotonic() + seconds
+    with Hub(ep, ["fluid", "structure", "fuzz"], peer_timeout=2.0, **FAST) as hub:
+        links = [PeerLink(ep, n, hub_timeout=2.0, **FAST) for n in ("fluid", "structure")]
+        stop = threading.Event()
+
+        def echo(link):
+            while not stop.is_set():
+                try:
+                    m = link.recv(timeout=0.2)
+                except Exception:
+                    continue
+                try:
+                    link.reply(m, "result", {"x": m.body.get("x")})
+                except Exception:
+                    pass
+
+        for lk in links:
+            lk.hello(timeout=5)
+        ths = [threading.Thread(target=echo, args=(lk,), daemon=True) for lk in links]
+        for t in ths:
+            t.start()
+        ctx = zmq.Context()
+        stranger = ctx.socket(zmq.DEALER)
+        stranger.linger = 0
+        stranger.connect(ep)
+        member = ctx.socket(zmq.DEALER)
+        member.linger = 0
+        member.connect(ep)
+        member.send(encode(Message("fuzz", "hello", seq=0)))
+        seq = 1
+        w = 0
+        n_main = int(n_messages * 0.8)
+        while tally["messages"] < n_main and time.monotonic() < t_end:
+            sock = stranger if rng.random() < 0.5 else member
+            payload = mutate(rng, seq)
+            seq += 1
+            frames = [payload] if rng.random() < 0.95 else [payload, payload]
+            try:
+                sock.send_multipart(frames, zmq.NOBLOCK)
+            except zmq.Again:
+                time.sleep(0.01)
+            tally["messages"] += 1
+            if tally["messages"] % 100 == 0:
+                tally["checks"] += 1
+                try:
+                    for name in ("fluid", "structure"):
+                        r = hub.request(name, "advance", {"x": np.full(2, float(w))}, window=w, timeout=2.0)
+                        if not np.array_equal(r.body["x"], np.full(2, float(w))):
+                            tally["crashes"] += 1
+                    w += 1
+                except PeerLost:
+                    tally["lost"] += 1
+                except Exception:
+                    tally["hangs"] += 1
+                for s in (stranger, member):  # drain the error replies
+                    while s.poll(0):
+                        s.recv_multipart()
+        tally["crashes"] += len(errors.records)
+        # the peer side: a raw ROUTER sends garbage to a PeerLink and to the example program
+        tally.update(fuzz_peers(rng, n_messages - tally["messages"], tmp, t_end))
+        stop.set()
+        for lk in links:
+            tally["lost"] += lk.lost is not None
+            lk.close()
+        ctx.destroy(linger=0)
+    return tally
+
+
+def fuzz_peers(rng, n, tmp, t_end):
+    out = {"peer_messages": 0, "peer_crashes": 0, "example_messages": 0, "example_crashes": 0}
+    ctx = zmq.Context()
+    router = ctx.socket(zmq.ROUTER)
+    router.linger = 0
+    ep = f"ipc://{tmp}/router.ipc"
+    router.bind(ep)
+    link = PeerLink(ep, "structure", hub_timeout=30.0, **FAST)
+    proc = subprocess.Popen([sys.executable, str(ROOT / "examples" / "external_beam.py"), ep],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    with link._lock:  # a hello without waiting for the welcome: this ROUTER is not a hub
+        link._send("hello", {}, 0, 0.0)
+    rids = {}
+    end = time.monotonic() + 30
+    while len(rids) < 2 and time.monotonic() < end:
+        if router.poll(200):
+            rid, data = router.recv_multipart()
+            rids[rid] = True
+    seq = {r: 0 for r in rids}
+    for r in rids:  # welcome both (the example then watches the coupler's liveness)
+        router.send_multipart([r, encode(Message("coupler", "hello", seq=0, body={
+            "accepted": True, "heartbeat_interval": 1.0, "peer_timeout": 30.0, "max_bytes": 1 << 28, "ref_seq": 0}))])
+        seq[r] = 1
+    k = 0
+    while k < n and time.monotonic() < t_end:
+        r = rng.choice(list(rids))
+        router.send_multipart([r, mutate(rng, seq[r])])
+        k += 1
+        if k % 50 == 0:  # keep the example's view of the coupler alive with a valid heartbeat
+            for rr in rids:
+                router.send_multipart([rr, encode(Message("coupler", "heartbeat", seq=seq[rr] + 1000 * k))])
+        while router.poll(0):
+            router.recv_multipart()
+    out["peer_messages"] = out["example_messages"] = k  # each message went to one of the two
+    time.sleep(0.5)
+    out["example_crashes"] = int(proc.poll() is not None)
+    out["peer_crashes"] = int(link._closed)
+    proc.kill()
+    proc.wait()
+    link.close()
+    ctx.destroy(linger=0)
+    return out
+
+
+# ---------------------------------------------------------------------------- faults
+def _remote(tmp, answer, **kw):
+    from coupler.schedule import RemoteHandle
+
+    ep = f"ipc://{tmp}/f{random.random():.6f}.ipc"
+    hub = Hub(ep, ["structure"], peer_timeout=2.0, **FAST)
+    link = PeerLink(ep, "structure", hub_timeout=2.0, **FAST)
+    link.hello(timeout=5)
+    stop = threading.Event()
+
+    def loop():
+        while not stop.is_set():
+            try:
+                m = link.recv(timeout=0.2)
+                answer(link, m)
+            except Exception:
+                continue
+
+    threading.Thread(target=loop, daemon=True).start()
+
+    def close():
+        stop.set()
+        link.close()
+        hub.close()
+
+    return RemoteHandle("structure", hub, **kw), close
+
+
+def faults(tmp):
+    results = {}
+
+    def fault(name, fn):
+        t0 = time.monotonic()
+        try:
+            ok, note = fn()
+        except Exception as exc:
+            ok, note = False, f"{type(exc).__name__}: {exc}"
+        results[name] = {"survived": bool(ok), "seconds": round(time.monotonic() - t0, 2), "note": note}
+
+    def twice():
+        r, close = _remote(tmp, lambda lk, m: [lk.reply(m, "result", {"data": {}}) for _ in range(1 + (m.window == 1))])
+        try:
+            r.advance(0, 0.0, 0.01, {})
+            r.advance(1, 0.01, 0.01, {})
+            r.advance(2, 0.02, 0.01, {})
+            return False, "accepted"
+        except ReplyMismatch as exc:
+            return True, str(exc)
+        finally:
+            close()
+
+    def other_window():
+        r, close = _remote(tmp, lambda lk, m: lk.send("result", {"data": {}, "ref_seq": m.seq}, window=999))
+        try:
+            r.advance(0, 0.0, 0.01, {})
+            return False, "accepted"
+        except ReplyMismatch as exc:
+            return True, str(exc)
+        finally:
+            close()
+
+    def no_ref():
+        r, close = _remote(tmp, lambda lk, m: lk.send("result", {"data": {}}, window=m.window))
+        try:
+            r.advance(0, 0.0, 0.01, {})
+            return False, "accepted"
+        except ReplyMismatch as exc:
+            return True, str(exc)
+        finally:
+            close()
+
+    def stuck():
+        def answer(lk, m):
+            if m.window == 3:
+                time.sleep(10)
+            lk.reply(m, "result", {"data": {}})
+
+        r, close = _remote(tmp, answer, floor=0.5, factor=5.0, first=5.0)
+        try:
+            for w in range(3):
+                r.advance(w, 0.0, 0.01, {})
+            t0 = time.monotonic()
+            r.advance(3, 0.0, 0.01, {})
+            return False, "returned"
+        except PeerLost as exc:
+            return exc.name == "structure", f"named after {time.monotonic() - t0:.2f} s: {exc}"
+        finally:
+            close()
+
+    def pickle_state():
+        from adapters import create
+        from adapters.base import AdapterError
+        from coupler.coupled_run import participant_configs
+        from coupler.scene import load_scene
+
+        marker = Path(tmp) / "pwned"
+
+        class Boom:
+            def __reduce__(self):
+                return (open, (str(marker), "w"))
+
+        a = create("structure", "beam")
+        a.initialize(participant_configs(load_scene("dam_break_plate"))[1])
+        try:
+            a.import_state(pickle.dumps({"plate": Boom()}))
+            return False, "loaded"
+        except AdapterError as exc:
+            return not marker.exists(), str(exc)
+
+    def hijack():
+        ep = f"ipc://{tmp}/hj.ipc"
+        with Hub(ep, ["fluid"], peer_timeout=2.0, token="t0k", **FAST) as hub:
+            thief = PeerLink(ep, "fluid", hub_timeout=2.0, **FAST)
+            try:
+                thief.hello({}, timeout=3)
+                return False, "admitted"
+            except RemoteError as exc:
+                real = PeerLink(ep, "fluid", hub_timeout=2.0, **FAST)
+                real.hello({"token": "t0k"}, timeout=3)
+                ok = "fluid" in hub.connected
+                real.close()
+                return ok, exc.code
+            finally:
+                thief.close()
+
+    def big_stranger():
+        n = 2_000_000  # built before the hub starts: numpy's string ops hold the GIL for a while
+        keys = np.char.zfill(np.arange(n).astype("U7"), 7).astype("S7")
+        ent = np.empty((n, 9), "u1")
+        ent[:, 0] = 0xA7
+        ent[:, 1:8] = np.frombuffer(keys.tobytes(), "u1").reshape(n, 7)
+        ent[:, 8] = 0
+        head = msgpack.packb({"version": 1, "sender": "fluid", "kind": "hello", "window": 0, "time": 0.0, "seq": 0})
+        big = b"\x87" + head[1:] + msgpack.packb("body") + b"\xdf" + n.to_bytes(4, "big") + ent.tobytes()
+        ep = f"ipc://{tmp}/big.ipc"
+        with Hub(ep, ["fluid"], peer_timeout=1.5, **FAST) as hub:
+            link = PeerLink(ep, "fluid", hub_timeout=1.5, **FAST)
+            link.hello(timeout=3)
+            ctx = zmq.Context()
+            s = ctx.socket(zmq.DEALER)
+            s.connect(ep)
+            s.send(big)
+            worst, t_end = 0.0, time.monotonic() + 3.0
+            while time.monotonic() < t_end:  # the hub keeps answering the live peer
+                t0 = time.perf_counter()
+                hub.send("fluid", "config", {})
+                link.recv(timeout=5)
+                worst = max(worst, time.perf_counter() - t0)
+            ok = hub.lost == {} and link.lost is None and s.poll(2000) and worst < 1.0
+            ctx.destroy(linger=0)
+            link.close()
+            return ok, f"{len(big) / 1e6:.0f} MB refused; nobody lost; slowest round trip meanwhile {worst * 1e3:.0f} ms"
+
+    def killed_peer(sig):
+        def run():
+            mpsfem = [sys.executable, "-m", "coupler.cli"]
+            ep = f"ipc://{tmp}/k{sig}.ipc"
+            out = Path(tmp) / f"k{sig}"
+            sets = ["--set", "scene.t_end=5.0", "--set", "coupling.heartbeat_timeout=2.0"]
+            c = subprocess.Popen(mpsfem + ["coupler", "dam_break_plate", "--bind", ep, "--out", str(out), "--quiet"]
+                                 + sets, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+            ps = {r: subprocess.Popen(mpsfem + [r, "--connect", ep, "--timeout", "2"], cwd=ROOT,
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                  for r in ("fluid", "structure")}
+            victim = "fluid" if sig == signal.SIGKILL else "structure"
+            try:
+                time.sleep(12.0)
+                t0 = time.monotonic()
+                ps[victim].send_signal(sig)
+                _, err = c.communicate(timeout=30)
+                dt = time.monotonic() - t0
+                return (f"the {victim} process was lost" in err and c.returncode == 130,
+                        f"{victim} named after {dt:.1f} s")
+            finally:
+                for p in [c] + list(ps.values()):
+                    if p.poll() is None:
+                        p.kill()
+                    p.wait()
+        return run
+
+    fault("result sent twice", twice)
+    fault("result of window 999", other_window)
+    fault("reply without ref_seq", no_ref)
+    fault("stuck solver loop (heartbeats alive)", stuck)
+    fault("pickle state in restore", pickle_state)
+    fault("hello hijack without the run token", hijack)
+    fault("18 MB stranger message", big_stranger)
+    fault("peer killed (SIGKILL)", killed_peer(signal.SIGKILL))
+    fault("peer stopped (SIGSTOP)", killed_peer(signal.SIGSTOP))
+    return results
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--messages", type=int, default=5000)
+    ap.add_argument("--seconds", type=float, default=120.0)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--no-faults", action="store_true")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory(prefix="mpsfem-fuzz-") as tmp:
+        t0 = time.monotonic()
+        tally = fuzz(args.messages, args.seconds, args.seed, tmp)
+        tally["fuzz_seconds"] = round(time.monotonic() - t0, 1)
+        fl = {} if args.no_faults else faults(tmp)
+    survived = sum(f["survived"] for f in fl.values())
+    if args.json:
+        print(json.dumps({"fuzz": tally, "faults": fl}, indent=1))
+    else:
+        print(f"fuzz: {tally['messages']} messages to the hub ({tally['checks']} liveness checks), "
+              f"{tally['peer_messages']} to a PeerLink / the example peer, in {tally['fuzz_seconds']} s: "
+              f"{tally['crashes']} crashes, {tally['hangs']} hangs, {tally['lost']} peers lost, "
+              f"example crashed: {tally['example_crashes']}, PeerLink crashed: {tally['peer_crashes']}")
+        print(f"faults: {len(fl)} injected, {survived} survived as documented")
+        for name, f in fl.items():
+            print(f"  {'ok  ' if f['survived'] else 'FAIL'} {name} ({f['seconds']} s): {f['note'][:150]}")
+    bad = tally["crashes"] + tally["hangs"] + tally["lost"] + tally["example_crashes"] + tally["peer_crashes"]
+    return 0 if bad == 0 and survived == len(fl) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
