@@ -178,11 +178,22 @@ def test_curve_keys_from_the_scene(tmp_path):
     assert r.returncode == 0, r.stderr
 
 
+def _tcp_connections_to(port):
+    """Established loopback tcp connections to ``port`` (from /proc/net/tcp)."""
+    n = 0
+    for line in Path("/proc/net/tcp").read_text().splitlines()[1:]:
+        f = line.split()
+        if int(f[2].split(":")[1], 16) == port and f[3] == "01":
+            n += 1
+    return n
+
+
 @pytest.mark.parametrize("intruder", ["unknown_key", "fluid_key_as_structure"])
 def test_curve_intruder_is_never_admitted(tmp_path, intruder):
-    """The real fluid joins; the structure seat is taken by an intruder (a key the coupler does not
-    know, or the fluid's own key saying hello as the structure). Were the intruder admitted, the
-    run would go ahead and complete (exit 0): it must instead end with the structure missing."""
+    """The real fluid joins; then an intruder tries the structure seat (a key the coupler does not
+    know, or the fluid's own key saying hello as the structure). Were it admitted, the run would
+    start at once (results.h5 appears, t_end 0.05 s is reached): instead the intruder is refused
+    (one line, exit 2) and the coupler keeps waiting with the seat empty."""
     keys = tmp_path / "keys"
     for name in ("coupler", "fluid", "structure"):
         subprocess.run(MPSFEM + ["keygen", str(keys), name], check=True, capture_output=True, cwd=ROOT)
@@ -190,27 +201,35 @@ def test_curve_intruder_is_never_admitted(tmp_path, intruder):
     secret = {"unknown_key": tmp_path / "other" / "structure.key_secret",
               "fluid_key_as_structure": keys / "fluid.key_secret"}[intruder]
     sets = ["scene.t_end=0.05", "coupling.transport=tcp", f'coupling.curve_keys="{keys}"',
-            "coupling.start_timeout=20"]
+            "coupling.start_timeout=300"]
     port = __import__("coupler.coupled_run", fromlist=["_free_port"])._free_port()
     ep = f"tcp://127.0.0.1:{port}"
-    coupler = subprocess.Popen(MPSFEM + ["coupler", "dam_break_plate", "--bind", ep, "--out", str(tmp_path / "refused"),
-                                         "--quiet"] + _sets(sets), stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    out = tmp_path / "refused"
+    coupler = subprocess.Popen(MPSFEM + ["coupler", "dam_break_plate", "--bind", ep, "--out", str(out), "--quiet"]
+                               + _sets(sets), stderr=subprocess.PIPE, text=True, cwd=ROOT)
     fluid = subprocess.Popen(MPSFEM + ["fluid", "--connect", ep, "--curve-secret", str(keys / "fluid.key_secret"),
                                        "--curve-server", str(keys / "coupler.key")], stdout=subprocess.DEVNULL,
                              stderr=subprocess.DEVNULL, cwd=ROOT)
-    thief = subprocess.Popen(MPSFEM + ["structure", "--connect", ep, "--curve-secret", str(secret), "--curve-server",
-                                       str(keys / "coupler.key")], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                             text=True, cwd=ROOT)
+    thief = None
     try:
-        _, err = coupler.communicate(timeout=90)
-        thief_out, _ = thief.communicate(timeout=30)
+        deadline = time.monotonic() + 120  # the fluid warms up, then connects and says hello at once
+        while _tcp_connections_to(port) < 1 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert _tcp_connections_to(port) >= 1 and coupler.poll() is None
+        time.sleep(0.5)
+        thief = subprocess.Popen(MPSFEM + ["structure", "--connect", ep, "--curve-secret", str(secret),
+                                           "--curve-server", str(keys / "coupler.key")], stdout=subprocess.PIPE,
+                                 stderr=subprocess.STDOUT, text=True, cwd=ROOT)
+        thief_out, _ = thief.communicate(timeout=60)
+        time.sleep(2.0)  # an admitted structure would have started (and finished) the run by now
+        assert coupler.poll() is None, coupler.communicate()[1]
+        assert not (out / "results.h5").exists()
     finally:
         for p in (fluid, thief, coupler):
-            if p.poll() is None:
+            if p is not None and p.poll() is None:
                 p.kill()
-            p.wait()
-    assert coupler.returncode == 130 and "did not connect" in err, err
-    assert "peers structure" in err and "fluid" not in err.split("did not connect")[1], err  # the fluid got in
+            if p is not None:
+                p.wait()
     assert thief.returncode == 2 and "refused" in thief_out, thief_out
 
 
