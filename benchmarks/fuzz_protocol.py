@@ -18,6 +18,8 @@ a peer killed (SIGKILL), a peer stopped (SIGSTOP), a result sent twice, a result
 window, a reply without ref_seq, a pickle state in restore, an 18 MB stranger message, a hello
 hijack without the run token, a stuck solver loop with live heartbeats.
 
+Part 3 (log volume): --flood refused messages from one stranger; the log lines they cost.
+
 Prints a tally (and JSON with --json). Counts and time are bounded by the arguments.
 """
 from __future__ import annotations
@@ -240,6 +242,39 @@ def fuzz_peers(rng, n, tmp, t_end):
     return out
 
 
+def flood(n, tmp):
+    """n refused messages from one stranger: (log lines, log bytes, error replies received)."""
+    import io
+
+    buf = io.StringIO()
+    handler = logging.StreamHandler(buf)
+    lg = logging.getLogger("coupler.transport")
+    level = lg.level
+    lg.addHandler(handler)
+    lg.setLevel(logging.WARNING)
+    ep = f"ipc://{tmp}/flood.ipc"
+    got = 0
+    try:
+        with Hub(ep, ["fluid"], peer_timeout=2.0, **FAST):
+            ctx = zmq.Context()
+            s = ctx.socket(zmq.DEALER)
+            s.connect(ep)
+            for i in range(n):
+                s.send(b"\xc1bad %d" % i)
+            end = time.monotonic() + 20
+            while got < n and time.monotonic() < end:
+                if s.poll(200):
+                    s.recv()
+                    got += 1
+            ctx.destroy(linger=0)
+    finally:
+        lg.removeHandler(handler)
+        lg.setLevel(level)
+    text = buf.getvalue()
+    return {"flood_messages": n, "flood_log_lines": text.count("\n"), "flood_log_bytes": len(text.encode()),
+            "flood_error_replies": got}
+
+
 # ---------------------------------------------------------------------------- faults
 def _remote(tmp, answer, **kw):
     from coupler.schedule import RemoteHandle
@@ -437,6 +472,7 @@ def main(argv=None):
     ap.add_argument("--messages", type=int, default=5000)
     ap.add_argument("--seconds", type=float, default=120.0)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--flood", type=int, default=5457, help="refused messages of the log-volume check")
     ap.add_argument("--no-faults", action="store_true")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
@@ -444,6 +480,7 @@ def main(argv=None):
         t0 = time.monotonic()
         tally = fuzz(args.messages, args.seconds, args.seed, tmp)
         tally["fuzz_seconds"] = round(time.monotonic() - t0, 1)
+        tally.update(flood(args.flood, tmp))
         fl = {} if args.no_faults else faults(tmp)
     survived = sum(f["survived"] for f in fl.values())
     if args.json:
@@ -453,6 +490,10 @@ def main(argv=None):
               f"{tally['peer_messages']} to a PeerLink / the example peer, in {tally['fuzz_seconds']} s: "
               f"{tally['crashes']} crashes, {tally['hangs']} hangs, {tally['lost']} peers lost, "
               f"example crashed: {tally['example_crashes']}, PeerLink crashed: {tally['peer_crashes']}")
+        print(f"log: {tally['flood_messages']} refused messages from one stranger -> {tally['flood_log_lines']} log "
+              f"lines ({tally['flood_log_bytes']} bytes); {tally['flood_error_replies']} error replies received"
+              + (" (the rest dropped at ZeroMQ's high-water mark)"
+                 if tally['flood_error_replies'] < tally['flood_messages'] else ""))
         print(f"faults: {len(fl)} injected, {survived} survived as documented")
         for name, f in fl.items():
             print(f"  {'ok  ' if f['survived'] else 'FAIL'} {name} ({f['seconds']} s): {f['note'][:150]}")
