@@ -117,6 +117,9 @@ def serve(endpoint: str, role: str, *, timeout: float = 5.0, curve=None, stream=
                 print(f"mpsfem {role}: the coupler was lost ({exc}); stopping", file=stream)
                 return EXIT_LOST
             except Exception as exc:  # a bug or an unexpected solver failure: report it, keep serving
+                sig = _interrupt_in_chain(exc)
+                if sig is not None:  # a signal that surfaced inside compiled code (numba's SystemError): stop
+                    raise KeyboardInterrupt(str(sig)) from exc
                 log.exception("%s failed on %s", role, kind)
                 link.reply(msg, "error", error_body("solver_error", f"{role}: {type(exc).__name__}: {exc}", msg))
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM/SIGHUP (coupler/signals.py): tell the coupler
@@ -128,6 +131,17 @@ def serve(endpoint: str, role: str, *, timeout: float = 5.0, curve=None, stream=
         return 130
     finally:
         link.close()
+
+
+def _interrupt_in_chain(exc):
+    """The KeyboardInterrupt (Ctrl-C, or SIGTERM/SIGHUP turned into one) that caused ``exc``, if any."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return None
 
 
 def _warm_up(role):
