@@ -95,12 +95,16 @@ def test_implicit_iqn_ils_converges_every_window_at_ratio_0_1(tmp_path):
 @pytest.mark.parametrize("ratio, converged", [(0.03, True), (0.01, False)])
 def test_implicit_iqn_ils_lowest_ratios(tmp_path, ratio, converged):
     """Full run (0.6 s; 15-35 s each): 0.03 converges every window; 0.01 completes with one of
-    60 windows at the 30-iteration cap (accepted, residual recorded)."""
-    res, d = _coupled(tmp_path, f"im_{ratio}", f"structures.0.density={ratio * RHO_F}", "coupling.scheme=implicit")
+    60 windows at the 30-iteration cap when told to accept it (coupling.on_nonconvergence =
+    "warn"; the default stops there)."""
+    res, d = _coupled(tmp_path, f"im_{ratio}", f"structures.0.density={ratio * RHO_F}", "coupling.scheme=implicit",
+                      'coupling.on_nonconvergence="warn"')
     assert res.status == "completed", res.message
     assert _finite(d)
     assert 1e-3 < np.abs(d["tip"][:, 0]).max() < 0.03
     at_cap = int((d["iterations"] >= 30).sum())
+    with h5py.File(tmp_path / f"im_{ratio}" / "results.h5") as f:
+        assert int(f.attrs["nonconverged_windows"]) == at_cap
     if converged:
         assert d["residual"].max() <= 1e-4 and at_cap == 0
     else:
