@@ -137,3 +137,29 @@ def test_sigterm_to_the_fluid_process_is_reported_by_name_at_once(tmp_path):
         assert f.attrs["status"] == "interrupted"
         assert "fluid" in f.attrs["message"], f.attrs["message"]
     assert took < 25, took  # not the 30 s heartbeat timeout
+
+
+def test_sigterm_stops_a_structure_run_as_interrupted(tmp_path):
+    """A structure-only run: before, SIGTERM killed it with status "running"."""
+    out = tmp_path / "run"
+    p = subprocess.Popen(MPSFEM + ["run", "plate_vibration", "--out", str(out), "--quiet", "--set", "scene.t_end=500"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+
+    def samples():
+        try:
+            with h5py.File(out / "results.h5", "r", locking=False) as f:
+                return len(f["structure/plate/time"])
+        except (OSError, KeyError):
+            return 0
+    try:
+        _wait(lambda: samples() > 10, 60, "the first flushed samples")
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=20)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 130, err[-2000:]
+    with h5py.File(out / "results.h5", "r") as f:
+        assert f.attrs["status"] == "interrupted" and "SIGTERM" in f.attrs["message"]
+        n = len(f["structure/plate/time"])
+        assert n > 10 and f["structure/plate/time"][-1] == pytest.approx(f.attrs["t_final"], abs=0.01)
