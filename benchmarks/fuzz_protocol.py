@@ -263,9 +263,10 @@ def flood(n, tmp):
                 s.send(b"\xc1bad %d" % i)
             end = time.monotonic() + 20
             while got < n and time.monotonic() < end:
-                if s.poll(200):
-                    s.recv()
-                    got += 1
+                if not s.poll(1000):
+                    break  # quiet for 1 s: the rest of the replies were dropped (high-water mark)
+                s.recv()
+                got += 1
             ctx.destroy(linger=0)
     finally:
         lg.removeHandler(handler)

@@ -164,9 +164,9 @@ def test_a_huge_message_from_a_stranger_changes_nothing(tmp_path, closing):
         while not stop.is_set():
             try:
                 m = link.recv(timeout=0.2)
-            except Exception:
+                link.reply(m, "result", {"x": m.body["x"]})
+            except Exception:  # closed at the end of the test
                 continue
-            link.reply(m, "result", {"x": m.body["x"]})
 
     threads = [threading.Thread(target=echo, args=(lk,), daemon=True) for lk in links.values()]
     for t in threads:
@@ -359,9 +359,9 @@ def _remote(tmp_path, closing, answer, **kw):
         while not stop.is_set():
             try:
                 m = link.recv(timeout=0.2)
-            except Exception:
+                answer(link, m)
+            except Exception:  # closed at the end of the test
                 continue
-            answer(link, m)
 
     th = threading.Thread(target=loop, daemon=True)
     th.start()
@@ -456,10 +456,11 @@ def test_refused_message_log_is_rate_limited(tmp_path, closing, caplog):
 def test_fuzz_script_bounded_run_finds_no_crash():
     """benchmarks/fuzz_protocol.py with 1000 messages and no fault runs: 0 crashes, hangs, losses."""
     r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "fuzz_protocol.py"), "--messages", "1000",
-                        "--seconds", "60", "--no-faults", "--json"], capture_output=True, text=True, timeout=120, cwd=ROOT)
+                        "--seconds", "60", "--no-faults", "--flood", "300", "--json"], capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert r.returncode == 0, r.stdout + r.stderr
     import json
 
     fz = json.loads(r.stdout)["fuzz"]
     assert fz["messages"] + fz["peer_messages"] == 1000 and fz["checks"] >= 8
     assert fz["crashes"] == fz["hangs"] == fz["lost"] == fz["example_crashes"] == fz["peer_crashes"] == 0
+    assert fz["flood_error_replies"] == 300 and fz["flood_log_lines"] <= 12  # answered, but not logged each
