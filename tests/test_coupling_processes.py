@@ -306,3 +306,29 @@ def test_schemes_over_sockets_match_one_process(tmp_path, scheme):
     with h5py.File(tmp_path / "three" / "results.h5") as f:
         its = f["coupling/windows/iterations"][()]
     assert (its.max() > 1) == (scheme == "implicit")
+
+
+def test_a_duplicated_result_stops_the_run_as_a_protocol_error(tmp_path):
+    """Issue 12 point 8 in a real run: an external structure that sends the result of window 5
+    twice. Before, every later window shifted by one and the run said "completed"; now the run
+    stops at window 6 with a protocol error naming the structure."""
+    wrapper = tmp_path / "twice.py"
+    wrapper.write_text(
+        "import runpy, sys\n"
+        f"ns = runpy.run_path({str(ROOT / 'examples' / 'external_beam.py')!r})\n"
+        "Link, reply = ns['Link'], ns['Link'].reply\n"
+        "def twice(self, to, kind, body=None):\n"
+        "    reply(self, to, kind, body)\n"
+        "    if kind == 'result' and to['window'] == 5:\n"
+        "        reply(self, to, kind, body)\n"
+        "Link.reply = twice\n"
+        "sys.exit(ns['main'](sys.argv[1]))\n")
+    sets = ["scene.t_end=0.2", "structures.0.geometry=linear", "structure.adapter=external",
+            f'structure.command=["{sys.executable}","{wrapper}"]']
+    r = subprocess.run(MPSFEM + ["run", "dam_break_plate", "--out", str(tmp_path / "run"), "--quiet"] + _sets(sets),
+                       capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert r.returncode != 0, r.stderr
+    assert "protocol error" in r.stderr and "structure" in r.stderr and "window 5" in r.stderr, r.stderr
+    with h5py.File(tmp_path / "run" / "results.h5") as f:
+        assert f.attrs["status"] != "completed"
+        assert f["coupling/windows/window"].shape[0] == 6  # windows 0-5 kept, nothing after
