@@ -52,15 +52,30 @@ class ExternalAdapter(Participant):
             raise AdapterError(f"{self.role}: external program {command[0]!r}: {exc}", "peer_failed") from None
         return reply.body.get("interface", {})
 
-    def _call(self, kind, body, window=0, t=0.0, timeout=3600.0):
-        from coupler.transport import RemoteError, TransportError
+    #: a request may wait FACTOR x the slowest answer so far, at least FLOOR s (FIRST before any)
+    FLOOR, FACTOR, FIRST = 60.0, 20.0, 600.0
 
+    def _call(self, kind, body, window=0, t=0.0, timeout=None):
+        import time
+
+        from coupler.transport import RemoteError, TransportError, TransportTimeout
+
+        slowest = getattr(self, "_slowest", None)
+        if timeout is None:
+            timeout = self.FIRST if slowest is None else max(self.FLOOR, self.FACTOR * slowest)
+        t0 = time.perf_counter()
         try:
-            return self.hub.request(self.role, kind, body, window=window, time=t, timeout=timeout).body
+            reply = self.hub.request(self.role, kind, body, window=window, time=t, timeout=timeout).body
         except RemoteError as exc:
             raise AdapterError(f"{self.role} (external): {exc}", getattr(exc, "code", "solver_error")) from None
+        except TransportTimeout:  # alive (heartbeats) but its solver does not answer
+            raise AdapterError(f"{self.role} (external): alive but no answer to {kind} of window {window} "
+                               f"after {timeout:.3g} s", "peer_failed") from None
         except TransportError as exc:
             raise AdapterError(f"{self.role} (external): {exc}", "peer_failed") from None
+        took = time.perf_counter() - t0
+        self._slowest = took if slowest is None else max(slowest, took)
+        return reply
 
     def advance(self, window, t, dt, data_in):
         return self._call("advance", {"dt": float(dt), "data": data_in}, window, t).get("data", {})
