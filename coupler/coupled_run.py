@@ -314,7 +314,7 @@ def _drive(sc, out, fluid, structure, quiet, mode, traffic=None, restart=None) -
         elif isinstance(exc, PeerLost):
             status, message = "interrupted", f"the {exc.name} process was lost ({exc.reason})"
         elif isinstance(exc, RemoteError) and exc.code == "interrupted":
-            status, message = "interrupted", f"the {exc.name} process was stopped: {exc.reason}"
+            status, message = "interrupted", exc.reason or f"the {exc.name} process was stopped"
             gone = exc.name  # it has said goodbye: no finalize to wait for
         elif isinstance(exc, RemoteError):  # "diverged" only for a numerical divergence
             status = "diverged" if exc.code in DIVERGED_CODES else "failed"
