@@ -133,6 +133,26 @@ def test_forged_checkpoint_is_refused_with_one_line(tmp_path):
     assert len(lines) == 1 and "pickle" in lines[0] and "Traceback" not in r.stderr, r.stderr
 
 
+@pytest.mark.parametrize("tamper", ["unknown_class", "object_array", "not_a_checkpoint"])
+def test_tampered_checkpoint_in_the_new_format_is_refused(tmp_path, tamper):
+    """Point 1: a msgpack checkpoint that names a class outside the allow-list (e.g. os.system),
+    holds an object array, or is some other document: exit 2, one line, nothing imported."""
+    out = tmp_path / "run"
+    (out / "checkpoints").mkdir(parents=True)
+    tree = {"unknown_class": {"__t__": "obj", "class": "posix.system", "attrs": {}},
+            "object_array": {"__t__": "nd", "dtype": "|O", "shape": [1], "data": b"\x00" * 8},
+            "not_a_checkpoint": {"hello": 1}}[tamper]
+    doc = {"format": "mpsfem-state", "version": 1, "data": {"version": 2, "scene": "", "acc": tree}}
+    (out / "checkpoints" / "window_0000010.ckpt").write_bytes(msgpack.packb(doc, use_bin_type=True))
+    r = subprocess.run(MPSFEM + ["run", "--restart", str(out), "--single-process", "--quiet"],
+                       capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "window_0000010.ckpt" in lines[0], r.stderr
+    assert {"unknown_class": "posix.system", "object_array": "dtype",
+            "not_a_checkpoint": "not a checkpoint"}[tamper] in lines[0], lines[0]
+
+
 # ------------------------------------------------------------------ 2. one message cannot stop a run
 def _big_hello(n=2_000_000) -> bytes:
     """A hello whose body is one map of n distinct tiny entries (about 10 n bytes), built directly."""
