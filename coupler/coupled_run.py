@@ -329,6 +329,7 @@ def _drive(sc, out, fluid, structure, quiet, mode, traffic=None, restart=None) -
             status, message = "failed", f"{type(exc).__name__}: {exc} (at t = {coupling.time:.6g} s; traceback in run.log)"
             log.exception("unexpected failure")
     finally:
+        sig.raise_now = False  # a signal from here on must not cut the status and the close short
         progress.done()
         if status != "completed":
             log.error("%s: %s", status, message)
