@@ -58,7 +58,7 @@ def test_window_load_is_mean_of_k_step_loads(monkeypatch):
 
     def fake_loads(states):
         calls.append(1)
-        return {"plate": np.full((16, 3), float(len(calls)))}
+        return {"plate": np.full((16, 3), float(len(calls)))}, {"plate": (np.zeros(2), np.zeros(2))}
 
     monkeypatch.setattr(fl, "_loads", fake_loads)
     out = fl.advance(0, 0.0, 0.01, {"kinematics": desc["kinematics"]})
