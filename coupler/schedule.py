@@ -766,7 +766,7 @@ class Coupling:
         wf = ws = 0.0
         res = math.inf
         last = None  # (d, d~) of the last iteration that both sides completed
-        best = None  # (|r|, d, d~) of the smallest residual so far
+        best = (math.inf, None)  # (residual, d) of the best completed iteration
         fallbacks = 0
         it = 0
         while it < s.max_iterations:
@@ -798,8 +798,23 @@ class Coupling:
                 raise CouplingError(f"implicit coupling: non-finite interface residual in window {w}")
             if res <= s.tolerance:
                 return fo, so, it, res, wf, ws
+            if res < best[0]:
+                best = (res, d)
             last = (d, d_tilde)
             d = self.acc.update(d, d_tilde)
+        if s.on_nonconvergence != "stop" and best[0] < res:
+            # the window will be accepted unconverged: accept its best iterate, not the last one
+            self.fluid.restore()
+            self.structure.restore()
+            fo = self.fluid.advance(w, t, dt, {"kinematics": start, "end": _unpack(best[1], self.names, self.sizes,
+                                                                                     self.scale)})
+            so = self.structure.advance(w, t, dt, {"loads": fo["loads"]})
+            wf += fo["stats"].get("wall", 0.0)
+            ws += so["stats"].get("wall", 0.0)
+            d_tilde = _pack(so["kinematics"], self.names, self.scale)
+            res = float(np.linalg.norm(d_tilde - best[1])) / max(float(np.linalg.norm(d_tilde - d_n)),
+                                                                 1e-12 * self.thickness)
+            it += 1
         return fo, so, it, res, wf, ws
 
     def finalize(self):

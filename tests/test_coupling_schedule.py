@@ -207,9 +207,25 @@ def test_nonconvergence_stops_by_default_and_warn_counts():
         logging.getLogger("mpsfem").removeHandler(seen)
     bad = [r for r in w.records if not r.converged]
     assert len(w.records) == 5 and w.nonconverged == len(bad) >= 1
-    assert all(r.iterations == 3 and r.residual > 1e-6 for r in bad)
+    assert all(r.iterations in (3, 4) and r.residual > 1e-6 for r in bad)  # 4: the best iterate re-run
     warned = [m for m in seen.messages if "did not converge" in m]
     assert len(warned) == len(bad) and "residual" in warned[0]
+
+
+def test_unconverged_window_accepts_its_best_iterate():
+    """With "warn" a window at max_iterations is accepted at its best iterate: constant relaxation
+    0.5 at m_a/m_s = 100 overshoots more at every iteration, so the predictor (iteration 1) is the
+    best, and it is re-run once more (4 iterations recorded for max_iterations = 3)."""
+    runs = {}
+    for n in (1, 3):
+        c = _toy(100.0, "implicit", "constant", t_end=0.01)
+        c.s.max_iterations, c.s.on_nonconvergence = n, "warn"
+        c.run()
+        runs[n] = c
+    one, three = runs[1].records[0], runs[3].records[0]
+    assert one.iterations == 1 and three.iterations == 4 and not three.converged
+    assert three.residual == pytest.approx(one.residual, rel=1e-12)
+    assert np.allclose(runs[3].kin["plate"]["x"], runs[1].kin["plate"]["x"], rtol=0, atol=1e-15)
 
 
 @pytest.mark.parametrize("policy", ["stop", "warn"])
