@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 import re
+import time as _time
 from dataclasses import dataclass, field
 from typing import Any, Hashable
 
@@ -97,6 +98,12 @@ MAX_NDIM = 32
 #: of tiny entries costs no decoding time.  Bulk data travels as arrays (one bin each).
 MAX_MAP_LEN = 65536
 MAX_ARRAY_LEN = 1 << 20
+
+#: Messages larger than this are decoded incrementally, STREAM_CHUNK bytes at a time, yielding
+#: the interpreter between chunks: a large message never holds the GIL for long, so other
+#: threads (the transport's heartbeats) keep running while it is decoded.
+STREAM_BYTES = 1 << 20
+STREAM_CHUNK = 256 * 1024
 
 #: Header keys, in the order they are written.
 HEADER_KEYS = ("version", "sender", "kind", "window", "time", "seq", "body")
@@ -334,6 +341,29 @@ def _from_wire(obj: Any, depth: int) -> Any:
     raise ProtocolError(f"msgpack value of type {type(obj).__name__} not allowed", "bad_field")
 
 
+def _unpack_stream(data, size: int, limits: dict):
+    """msgpack.unpackb in STREAM_CHUNK pieces (the same result and errors), yielding between them."""
+    u = msgpack.Unpacker(max_buffer_size=size, **limits)
+    view = memoryview(data).cast("B")
+    obj, done = None, False
+    for i in range(0, size, STREAM_CHUNK):
+        if done:
+            raise msgpack.ExtraData(obj, b"")
+        u.feed(view[i:i + STREAM_CHUNK])
+        try:
+            obj, done = u.unpack(), True
+        except msgpack.OutOfData:
+            pass
+        _time.sleep(0)  # let other threads run
+    if not done:
+        raise ValueError("truncated message")
+    try:
+        u.unpack()
+    except msgpack.OutOfData:
+        return obj
+    raise msgpack.ExtraData(obj, b"")
+
+
 def _decode(data: Any, max_bytes: int) -> Message:
     if not isinstance(data, (bytes, bytearray, memoryview)):
         raise ProtocolError(f"expected bytes, got {type(data).__name__}", "malformed")
@@ -342,10 +372,10 @@ def _decode(data: Any, max_bytes: int) -> Message:
         raise ProtocolError(f"message is {size} bytes (limit {max_bytes})", "too_large")
     if size == 0:
         raise ProtocolError("empty message", "malformed")
+    limits = dict(raw=False, strict_map_key=True, use_list=True, max_str_len=size, max_bin_len=size,
+                  max_map_len=min(MAX_MAP_LEN, size), max_array_len=min(MAX_ARRAY_LEN, size))
     try:
-        obj = msgpack.unpackb(data, raw=False, strict_map_key=True, use_list=True,
-                              max_str_len=size, max_bin_len=size,
-                              max_map_len=min(MAX_MAP_LEN, size), max_array_len=min(MAX_ARRAY_LEN, size))
+        obj = msgpack.unpackb(data, **limits) if size <= STREAM_BYTES else _unpack_stream(data, size, limits)
     except Exception as exc:
         raise ProtocolError(
             f"not a valid msgpack object ({type(exc).__name__}: {str(exc)[:80]})", "malformed"

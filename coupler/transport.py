@@ -32,7 +32,11 @@ The hub identifies the sender of a frame by its routing id (the envelope)
 before it decodes the body: a connection that has not said hello may send at
 most ``PRE_HELLO_MAX_BYTES`` (64 KiB), so a stranger's message is refused
 without the cost of decoding it; maps and lists are length-capped by msgpack
-itself (``protocol.MAX_MAP_LEN``).  A hello is accepted only with the run's
+itself (``protocol.MAX_MAP_LEN``).  An introduced peer's message larger than
+``LAZY_DECODE_BYTES`` is queued undecoded and decoded by the thread that takes
+it (:meth:`Hub.recv`), outside the lock and in pieces that yield the GIL
+(``protocol.STREAM_BYTES``), so the heartbeat thread is never held up by a
+decode.  A hello is accepted only with the run's
 token when the hub has one (``token=``; ``mpsfem run`` hands a fresh one to its
 processes in ``MPSFEM_RUN_TOKEN``) and, with CURVE, only from a key authorised
 for that peer name.  Every reply must name its request (same window, body key
@@ -119,6 +123,10 @@ _MAX_DRAIN = 256  # frames handled per poll before heartbeats get a look in
 
 #: Largest message accepted from a connection that has not said hello (a hello is ~100 bytes).
 PRE_HELLO_MAX_BYTES = 64 * 1024
+
+#: An introduced peer's messages larger than this are decoded by the thread that takes them
+#: (Hub.recv), outside the hub's lock, so heartbeats never wait for a decode.
+LAZY_DECODE_BYTES = 64 * 1024
 
 #: Environment variable through which ``mpsfem run`` hands its processes the run's token.
 TOKEN_ENV = "MPSFEM_RUN_TOKEN"
@@ -549,6 +557,15 @@ class _Endpoint:
 # ----------------------------------------------------------------------------
 
 
+class _Raw:
+    """An introduced peer's message kept undecoded until it is taken (see LAZY_DECODE_BYTES)."""
+
+    __slots__ = ("rid", "data")
+
+    def __init__(self, rid: bytes, data: bytes):
+        self.rid, self.data = rid, data
+
+
 @dataclass
 class _Peer:
     name: str
@@ -589,6 +606,7 @@ class Hub(_Endpoint):
         self._roles = dict(curve.roles) if curve is not None and curve.roles is not None else None
         self._frame_user: str | None = None
         self._refusals = _RateLimit()
+        self._raw_pending: dict[str, int] = {}
         for n in self.peer_names:
             if not valid_name(n) or n == name:
                 raise ValueError(f"invalid peer name {n!r}")
@@ -698,10 +716,18 @@ class Hub(_Endpoint):
                 self._raise_if_lost(n)
                 q = self._inbox[n]
                 if q and (best is None or q[0][0] < best[0][0]):
-                    best = q
-            return best.popleft()[1] if best is not None else None
+                    best, best_name = q, n
+            return (best_name, best.popleft()[1]) if best is not None else None
 
-        return self._wait(ready, timeout, lambda: f"a message from {name or 'any peer'}")
+        deadline = _time.monotonic() + timeout
+        while True:
+            n, item = self._wait(ready, max(0.0, deadline - _time.monotonic()),
+                                 lambda: f"a message from {name or 'any peer'}")
+            if not isinstance(item, _Raw):
+                return item
+            msg = self._take_raw(n, item)  # decoded here, without the lock
+            if msg is not None:
+                return msg
 
     def request(self, name: str, kind: str, body: dict | None = None, *, window: int = 0,
                 time: float = 0.0, timeout: float = 10.0, expect: str | None = None) -> Message:
@@ -728,8 +754,13 @@ class Hub(_Endpoint):
         def ready():
             for n in sorted(pending):
                 self._raise_if_lost(n)
-                if self._inbox[n]:
-                    got[n] = _check_reply(n, self._inbox[n].popleft()[1], expect)
+                while self._inbox[n] and n in pending:
+                    item = self._inbox[n].popleft()[1]
+                    if isinstance(item, _Raw):
+                        item = self._take_raw(n, item)  # (decoded under the lock here)
+                        if item is None:
+                            continue
+                    got[n] = _check_reply(n, item, expect)
                     pending.discard(n)
             return got if not pending else None
 
@@ -837,6 +868,11 @@ class Hub(_Endpoint):
                 f"(limit {limit})" if name is None else
                 f"message is {len(parts[0])} bytes (limit {limit})", "too_large"), None)
             return
+        if name is not None and (len(parts[0]) > LAZY_DECODE_BYTES or self._raw_pending.get(name)):
+            # large (or queued behind a large one, to keep the seq order): decoded by the taker
+            self._raw_pending[name] = self._raw_pending.get(name, 0) + 1
+            self._inbox[name].append((next(self._arrival), _Raw(rid, parts[0])))
+            return
         try:
             msg = decode(parts[0], limit)
         except ProtocolError as err:
@@ -851,23 +887,49 @@ class Hub(_Endpoint):
             else:
                 log.warning("hub: error from unidentified connection: %s", msg.body)
             return
+        if self._accept(rid, name, msg):
+            self._inbox[name].append((next(self._arrival), msg))
+
+    def _accept(self, rid: bytes, name: str, msg: Message) -> bool:
+        """Sender and seq checks of a decoded message of peer ``name``; True if it is to be
+        delivered (not a heartbeat, not refused)."""
         if msg.sender != name:
             self._refuse(rid, ProtocolError(
                 f"sender {msg.sender!r} on the connection of {name!r}", "sender_mismatch"), msg)
-            return
+            return False
         try:
             self._checker.check(name, msg.seq)
         except ProtocolError as err:
             self._refuse(rid, err, msg)
-            return
+            return False
         if msg.kind == "heartbeat":
-            return
+            return False
         if msg.kind == "bye":
-            self._peers[name].departed = True
+            if name in self._peers:
+                self._peers[name].departed = True
         elif msg.kind == "error":
             log.warning("hub: %s reported error: %s: %s", name,
                         msg.body.get("code"), msg.body.get("reason"))
-        self._inbox[name].append((next(self._arrival), msg))
+        return True
+
+    def _take_raw(self, name: str, item: "_Raw") -> Message | None:
+        """Decode a deferred message (without the lock unless the caller holds it), then check
+        it in order; the message, or None if it was refused or a heartbeat."""
+        try:
+            msg, err = decode(item.data, self.max_bytes), None
+        except ProtocolError as exc:
+            msg, err = None, exc
+        with self._lock:
+            self._raw_pending[name] = max(0, self._raw_pending.get(name, 0) - 1)
+            if err is not None:
+                self._refuse(item.rid, err, None)
+                return None
+            if self._rid_name.get(item.rid) != name:
+                return None  # from a connection that has since been replaced
+            if msg.kind == "hello":
+                self._on_hello(item.rid, msg)
+                return None
+            return msg if self._accept(item.rid, name, msg) else None
 
     def _on_hello(self, rid: bytes, msg: Message) -> None:
         name = msg.sender
@@ -900,6 +962,7 @@ class Hub(_Endpoint):
             return
         if current is not None and current.rid != rid:
             self._rid_name.pop(current.rid, None)
+        self._raw_pending[name] = 0
         now = _time.monotonic()
         self._checker.forget(name)
         self._checker.check(name, msg.seq)

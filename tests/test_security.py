@@ -215,6 +215,46 @@ def test_a_huge_message_from_a_stranger_changes_nothing(tmp_path, closing):
     assert err["kind"] == "error" and err["body"]["code"] == "too_large"
 
 
+def _many_maps(seq, nmaps=60, n=60000) -> bytes:
+    """A structure result whose body holds nmaps maps of n tiny entries each (within the caps)."""
+    digits = np.char.zfill(np.arange(n).astype("U7"), 7).astype("S7")
+    e = np.empty((n, 9), "u1")
+    e[:, 0], e[:, 8] = 0xA7, 0x00
+    e[:, 1:8] = np.frombuffer(digits.tobytes(), "u1").reshape(n, 7)
+    inner = b"\xdf" + n.to_bytes(4, "big") + e.tobytes()
+    body = b"\xde" + nmaps.to_bytes(2, "big") + b"".join(msgpack.packb(f"k{i}") + inner for i in range(nmaps))
+    head = msgpack.packb({"version": 1, "sender": "structure", "kind": "result", "window": 0, "time": 0.0,
+                          "seq": seq})
+    return b"\x87" + head[1:] + msgpack.packb("body") + body
+
+
+def test_decoding_a_huge_message_of_a_peer_does_not_stall_heartbeats(tmp_path, closing):
+    """Point 2: even an introduced peer's 32 MB message of 3.6 million entries (within the caps)
+    is decoded outside the hub's lock and in pieces, so heartbeats to the other peer keep flowing
+    while it is decoded: nobody is declared lost (timeout 1.5 s)."""
+    ep = f"ipc://{tmp_path}/h.ipc"
+    h = Hub(ep, ["fluid", "structure"], heartbeat_interval=0.2, peer_timeout=1.5)
+    closing(h)
+    links = {n: PeerLink(ep, n, heartbeat_interval=0.2, hub_timeout=1.5) for n in ("fluid", "structure")}
+    for link in links.values():
+        closing(link)
+        link.hello(timeout=5)
+    h.wait_for_peers(timeout=5)
+    s = links["structure"]
+    with s._lock:  # send the big message on the structure's own connection, in sequence
+        big = _many_maps(s._seq)
+        s._sock.send(big)
+        s._seq += 1
+        s._last_sent = time.monotonic()
+    t0 = time.perf_counter()
+    msg = h.recv("structure", timeout=60)
+    took = time.perf_counter() - t0
+    assert msg.kind == "result" and len(msg.body) == 60 and len(msg.body["k0"]) == 60000
+    time.sleep(0.5)
+    assert h.lost == {} and all(lk.lost is None for lk in links.values()), (took, h.lost)
+    print(f"decoded {len(big) / 1e6:.0f} MB in {took:.2f} s")
+
+
 def test_msgpack_length_caps_refuse_before_decoding():
     """Point 2: even from a registered peer, one map of millions of entries is refused at its header."""
     from coupler.protocol import ProtocolError, decode
