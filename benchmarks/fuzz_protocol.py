@@ -16,7 +16,8 @@ request not answered in time), a peer declared lost, or a dead example process.
 Part 2 (faults): each injected fault must end as documented (named, refused, or unchanged run):
 a peer killed (SIGKILL), a peer stopped (SIGSTOP), a result sent twice, a result of another
 window, a reply without ref_seq, a pickle state in restore, an 18 MB stranger message, a hello
-hijack without the run token, a stuck solver loop with live heartbeats.
+hijack without the run token, a stuck solver loop with live heartbeats, a 32 MB message of 3.6
+million entries from an introduced peer (heartbeats must go on while it is decoded).
 
 Part 3 (log volume): --flood refused messages from one stranger; the log lines they cost.
 
@@ -429,12 +430,40 @@ def faults(tmp):
             link.close()
             return ok, f"{len(big) / 1e6:.0f} MB refused; nobody lost; slowest round trip meanwhile {worst * 1e3:.0f} ms"
 
+    def big_member():
+        n, nmaps = 60000, 60  # a result of 3.6 million entries within the caps, from an introduced peer
+        digits = np.char.zfill(np.arange(n).astype("U7"), 7).astype("S7")
+        e = np.empty((n, 9), "u1")
+        e[:, 0], e[:, 8] = 0xA7, 0
+        e[:, 1:8] = np.frombuffer(digits.tobytes(), "u1").reshape(n, 7)
+        inner = b"\xdf" + n.to_bytes(4, "big") + e.tobytes()
+        body = b"\xde" + nmaps.to_bytes(2, "big") + b"".join(msgpack.packb(f"k{i}") + inner for i in range(nmaps))
+        ep = f"ipc://{tmp}/bigm.ipc"
+        with Hub(ep, ["fluid", "structure"], peer_timeout=1.5, **FAST) as hub:
+            links = {r: PeerLink(ep, r, hub_timeout=1.5, **FAST) for r in ("fluid", "structure")}
+            for lk in links.values():
+                lk.hello(timeout=3)
+            s = links["structure"]
+            with s._lock:
+                head = msgpack.packb({"version": 1, "sender": "structure", "kind": "result", "window": 0,
+                                      "time": 0.0, "seq": s._seq})
+                s._sock.send(b"\x87" + head[1:] + msgpack.packb("body") + body)
+                s._seq += 1
+            t0 = time.perf_counter()
+            m = hub.recv("structure", timeout=60)
+            took = time.perf_counter() - t0
+            time.sleep(0.5)
+            ok = len(m.body) == nmaps and hub.lost == {} and all(lk.lost is None for lk in links.values())
+            for lk in links.values():
+                lk.close()
+            return ok, f"decoded in {took:.1f} s (timeout 1.5 s); nobody lost: {ok}"
+
     def killed_peer(sig):
         def run():
             mpsfem = [sys.executable, "-m", "coupler.cli"]
             ep = f"ipc://{tmp}/k{sig}.ipc"
             out = Path(tmp) / f"k{sig}"
-            sets = ["--set", "scene.t_end=5.0", "--set", "coupling.heartbeat_timeout=2.0"]
+            sets = ["--set", "scene.t_end=60.0", "--set", "coupling.heartbeat_timeout=2.0"]
             c = subprocess.Popen(mpsfem + ["coupler", "dam_break_plate", "--bind", ep, "--out", str(out), "--quiet"]
                                  + sets, stderr=subprocess.PIPE, text=True, cwd=ROOT)
             ps = {r: subprocess.Popen(mpsfem + [r, "--connect", ep, "--timeout", "2"], cwd=ROOT,
@@ -442,13 +471,23 @@ def faults(tmp):
                   for r in ("fluid", "structure")}
             victim = "fluid" if sig == signal.SIGKILL else "structure"
             try:
-                time.sleep(12.0)
+                import h5py
+
+                deadline = time.monotonic() + 60
+                while time.monotonic() < deadline:  # until windows are being computed
+                    try:
+                        with h5py.File(out / "results.h5", "r", locking=False) as f:
+                            if f["structure/plate/time"].shape[0] > 5:
+                                break
+                    except (OSError, KeyError):
+                        pass
+                    time.sleep(0.2)
                 t0 = time.monotonic()
                 ps[victim].send_signal(sig)
                 _, err = c.communicate(timeout=30)
                 dt = time.monotonic() - t0
-                return (f"the {victim} process was lost" in err and c.returncode == 130,
-                        f"{victim} named after {dt:.1f} s")
+                ok = f"the {victim} process was lost" in err and c.returncode == 130
+                return ok, f"{victim} named after {dt:.1f} s" + ("" if ok else f" (exit {c.returncode}: {err[-200:]})")
             finally:
                 for p in [c] + list(ps.values()):
                     if p.poll() is None:
@@ -463,6 +502,7 @@ def faults(tmp):
     fault("pickle state in restore", pickle_state)
     fault("hello hijack without the run token", hijack)
     fault("18 MB stranger message", big_stranger)
+    fault("32 MB message of 3.6 million entries from an introduced peer", big_member)
     fault("peer killed (SIGKILL)", killed_peer(signal.SIGKILL))
     fault("peer stopped (SIGSTOP)", killed_peer(signal.SIGSTOP))
     return results
