@@ -95,16 +95,17 @@ def test_implicit_iqn_ils_converges_every_window_at_ratio_0_1(tmp_path):
 @pytest.mark.parametrize("ratio, converged", [(0.03, True), (0.01, False)])
 def test_implicit_iqn_ils_lowest_ratios(tmp_path, ratio, converged):
     """Full run (0.6 s; 15-35 s each): 0.03 converges every window; 0.01 completes with a few of
-    60 windows at the 30-iteration cap (5 measured) when told to accept them (coupling.on_nonconvergence =
+    60 windows at the 30-iteration cap (4 measured) when told to accept them (coupling.on_nonconvergence =
     "warn"; the default stops there)."""
     res, d = _coupled(tmp_path, f"im_{ratio}", f"structures.0.density={ratio * RHO_F}", "coupling.scheme=implicit",
                       'coupling.on_nonconvergence="warn"')
     assert res.status == "completed", res.message
     assert _finite(d)
     assert 1e-3 < np.abs(d["tip"][:, 0]).max() < 0.03
-    at_cap = int((d["iterations"] >= 30).sum())
     with h5py.File(tmp_path / f"im_{ratio}" / "results.h5") as f:
+        at_cap = int((f["coupling/windows/converged"][()] == 0).sum())
         assert int(f.attrs["nonconverged_windows"]) == at_cap
+    assert np.all(d["iterations"][d["residual"] > 1e-4] >= 30)
     if converged:
         assert d["residual"].max() <= 1e-4 and at_cap == 0
     else:
