@@ -7,7 +7,8 @@ height (the wall below the window ends there; the window keeps its top at y = 4 
 is 4 - foot). Every run is the built-in scene at a coarse spacing, coupled in this process, to
 ``--t-end`` (the landmarks lie before 1.6 s):
 
-    python benchmarks/seed_layout.py                         # 10 layouts at 0.075 m, to 1.6 s
+    python benchmarks/seed_layout.py                         # 12 layouts at 0.075 m, to 1.6 s
+    python benchmarks/seed_layout.py --layout 3.0,7.0,0.5    # one layout (width, height, foot)
     python benchmarks/seed_layout.py --out studies/layout --json
 
 Printed per layout: the time the front reaches the dividing wall (first output frame with a fluid
@@ -33,6 +34,7 @@ LAYOUTS = [
     (3.0, 5.0, 1.0), (3.0, 7.0, 1.0),
     (3.0, 6.0, 0.5), (3.0, 6.0, 1.5),
     (4.0, 7.0, 1.0), (4.0, 7.0, 0.5),
+    (3.0, 7.0, 0.5), (3.5, 7.0, 0.5),
 ]
 
 
@@ -69,14 +71,17 @@ def main(argv=None):
     ap.add_argument("--t-end", type=float, default=1.6)
     ap.add_argument("--out", default=None, help="folder for the runs (default: a temporary one)")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--layout", action="append", default=None, metavar="W,H,FOOT",
+                    help="run only this layout (repeatable; default: the built-in list)")
     a = ap.parse_args(argv)
+    layouts = [tuple(float(v) for v in x.split(",")) for x in a.layout] if a.layout else LAYOUTS
     root = Path(a.out or tempfile.mkdtemp(prefix="mpsfem-seed-layout-"))
     rows = []
     if not a.json:
         print("| column width [m] | column height [m] | foot [m] | front at wall [s] | smallest theta [deg] (t [s]) "
               "| largest tip [m] (t [s]) | status | wall [s] |")
         print("|---|---|---|---|---|---|---|---|")
-    for k, (w, h, foot) in enumerate(LAYOUTS):
+    for k, (w, h, foot) in enumerate(layouts):
         out = root / f"run_{k:02d}"
         t0 = time.perf_counter()
         sc = load_scene("elastic_window", overrides(w, h, foot, a.spacing, a.t_end))
