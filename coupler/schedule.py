@@ -495,6 +495,8 @@ class Coupling:
     def __init__(self, settings: Settings, fluid, structure, on_window=None, traffic=None, on_start=None):
         if settings.scheme not in SCHEMES:
             raise ValueError(f"unknown coupling scheme {settings.scheme!r}")
+        if settings.on_nonconvergence not in NONCONVERGENCE:
+            raise ValueError(f"on_nonconvergence must be one of {NONCONVERGENCE}, not {settings.on_nonconvergence!r}")
         self.s = settings
         self.fluid = fluid
         self.structure = structure
