@@ -5,6 +5,7 @@ kg/m^3, so m_s = 50 kg/m; E = 1e7 Pa, 10 elements) pushed by 100 Pa and resisted
 m_a = ratio * m_s per unit length (adapters/toy.py); 30 windows of 0.01 s (k = 5, dt_f = 0.002 s).
 
     python benchmarks/coupling_iterations.py [--tolerance 1e-6] [--max-iterations 200] [--settings]
+                                             [--one-aitken-factor]
 
 prints, for IQN-ILS and Aitken, the mean and largest number of iterations a window and how many
 windows missed the tolerance within the iteration limit; ``--settings``: the mean iterations of
@@ -17,7 +18,7 @@ import argparse
 import numpy as np
 
 from adapters import create
-from coupler.schedule import IQNILS, Coupling, LocalHandle, Settings
+from coupler.schedule import IQNILS, Aitken, Coupling, LocalHandle, Settings
 
 BEAM = {"name": "plate", "root": [0.0, 0.0], "direction": [0.0, 1.0], "length": 1.0, "thickness": 0.05,
         "elements": 10, "density": 1000.0, "youngs_modulus": 1e7, "rayleigh": [0.0, 0.0], "geometry": "linear"}
@@ -41,6 +42,8 @@ def main(argv=None):
     ap.add_argument("--tolerance", type=float, default=1e-6)
     ap.add_argument("--max-iterations", type=int, default=200)
     ap.add_argument("--settings", action="store_true")
+    ap.add_argument("--one-aitken-factor", action="store_true",
+                    help="Aitken with one relaxation factor for all unknowns (the textbook method)")
     a = ap.parse_args(argv)
     if a.settings:
         print(f"IQN-ILS, tolerance {a.tolerance:g}: mean iterations a window (windows not converged in {a.max_iterations})")
@@ -63,6 +66,8 @@ def main(argv=None):
         cells = []
         for acc in ("iqn-ils", "aitken"):
             c = toy(ratio, acc, a.tolerance, a.max_iterations)
+            if acc == "aitken" and a.one_aitken_factor:
+                c.acc = Aitken(c.s.relaxation)
             c.run()
             its = np.array([r.iterations for r in c.records])
             cells.append(f"{its.mean():.2f} ({its.max()}), {c.nonconverged}")
