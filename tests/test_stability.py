@@ -113,10 +113,11 @@ def test_implicit_iqn_ils_lowest_ratios(tmp_path, ratio, converged):
 
 
 # ------------------------------------------------------------- k from 1 to 100
-@pytest.mark.parametrize("k, windows, lo, hi", [(1, 340, 4.5e-3, 5.6e-3), (100, 3, 1e-3, 8e-3)])
+@pytest.mark.parametrize("k, windows, lo, hi", [(1, 340, 8.5e-3, 1.1e-2), (100, 3, 1e-3, 8e-3)])
 def test_k_1_and_100_give_finite_bounded_results(tmp_path, k, windows, lo, hi):
-    """k = 1 (a structure step per fluid step): tip peak 5.08 mm at 0.33 s, as k = 10 (5.09 mm);
-    k = 100 (structure dt 0.1 s, 3 steps to 0.3 s): finite and bounded."""
+    """k = 1 (a structure step per fluid step): tip peak 9.76 mm at 0.336 s, near k = 10's 9.42 mm at
+    0.35 s (`mpsfem run dam_break_plate --set coupling.k=1|10`; about 5.1 mm before the plate got the
+    full reaction load); k = 100 (structure dt 0.1 s, 3 steps to 0.3 s): finite and bounded."""
     res, d = _coupled(tmp_path, f"k{k}", f"coupling.k={k}", "scene.t_end=0.34" if k == 1 else "scene.t_end=0.3")
     assert res.status == "completed", res.message
     assert _finite(d)
@@ -409,8 +410,9 @@ def test_linear_geometry_uses_the_linear_beam(tmp_path, monkeypatch):
     assert abs(tip[0, 1]) < 1e-12  # no shortening: small-displacement beam
     res, d = _coupled(tmp_path, "coupled", 'structures.0.geometry="linear"', "scene.t_end=0.05")
     assert res.status == "completed" and _finite(d)
-    with pytest.raises(_Forbidden):  # control: the co-rotational beam does call the patched kernel
-        run_structure(load_scene("plate_vibration", ["scene.t_end=0.1", NO_XDMF]), tmp_path / "corot", quiet=True)
+    # control: the co-rotational beam does call the patched kernel (the run records the error as "failed")
+    res = run_structure(load_scene("plate_vibration", ["scene.t_end=0.1", NO_XDMF]), tmp_path / "corot", quiet=True)
+    assert res.status == "failed" and "does not need this" in res.message
 
 
 def test_frames_false_writes_and_computes_no_particle_frames(tmp_path, monkeypatch):
