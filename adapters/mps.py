@@ -176,7 +176,10 @@ class MPSAdapter(Participant):
                            "values": np.asarray(probe_v, float).reshape(len(probe_t), len(self.probes))},
                 "stats": {"steps": n_steps, "ppe_iterations": ppe_iters, "wall": time.perf_counter() - t0,
                           "checkpoint_exact": self.checkpoint_exact(),
-                          "removed": self.solver.removed_total, "time": self.solver.time}}
+                          "removed": self.solver.removed_total, "time": self.solver.time,
+                          # PPE solves of the run so far that missed ppe_tolerance / failed (fluid_mps.solver)
+                          "ppe_missed": self.solver.ppe_missed, "ppe_failed": self.solver.ppe_failed,
+                          "ppe_worst": float(self.solver.ppe_worst)}}
 
     def _state(self):
         return {"solver": self.solver, "kin": self.kin, "next_frame": self.next_frame,

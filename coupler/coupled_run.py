@@ -178,6 +178,8 @@ class Recorder:
 
     def on_window(self, rec: WindowRecord, fo: dict, so: dict):
         self.removed = int(fo.get("stats", {}).get("removed", getattr(self, "removed", 0)))
+        st = fo.get("stats", {})  # the fluid's PPE counts so far (an external fluid may not send them)
+        self.ppe = {k: st[k] for k in ("ppe_missed", "ppe_failed", "ppe_worst") if k in st}
         self._frames(fo.get("frames", []))
         pr = fo.get("probes")
         if pr is not None and len(self.sc["probes"]):
@@ -355,7 +357,8 @@ def _drive(sc, out, fluid, structure, quiet, mode, traffic=None, restart=None) -
                             windows=len(coupling.records), message=message, seconds_fluid=totals["fluid"],
                             seconds_structure=totals["structure"], t_final=float(coupling.time),
                             nonconverged_windows=coupling.nonconverged,
-                            oscillation=(coupling.oscillation or {}).get("message", ""))
+                            oscillation=(coupling.oscillation or {}).get("message", ""),
+                            **_ppe_attrs(getattr(rec, "ppe", {})))
         if problem:
             log.error("results: %s", problem)
             if status == "completed":
@@ -373,6 +376,12 @@ def _before_checkpoint(rec: Recorder) -> dict:
     checkpoint covers); the extra data of the checkpoint."""
     rec.flush()
     return {"theta": dict(rec.theta)}
+
+
+def _ppe_attrs(ppe: dict) -> dict:
+    """results.h5 attributes of the fluid's PPE counts, named as in fluid-only runs."""
+    names = {"ppe_missed": "ppe_missed", "ppe_failed": "ppe_failed", "ppe_worst": "ppe_worst_residual"}
+    return {names[k]: v for k, v in ppe.items()}
 
 
 def run_coupled(sc: dict, out, quiet: bool = False, restart=None) -> RunResult:

@@ -60,3 +60,22 @@ def test_structure_particles_follow_imposed_motion_across_reordering():
     assert np.allclose(pos[:, 0] - ref[:, 0], 0.01 * 0.04, atol=1e-12)
     assert np.allclose(pos[:, 1], ref[:, 1], atol=1e-12)
     assert np.allclose(vel[:, 0], 0.01) and np.allclose(vel[:, 1], 0.0)
+
+
+def test_coupled_results_count_the_fluids_missed_ppe_solves(tmp_path):
+    """A coupled run writes the fluid's PPE counts into results.h5, as a fluid-only run does: none
+    missed at the defaults; with 2 CG iterations and "warn" every solve misses and is counted."""
+    import h5py
+
+    from coupler.coupled_run import run_coupled
+
+    res = run_coupled(load_scene("dam_break_plate", ["scene.t_end=0.05"]), tmp_path / "ok", quiet=True)
+    assert res.status == "completed", res.message
+    with h5py.File(tmp_path / "ok/results.h5") as f:
+        assert f.attrs["ppe_missed"] == 0 and f.attrs["ppe_failed"] == 0
+    res = run_coupled(load_scene("dam_break_plate", ["scene.t_end=0.05", "fluid.ppe_maxiter=2",
+                                                     "fluid.on_ppe_nonconvergence='warn'"]), tmp_path / "few", quiet=True)
+    assert res.status == "completed", res.message
+    with h5py.File(tmp_path / "few/results.h5") as f:
+        assert f.attrs["ppe_missed"] == f.attrs["steps"] == 50
+        assert f.attrs["ppe_failed"] > 0 and f.attrs["ppe_worst_residual"] > 1e-5
