@@ -32,7 +32,8 @@ import os
 import sys
 import time
 
-from .base import AdapterError, create
+from .base import AdapterError
+from .registry import create
 
 log = logging.getLogger("mpsfem.peer")
 

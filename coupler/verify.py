@@ -13,17 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .verify_row import row
 
-def row(case, quantity, reference, computed, tolerance, relative=True):
-    reference = float(reference)
-    computed = float(computed)
-    if relative and reference != 0:
-        err = abs(computed - reference) / abs(reference)
-    else:
-        err = abs(computed - reference)
-    ok = bool(math.isfinite(err) and err <= tolerance)
-    return {"case": case, "quantity": quantity, "reference": reference, "computed": computed,
-            "error": err, "tolerance": float(tolerance), "pass": ok}
+
 
 
 def _run_scene(name, overrides=()):

@@ -41,7 +41,7 @@ def case_walhorn_obstacle(overrides=()):
 
     from .coupled_run import run_coupled
     from .scene import load_scene
-    from .verify import row
+    from .verify_row import row
 
     sc = load_scene("walhorn_obstacle", overrides)
     out = Path(tempfile.mkdtemp(prefix="mpsfem-verify-walhorn-"))
@@ -183,7 +183,7 @@ def one_sided_summary(r) -> dict:
 
 def case_one_sided_plate(overrides=()):
     """Plate wet on one side, 3 layers, implicit: settled load, tip and wet-face pressure vs hydrostatics."""
-    from .verify import row
+    from .verify_row import row
 
     r = one_sided_summary(one_sided_plate(3, "implicit", tuple(overrides)))
     case = "one_sided_plate"
