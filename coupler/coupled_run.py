@@ -566,7 +566,7 @@ def launch(scene: str, overrides, sc: dict, out, quiet: bool = False, stream=sys
         c = procs.get("coupler")
         if c is not None and c.poll() is None:  # the same signal, so that its status names it
             c.send_signal(getattr(signal, getattr(exc, "signame", "SIGINT"), signal.SIGINT))
-        _wait_all(procs, cp["heartbeat_timeout"] + 10.0)
+        _stop_coupler_then_peers(procs, cp["heartbeat_timeout"] + 10.0)
     finally:
         _wait_all(procs, cp["heartbeat_timeout"] + 10.0)
         for th in pumps:
@@ -605,6 +605,20 @@ def _die_with_parent():
         if os.getppid() != parent:  # the launcher died before prctl
             os._exit(1)
     return child
+
+
+def _stop_coupler_then_peers(procs, grace, peer_grace=2.0):
+    """After a stop signal: the coupler gets ``grace`` seconds to finalize the peers and write
+    its status; once it is gone each peer gets ``peer_grace`` more, then SIGTERM. A peer whose
+    finalize was lost in the interrupt (a request in flight) would otherwise wait until it
+    declares the coupler lost (heartbeat_timeout) or its send times out."""
+    c = procs.get("coupler")
+    if c is not None:
+        try:
+            c.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
+            c.terminate()
+    _wait_all({n: p for n, p in procs.items() if n != "coupler"}, peer_grace)
 
 
 def _wait_all(procs, grace):

@@ -221,8 +221,21 @@ class RemoteHandle:
     def restore(self, tag="window"):
         self._request("restore", {"tag": tag}, *self._window)
 
-    def finalize(self):
-        return self.hub.request(self.name, "finalize", {}, timeout=60.0).body.get("stats", {})
+    def finalize(self, timeout=60.0):
+        """Stop the peer. The answer of a request still in flight (a run interrupted during a
+        window) may come before the peer's "bye": it is skipped, not taken for a protocol error."""
+        from .transport import TransportTimeout, _check_reply
+
+        end = time.perf_counter() + timeout
+        seq = self.hub.send(self.name, "finalize", {})
+        while True:
+            left = end - time.perf_counter()
+            if left <= 0:
+                raise TransportTimeout(f"no bye from {self.name!r} after {timeout:g} s")
+            msg = self.hub.recv(self.name, left)
+            if msg.kind != "error" and msg.body.get("ref_seq") != seq:
+                continue  # the reply to an earlier request
+            return _check_reply(self.name, msg, "bye", 0, seq).body.get("stats", {})
 
     def take_bytes(self):
         return 0  # counted by the hub as a whole, see Coupling.traffic

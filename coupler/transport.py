@@ -809,9 +809,12 @@ class Hub(_Endpoint):
         """Encode and send to a routing id; return the seq, or None if not sent."""
         seq = self._out_seq.get(rid, 0)
         data = encode(Message(self.name, kind, window, time, seq, body), self.max_bytes)
+        # the seq is taken before the frames leave: a signal that interrupts this call after the
+        # send (Ctrl-C between two bytecodes) must not let the next message reuse it, which the
+        # peer refuses as out of sequence (it then waited for the heartbeat timeout to stop)
+        self._out_seq[rid] = seq + 1
         if not self._send_frames([rid, data], deadline):
             return None
-        self._out_seq[rid] = seq + 1
         name = self._rid_name.get(rid)
         self._count(name, sent=len(data))
         if name is not None:

@@ -532,3 +532,50 @@ def test_example_peer_in_the_spec_talks_to_the_hub(closing, tmp_path, capsys):
         proc.wait()
     out = capsys.readouterr().out.splitlines()
     assert out[0].startswith("0 [0.5 0.5 0.5 0.5]") and len(out) == 3
+
+
+def test_a_send_interrupted_after_its_frames_left_does_not_reuse_its_seq(closing, monkeypatch):
+    """Ctrl-C can land between the frames leaving and the seq counter moving on; the next
+    message must not carry the same seq (the peer refused the coupler's finalize as out of
+    sequence and the three-process stop waited for the heartbeat timeout)."""
+    h = hub(closing, names=["fluid"])
+    p = peer(closing, h.endpoint, "fluid")
+    p.hello(timeout=5)
+    real = h._send_frames
+
+    def sent_then_interrupted(frames, deadline):
+        real(frames, deadline)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(h, "_send_frames", sent_then_interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        h.send("fluid", "advance", {"n": 1}, window=1)
+    monkeypatch.setattr(h, "_send_frames", real)
+    h.send("fluid", "finalize", {})
+    first, second = p.recv(timeout=5), p.recv(timeout=5)  # the second is refused if it reuses the seq
+    assert (first.kind, second.kind) == ("advance", "finalize") and second.seq == first.seq + 1
+
+
+def test_finalize_skips_the_answer_of_a_request_still_in_flight(closing):
+    """A run interrupted while a window's request is out: the peer's result comes before its bye,
+    and finalize takes the bye (it raised ReplyMismatch on the result)."""
+    from coupler.schedule import RemoteHandle
+
+    h = hub(closing, names=["structure"])
+    p = peer(closing, h.endpoint, "structure")
+    p.hello(timeout=5)
+    h.send("structure", "advance", {"dt": 0.01}, window=7)
+    adv = p.recv(timeout=5)
+    fin_seen = threading.Event()
+
+    def late_solver():
+        fin = p.recv(timeout=5)
+        fin_seen.set()
+        p.reply(adv, "result", {"data": {}})  # the window finishes after the stop was asked
+        p.reply(fin, "bye", {"stats": {"steps": 7}})
+
+    t = threading.Thread(target=late_solver, daemon=True)
+    t.start()
+    assert RemoteHandle("structure", h).finalize() == {"steps": 7}
+    t.join(5)
+    assert fin_seen.is_set()
