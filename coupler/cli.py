@@ -435,11 +435,7 @@ def _plot(args) -> int:
     except PlotError as exc:
         print(f"mpsfem plot: {exc}", file=sys.stderr)
         return EXIT_SCENE
-    for n in notes:
-        print(f"mpsfem plot: {n}", file=sys.stderr)
-    for p in files:
-        print(p)
-    return 0
+    return _report_files("plot", files, notes)
 
 
 def _export(args) -> int:
@@ -451,8 +447,13 @@ def _export(args) -> int:
     except ExportError as exc:
         print(f"mpsfem export: {exc}", file=sys.stderr)
         return EXIT_SCENE
+    return _report_files("export", files, notes)
+
+
+def _report_files(command: str, files, notes) -> int:
+    """The notes of ``mpsfem plot|export`` on stderr, the files written one per line on stdout."""
     for n in notes:
-        print(f"mpsfem export: {n}", file=sys.stderr)
+        print(f"mpsfem {command}: {n}", file=sys.stderr)
     for p in files:
         print(p)
     return 0
