@@ -309,16 +309,18 @@ def structure_dry(pos, nbr, count, kind, rows, normal):
 
 
 @njit(cache=True)
-def extrapolate_dry(pos, p, nbr, count, kind, dry, re, g, rho):
+def extrapolate_dry(pos, p, nbr, count, kind, dry, re, g, rho, rows):
     """Pressure of dry structure particles from their wetted structure neighbours.
 
     P_i = sum_k W_ik (P_k + rho g.(r_i - r_k)) / sum_k W_ik over wetted structure
     neighbours k (the hydrostatic extrapolation that dummies get from their wall
     particle), clamped at 0; 0 where no neighbour is wetted. Only the fluid's pressure
     gradient next to a thin plate sees these values; loads use wetted particles only.
+    Only the structure particles ``rows`` can be dry, so only they are visited.
     """
-    n, dim = pos.shape
-    for i in range(n):
+    dim = pos.shape[1]
+    for q in range(rows.size):
+        i = rows[q]
         if not dry[i]:
             continue
         sw = 0.0

@@ -263,7 +263,8 @@ class MPSSolver:
         if p.negative_pressure == "clamp":
             np.maximum(pressure, 0.0, out=pressure)
         if self._struct_idx.size:
-            ops.extrapolate_dry(pos, pressure, nbr, count, self.kind, dry, p.re, self.g, p.density)
+            ops.extrapolate_dry(pos, pressure, nbr, count, self.kind, dry, p.re, self.g, p.density,
+                                self._struct_idx)
         self._dummy_pressure(pressure, pos)
         # 5. correction
         grad = ops.pressure_gradient(pos, pressure, nbr, count, p.re, self.n0, self.kind, p.gradient == "min")
