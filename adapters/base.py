@@ -30,6 +30,15 @@ from __future__ import annotations
 import copy
 
 
+class SceneError(ValueError):
+    """A scene key is missing, unknown, mistyped or out of range (``key`` is its dotted path)."""
+
+    def __init__(self, key: str, reason: str):
+        self.key = key
+        self.reason = reason
+        super().__init__(f"{key}: {reason}" if key else reason)
+
+
 class AdapterError(RuntimeError):
     """A participant could not do what it was asked (bad config, solver failure)."""
 

@@ -13,13 +13,12 @@ import time
 
 import numpy as np
 
-from .base import AdapterError, Participant, structure_settings
+from .base import AdapterError, Participant, SceneError, structure_settings
+from .structure_setup import build_beam, build_load, build_solver
 
 
 def beam_from_entry(st: dict, i: int = 0):
-    """The Beam of a ``[[structures]]`` entry (coupler.structure_run's builder, same errors)."""
-    from coupler.structure_run import build_beam
-
+    """The Beam of a ``[[structures]]`` entry (adapters.structure_setup's builder, same errors)."""
     return build_beam(_defaults(st), i)
 
 
@@ -32,8 +31,6 @@ def _defaults(st: dict) -> dict:
 
 
 def solver_from_settings(beam, ss: dict, i: int = 0):
-    from coupler.structure_run import build_solver
-
     full = {"integrator": "newmark", "beta": 0.25, "gamma": 0.5, "rho_inf": 0.9, "hht_alpha": -0.05,
             "newton_tolerance": 1e-8, "newton_max_iterations": 30}
     full.update(ss)
@@ -56,8 +53,6 @@ class BeamAdapter(Participant):
 
         self.settings, self.dt, entries = structure_settings(config)
         self.entries = entries
-        from coupler.scene import SceneError
-        from coupler.structure_run import build_load
 
         self.solvers = {}
         self.scene_loads = {}

@@ -22,6 +22,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .base import AdapterError, Participant
+from .fluid_setup import build_particles, fluid_parameters
 from .mapping import BeamInterface, MappingError, extrapolate, interpolate
 
 
@@ -30,7 +31,6 @@ class MPSAdapter(Participant):
     name = "mps"
 
     def initialize(self, config: dict) -> dict:
-        from coupler.fluid_run import build_particles, fluid_parameters
         from fluid_mps import MPSSolver, STRUCTURE, FLUID
         from fluid_mps import geometry
 

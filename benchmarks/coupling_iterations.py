@@ -1,6 +1,6 @@
 """Implicit coupling iterations a window against the added-mass ratio, on the linear toy fluid.
 
-The toy of tests/test_coupling_schedule.py: a linear cantilever (1 m, h = 0.05 m, rho_s = 1000
+The toy of tests/coupling/test_coupling_schedule.py: a linear cantilever (1 m, h = 0.05 m, rho_s = 1000
 kg/m^3, so m_s = 50 kg/m; E = 1e7 Pa, 10 elements) pushed by 100 Pa and resisted by an added mass
 m_a = ratio * m_s per unit length (adapters/toy.py); 30 windows of 0.01 s (k = 5, dt_f = 0.002 s).
 
@@ -18,7 +18,7 @@ import argparse
 import numpy as np
 
 from adapters import create
-from coupler.schedule import IQNILS, Aitken, Coupling, LocalHandle, Settings
+from coupler.schemes.schedule import IQNILS, Aitken, Coupling, LocalHandle, Settings
 
 BEAM = {"name": "plate", "root": [0.0, 0.0], "direction": [0.0, 1.0], "length": 1.0, "thickness": 0.05,
         "elements": 10, "density": 1000.0, "youngs_modulus": 1e7, "rayleigh": [0.0, 0.0], "geometry": "linear"}

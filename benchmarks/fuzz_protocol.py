@@ -2,7 +2,7 @@
 
     python benchmarks/fuzz_protocol.py [--messages 5000] [--seconds 120] [--seed 1] [--json]
 
-Part 1 (fuzz): a Hub (coupler/transport.py) serves two live peers ("fluid", "structure", each a
+Part 1 (fuzz): a Hub (coupler/wire/transport.py) serves two live peers ("fluid", "structure", each a
 PeerLink answering requests in a thread) on ipc in a temporary folder, while malformed messages
 are sent (a) by a stranger that never says hello, (b) on the registered connection of a third
 peer, and (c) by a raw ROUTER to a PeerLink and to examples/external_beam.py. Mutations: random
@@ -46,8 +46,8 @@ import zmq
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from coupler.protocol import Message, encode  # noqa: E402
-from coupler.transport import Hub, PeerLink, PeerLost, RemoteError, ReplyMismatch  # noqa: E402
+from coupler.wire.protocol import Message, encode  # noqa: E402
+from coupler.wire.transport import Hub, PeerLink, PeerLost, RemoteError, ReplyMismatch  # noqa: E402
 
 FAST = dict(heartbeat_interval=0.2)
 
@@ -126,8 +126,8 @@ def mutate(rng, seq):
 def fuzz(n_messages, seconds, seed, tmp):
     rng = random.Random(seed)
     errors = _Errors()
-    logging.getLogger("coupler.transport").addHandler(errors)
-    logging.getLogger("coupler.transport").setLevel(logging.CRITICAL)  # refusals are expected
+    logging.getLogger("coupler.wire.transport").addHandler(errors)
+    logging.getLogger("coupler.wire.transport").setLevel(logging.CRITICAL)  # refusals are expected
     ep = f"ipc://{tmp}/fuzz.ipc"
     tally = {"messages": 0, "crashes": 0, "hangs": 0, "lost": 0, "checks": 0, "example_messages": 0,
              "example_crashes": 0, "peer_messages": 0, "peer_crashes": 0}
@@ -249,7 +249,7 @@ def flood(n, tmp):
 
     buf = io.StringIO()
     handler = logging.StreamHandler(buf)
-    lg = logging.getLogger("coupler.transport")
+    lg = logging.getLogger("coupler.wire.transport")
     level = lg.level
     lg.addHandler(handler)
     lg.setLevel(logging.WARNING)
@@ -279,7 +279,7 @@ def flood(n, tmp):
 
 # ---------------------------------------------------------------------------- faults
 def _remote(tmp, answer, **kw):
-    from coupler.schedule import RemoteHandle
+    from coupler.schemes.schedule import RemoteHandle
 
     ep = f"ipc://{tmp}/f{random.random():.6f}.ipc"
     hub = Hub(ep, ["structure"], peer_timeout=2.0, **FAST)
@@ -369,8 +369,8 @@ def faults(tmp):
     def pickle_state():
         from adapters import create
         from adapters.base import AdapterError
-        from coupler.coupled_run import participant_configs
-        from coupler.scene import load_scene
+        from coupler.runs.coupled import participant_configs
+        from coupler.app.scene import load_scene
 
         marker = Path(tmp) / "pwned"
 
@@ -460,7 +460,7 @@ def faults(tmp):
 
     def killed_peer(sig):
         def run():
-            mpsfem = [sys.executable, "-m", "coupler.cli"]
+            mpsfem = [sys.executable, "-m", "coupler.app.cli"]
             ep = f"ipc://{tmp}/k{sig}.ipc"
             out = Path(tmp) / f"k{sig}"
             sets = ["--set", "scene.t_end=60.0", "--set", "coupling.heartbeat_timeout=2.0"]

@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from coupler.verify_coupled import ONE_SIDED_CASES, ONE_SIDED_PLATE, one_sided_plate, one_sided_summary
+from coupler.app.verify_coupled import ONE_SIDED_CASES, ONE_SIDED_PLATE, one_sided_plate, one_sided_summary
 
 
 def flap_gate(t_end=1.5):
@@ -29,9 +29,9 @@ def flap_gate(t_end=1.5):
     which escapes under it; implicit coupling. Per 0.25 s: share of the wetted face particles taken
     for free surface, share with P = 0, the fluid's reaction force and the face pressure integral."""
     from adapters import create
-    from coupler.coupled_run import participant_configs, settings
-    from coupler.schedule import Coupling, LocalHandle
-    from coupler.scene import apply_override, parse_toml, resolve
+    from coupler.runs.coupled import participant_configs, settings
+    from coupler.schemes.schedule import Coupling, LocalHandle
+    from coupler.app.scene import apply_override, parse_toml, resolve
 
     text = (ONE_SIDED_PLATE.replace("[0.0, 0.0], [1.0, 0.8]", "[0.0, 0.0], [1.5, 0.8]")
             .replace("root = [0.51, 0.0]\ndirection = [0.0, 1.0]\nlength = 0.7",

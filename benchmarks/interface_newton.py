@@ -16,9 +16,9 @@ import tempfile
 
 import numpy as np
 
-import coupler.schedule as S
-from coupler.coupled_run import run_coupled
-from coupler.scene import load_scene
+import coupler.schemes.schedule as S
+from coupler.runs.coupled import run_coupled
+from coupler.app.scene import load_scene
 
 DEFAULT = ["scene.t_end=0.14", "structures.0.density=50.0", 'coupling.scheme="implicit"',
            'coupling.on_nonconvergence="warn"']

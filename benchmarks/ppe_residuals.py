@@ -14,9 +14,9 @@ import tempfile
 import numpy as np
 
 import fluid_mps.ppe as ppe
-from coupler.coupled_run import run_coupled
-from coupler.fluid_run import run_fluid
-from coupler.scene import load_scene
+from coupler.runs.coupled import run_coupled
+from coupler.runs.fluid import run_fluid
+from coupler.app.scene import load_scene
 
 
 def main(argv=None):

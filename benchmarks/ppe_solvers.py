@@ -24,8 +24,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from coupler.fluid_run import build_solver  # noqa: E402
-from coupler.scene import load_scene  # noqa: E402
+from coupler.runs.fluid import build_solver  # noqa: E402
+from coupler.app.scene import load_scene  # noqa: E402
 from fluid_mps import ppe  # noqa: E402
 
 

@@ -37,9 +37,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from coupler.fluid_run import FluidRun, build_solver, run_fluid  # noqa: E402
-from coupler.output import ResultsWriter  # noqa: E402
-from coupler.scene import load_scene, to_toml  # noqa: E402
+from coupler.runs.fluid import FluidRun, build_solver, run_fluid  # noqa: E402
+from coupler.io.output import ResultsWriter  # noqa: E402
+from coupler.app.scene import load_scene, to_toml  # noqa: E402
 
 
 def bare_loop(sc: dict) -> int:

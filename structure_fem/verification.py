@@ -6,7 +6,7 @@ reference is zero (e.g. the tip of the full circle) it is the absolute error div
 natural scale of the quantity (stated in ``quantity``).  Runs in a few seconds.
 
 References: BENCHMARKS.md section 3 -- closed-form cantilever deflections and frequencies,
-the elastica table (Mattiasson 1981; ``coupler/reference/elastica_tipload_table.csv``), the
+the elastica table (Mattiasson 1981; ``structure_fem/reference/elastica_tipload_table.csv``), the
 circular arc of a pure end moment, energy conservation of Newmark (1/4, 1/2) and the Rayleigh
 damping ratio.
 """
@@ -41,8 +41,8 @@ def _case(case, quantity, reference, computed, tolerance, scale=None):
 
 def elastica_table():
     """The elastica reference table: dict of arrays ``k, w_over_L, u_over_L, theta_tip``
-    (read with importlib.resources from the ``coupler`` package)."""
-    text = (importlib.resources.files("coupler") / "reference"
+    (read with importlib.resources from this package's ``reference/`` folder)."""
+    text = (importlib.resources.files("structure_fem") / "reference"
             / "elastica_tipload_table.csv").read_text()
     rows = [ln for ln in text.splitlines() if ln.strip() and not ln.startswith("#")]
     reader = csv.DictReader(io.StringIO("\n".join(rows)))

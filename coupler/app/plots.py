@@ -1,0 +1,546 @@
+"""``mpsfem plot DIR``: figures of one run's results.h5, written into ``DIR/plots/`` (PNG by default).
+
+* ``snapshot_NN_t<time>.png`` and ``snapshots.png`` (all of them as panels): particles at the
+  frames nearest to the requested times, fluid coloured by pressure on one colour scale, wall
+  and dummy particles grey, structure-surface particles magenta, and each structure's centre
+  line (``/structure/<name>/nodes`` at the nearest saved time) drawn on top. Default times: the
+  paper's Fig. 3 times (0.5, 0.75, 1, 1.5, 2.5, 3.75, 6.25, 10 s) for a coupled scene, those
+  within the run (when at least three are); otherwise six frames evenly spaced over the run.
+* ``tip_displacement.png`` (tip x and y displacement against time), ``R_theta.png`` (root-to-tip
+  distance R and angle theta against time), ``tip_trajectory.png`` (tip y against tip x
+  displacement), ``structure_shapes.png`` (centre lines at six times) for scenes with structures.
+* ``probes.png``: probe pressures against time, for scenes with probes.
+* ``surge_front.png``: for a dam break (a fluid scene with one region narrower than the tank,
+  on its floor and against its left wall), the surge front Z = z/a against T = t sqrt(2g/a)
+  with the Martin & Moyce (1952) data.
+* ``animation.gif``: the particle frames (matplotlib's PillowWriter; skipped with a note when
+  pillow is missing, or with ``--no-animation``).
+
+Options: ``--format png|pdf|svg`` (every figure but the GIF), ``--dpi`` (raster output: PNG and
+the GIF's frames are drawn at it; default 150), ``--magnify M`` (structure deflections drawn M times
+their size in the snapshots, the animation and structure_shapes, said in the titles). Pressure
+is coloured with viridis (perceptually uniform, Smith & van der Walt 2015) on one scale for all
+snapshots and the animation: from min(0, the 0.5th percentile) to the 99.5th percentile of the
+fluid pressure over the snapshot frames and up to 12 frames evenly spaced over the run. Axes never use an offset
+("1e-6 + 2.9999e-1"): tick labels are the plain values.
+
+The file is opened read-only without HDF5 file locking, so a run still in progress can be
+plotted: everything is drawn from what has been flushed so far (frames whose datasets are not
+all there yet are skipped; time series of unequal lengths are cut to the shortest).
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+import tomllib
+
+import numpy as np
+
+PAPER_TIMES = (0.5, 0.75, 1.0, 1.5, 2.5, 3.75, 6.25, 10.0)
+FRAME_FIELDS = ("position", "pressure", "kind")
+MAX_ANIMATION_FRAMES = 150
+FORMATS = ("png", "pdf", "svg")
+PRESSURE_CMAP = "viridis"
+NORM_FRAMES = 12  # frames evenly spaced over the run that set the shared pressure scale
+_OPTS = {"format": "png", "dpi": 150, "magnify": 1.0}  # set by plot_run for the one call
+
+
+class PlotError(Exception):
+    """Bad input of ``mpsfem plot`` (the command line prints it in one line, exit code 2)."""
+
+
+def have_matplotlib() -> bool:
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+# --------------------------------------------------------------------------- reading
+def results_path(target) -> Path:
+    """``DIR/results.h5`` (or the file itself when ``target`` is a .h5 file)."""
+    p = Path(target)
+    if p.is_file() and p.suffix == ".h5":
+        return p
+    h5 = p / "results.h5"
+    if not h5.is_file():
+        raise PlotError(f"no results.h5 in {str(p)!r} (give the output folder of `mpsfem run`)")
+    return h5
+
+
+def open_results(path):
+    """Open a results.h5 read-only without file locking (a running writer holds the lock)."""
+    import h5py
+
+    try:
+        return h5py.File(path, "r", locking=False)
+    except (OSError, TypeError) as exc:
+        raise PlotError(f"cannot read {path}: {exc}") from None
+
+
+def scene_from(f) -> dict:
+    text = f.attrs.get("scene", "")
+    if isinstance(text, bytes):
+        text = text.decode()
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError:
+        return {}
+
+
+def frame_index(f):
+    """[(time, group name)] of the complete particle frames, in time order."""
+    frames = f.get("fluid/frames")
+    out = []
+    if frames is None:
+        return out
+    for name in sorted(frames):
+        g = frames[name]
+        try:
+            if "time" not in g.attrs or not all(k in g for k in FRAME_FIELDS):
+                continue
+            n = g["pressure"].shape[0]
+            if g["position"].shape[0] != n or g["kind"].shape[0] != n:
+                continue
+            out.append((float(g.attrs["time"]), name))
+        except (KeyError, OSError, RuntimeError):
+            continue  # a frame being written
+    out.sort()
+    return out
+
+
+def read_frame(f, name) -> dict:
+    g = f["fluid/frames"][name]
+    return {k: g[k][()] for k in FRAME_FIELDS}
+
+
+def _series(g, keys):
+    """Datasets of one group cut to their common length (a writer may be extending them)."""
+    data = {}
+    for k in keys:
+        if k in g:
+            data[k] = g[k][()]
+    if not data:
+        return data
+    n = min(len(v) for v in data.values())
+    return {k: v[:n] for k, v in data.items()}
+
+
+def structure_series(f) -> dict:
+    """{name: {time, nodes, tip, R, theta[, load_factor]}} of every structure."""
+    out = {}
+    grp = f.get("structure")
+    if grp is None:
+        return out
+    for name in grp:
+        d = _series(grp[name], ("time", "nodes", "tip", "R", "theta", "load_factor"))
+        if "time" in d and len(d["time"]):
+            ref = _reference_line(grp[name].attrs, d["nodes"].shape[1]) if "nodes" in d else None
+            d["reference"] = d["nodes"][0] if ref is None and "nodes" in d else ref
+            out[name] = d
+    return out
+
+
+def _reference_line(attrs, n_nodes):
+    from coupler.io.output import _reference_line as ref
+
+    try:
+        return ref(attrs, n_nodes)
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def magnified(nodes, reference, factor: float):
+    """Centre-line nodes with the deflection from ``reference`` scaled by ``factor``."""
+    nodes = np.asarray(nodes, float)
+    if reference is None or factor == 1.0:
+        return nodes
+    ref = np.asarray(reference, float)[..., : nodes.shape[-1]]
+    return ref + factor * (nodes - ref)
+
+
+def _magnify_label():
+    m = _OPTS["magnify"]
+    return "" if m == 1.0 else f", deflection x {m:g}"
+
+
+def probe_data(f) -> dict:
+    out = {}
+    grp = f.get("probes")
+    if grp is None:
+        return out
+    for name in grp:
+        d = _series(grp[name], ("time", "pressure"))
+        if "time" in d:
+            out[name] = (d["time"], d["pressure"])
+    return out
+
+
+# --------------------------------------------------------------------------- choosing
+def is_dam_break(sc: dict) -> bool:
+    """A fluid scene without structures whose one region is narrower than the tank and
+    stands on its floor against its left wall (the Martin & Moyce set-up)."""
+    fl = sc.get("fluid")
+    if not fl or sc.get("structures") or len(fl.get("regions", [])) != 1 or "tank" not in sc:
+        return False
+    (rlo, rhi), (tlo, thi) = fl["regions"][0]["box"], sc["tank"]["interior"]
+    tol = 1e-6 + 0.5 * fl["spacing"]
+    return (abs(rlo[0] - tlo[0]) <= tol and abs(rlo[-1] - tlo[-1]) <= tol
+            and rhi[0] < thi[0] - 2 * fl["spacing"])
+
+
+def default_times(sc: dict, frame_times, n: int = 6):
+    """The paper's times (those within the run) for a coupled scene, else ``n`` evenly spaced frames."""
+    if not len(frame_times):
+        return []
+    t_last = frame_times[-1]
+    if sc.get("fluid") and sc.get("structures"):
+        interval = sc.get("scene", {}).get("output_interval", 0.0)
+        times = [t for t in PAPER_TIMES if t <= t_last + 0.5 * interval + 1e-9]
+        if len(times) >= 3:  # a short run gets evenly spaced frames instead
+            return times
+    k = np.unique(np.round(np.linspace(0, len(frame_times) - 1, min(n, len(frame_times)))).astype(int))
+    return [frame_times[i] for i in k]
+
+
+def nearest(times, t) -> int:
+    times = np.asarray(times)
+    return int(np.argmin(np.abs(times - t)))
+
+
+def parse_times(text) -> list:
+    if text is None:
+        return None
+    try:
+        vals = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise PlotError(f"--times must be comma-separated numbers (got {text!r})") from None
+    if not vals or not all(math.isfinite(v) and v >= 0 for v in vals):
+        raise PlotError(f"--times must be comma-separated numbers >= 0 (got {text!r})")
+    return vals
+
+
+# --------------------------------------------------------------------------- drawing
+KIND_STYLE = {1: ("#b8b8b8", "wall"), 2: ("#7a7a7a", "dummy"), 3: ("#e8112d", "structure surface")}  # 3: not a colour of viridis
+
+
+def _marker_area(ax, fig, spacing):
+    """Scatter marker area (points^2) of a disc one spacing across, in the current axes."""
+    x0, x1 = ax.get_xlim()
+    width_in = ax.get_position().width * fig.get_figwidth()
+    d_pt = spacing / max(x1 - x0, 1e-12) * width_in * 72.0
+    return max(0.3, 0.9 * d_pt ** 2)
+
+
+def _bounds(frame, structs):
+    pts = [frame["position"]]
+    for d in structs.values():
+        pts.append(d["nodes"].reshape(-1, d["nodes"].shape[-1]))
+    allp = np.concatenate(pts)
+    lo, hi = allp.min(0), allp.max(0)
+    pad = 0.02 * max(hi - lo)
+    return lo - pad, hi + pad
+
+
+def draw_particles(ax, fig, frame, spacing, norm, cmap, structs, t, bounds):
+    """One snapshot: solids grey, fluid by pressure, structure centre lines on top."""
+    from matplotlib import patheffects
+
+    pos, kind, p = frame["position"], frame["kind"], frame["pressure"]
+    lo, hi = bounds
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal")
+    s = _marker_area(ax, fig, spacing)
+    for k, (colour, _) in KIND_STYLE.items():
+        sel = kind == k
+        if sel.any():
+            ax.scatter(pos[sel, 0], pos[sel, 1], s=s, c=colour, linewidths=0, zorder=1)
+    sel = kind == 0
+    sc = ax.scatter(pos[sel, 0], pos[sel, 1], s=s, c=p[sel], cmap=cmap, norm=norm, linewidths=0, zorder=2)
+    for name, d in structs.items():
+        j = nearest(d["time"], t)
+        xy = magnified(d["nodes"][j], d.get("reference"), _OPTS["magnify"])
+        halo = [patheffects.Stroke(linewidth=4.0, foreground="black"), patheffects.Normal()]
+        ax.plot(xy[:, 0], xy[:, 1], "-", color="white", lw=2.0, zorder=4, label=name, path_effects=halo)
+        ax.plot(xy[-1, 0], xy[-1, 1], "o", color="white", mec="black", ms=4, zorder=5)
+    ax.set_title(f"t = {t:.4g} s{_magnify_label() if structs else ''}", fontsize=9)
+    ax.set_xlabel("x [m]", fontsize=8)
+    ax.set_ylabel("y [m]", fontsize=8)
+    ax.tick_params(labelsize=7)
+    return sc
+
+
+def _pressure_norm(frames):
+    import matplotlib.colors as mcolors
+
+    vals = np.concatenate([fr["pressure"][fr["kind"] == 0] for fr in frames] or [np.zeros(1)])
+    vals = vals[np.isfinite(vals)]
+    vmax = float(np.percentile(vals, 99.5)) if len(vals) else 1.0
+    vmin = min(0.0, float(np.percentile(vals, 0.5))) if len(vals) else 0.0
+    if not vmax > vmin:
+        vmax = vmin + 1.0
+    return mcolors.Normalize(vmin=vmin, vmax=vmax)
+
+
+def _time_label(d):
+    return ("time = load factor x t_end [s]" if "load_factor" in d else "t [s]")
+
+
+def plot_structures(structs, outdir, files):
+    import matplotlib.pyplot as plt
+
+    files.append(_two_panels(structs, (lambda d: d["tip"][:, 0], "tip x displacement [m]"),
+                             (lambda d: d["tip"][:, 1], "tip y displacement [m]"), outdir / "tip_displacement.png"))
+    files.append(_two_panels(structs, (lambda d: d["R"], "R [m] (root to tip)"),
+                             (lambda d: d["theta"], "theta [deg]"), outdir / "R_theta.png"))
+
+    fig, ax = plt.subplots(figsize=(5.5, 5))
+    for name, d in structs.items():
+        ax.plot(d["tip"][:, 0], d["tip"][:, 1], "-", lw=1, label=name)
+        ax.plot(d["tip"][0, 0], d["tip"][0, 1], "o", color="green", ms=4)
+        ax.plot(d["tip"][-1, 0], d["tip"][-1, 1], "s", color="red", ms=4)
+    ax.set_xlabel("tip x displacement [m]")
+    ax.set_ylabel("tip y displacement [m]")
+    ax.set_title("tip trajectory (circle: start, square: end)", fontsize=9)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    files.append(_save(fig, outdir / "tip_trajectory.png"))
+
+    fig, ax = plt.subplots(figsize=(6, 5))
+    cmap = plt.get_cmap("viridis")
+    for name, d in structs.items():
+        idx = np.unique(np.round(np.linspace(0, len(d["time"]) - 1, min(6, len(d["time"])))).astype(int))
+        for c, j in enumerate(idx):
+            when = (f"load factor {d['load_factor'][j]:.3g}" if "load_factor" in d
+                    else f"t = {d['time'][j]:.3g} s")
+            xy = magnified(d["nodes"][j], d.get("reference"), _OPTS["magnify"])
+            ax.plot(xy[:, 0], xy[:, 1], "-", color=cmap(c / max(1, len(idx) - 1)), label=f"{name}, {when}")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    if _OPTS["magnify"] != 1.0:
+        ax.set_title(f"centre lines (deflection x {_OPTS['magnify']:g})", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    files.append(_save(fig, outdir / "structure_shapes.png"))
+
+
+def plot_probes(probes, outdir, files):
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, (t, p) in probes.items():
+        ax.plot(t, p, lw=0.8, label=name)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("pressure [Pa]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    files.append(_save(fig, outdir / "probes.png"))
+
+
+def plot_surge_front(f, sc, index, outdir, files):
+    import matplotlib.pyplot as plt
+
+    from coupler.app.analysis import martin_moyce, surge_front
+
+    fl = sc["fluid"]
+    lo = sc["tank"]["interior"][0]
+    a = fl["regions"][0]["box"][1][0] - lo[0]
+    g = math.hypot(*fl["gravity"])
+    ts, zs = [], []
+    for t, name in index:
+        fr = read_frame(f, name)
+        ts.append(t)
+        zs.append(surge_front(fr["position"], fr["kind"], fl["spacing"], lo[-1], lo[0]))
+    T = np.array(ts) * math.sqrt(2 * g / a)
+    Z = np.array(zs) / a
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    ax.plot(T, Z, "-", color="C0", label=f"MPS, l0 = {fl['spacing']:g} m")
+    t_max = 1.15 * float(np.nanmax(T)) if len(T) else 1.0
+    for (label, (tr, zr)), m in zip(martin_moyce().items(), "os^v"):
+        sel = tr <= t_max
+        tr, zr = tr[sel], zr[sel]
+        ax.plot(tr, zr, m, mfc="none", color="black", ms=5, label=f"Martin & Moyce 1952, {label}")
+    ax.set_xlabel("T = t sqrt(2 g / a)")
+    ax.set_ylabel("Z = z / a")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    files.append(_save(fig, outdir / "surge_front.png"))
+
+
+def _two_panels(structs, top, bottom, path):
+    """Two stacked time series (``(value of structure data, y label)`` each) of every structure."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    for ax, (value, label) in zip(axes, (top, bottom)):
+        for name, d in structs.items():
+            ax.plot(d["time"], value(d), label=name)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[1].set_xlabel(_time_label(next(iter(structs.values()))))
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _save(fig, path):
+    """Save in the chosen format (the name's suffix follows it) at the chosen dpi, and close."""
+    import matplotlib.pyplot as plt
+
+    path = Path(path).with_suffix("." + _OPTS["format"])
+    fig.savefig(path, dpi=_OPTS["dpi"])
+    plt.close(fig)
+    return path
+
+
+def snapshot_picks(sc, index, times, notes):
+    """Indices into ``index`` of the frames nearest to ``times`` (those beyond the run noted)."""
+    ftimes = [t for t, _ in index]
+    picks = []
+    for t in times:
+        interval = sc.get("scene", {}).get("output_interval", 0.0)
+        if t > ftimes[-1] + 0.5 * interval + 1e-9:
+            notes.append(f"t = {t:g} s is beyond the last frame (t = {ftimes[-1]:.4g} s); skipped")
+            continue
+        j = nearest(ftimes, t)
+        if j not in picks:
+            picks.append(j)
+    return picks
+
+
+def shared_norm(f, index, picks):
+    """The one pressure scale of the snapshots and the animation (see the module docstring)."""
+    k = np.unique(np.round(np.linspace(0, len(index) - 1, min(NORM_FRAMES, len(index)))).astype(int))
+    return _pressure_norm([read_frame(f, index[j][1]) for j in sorted(set(k.tolist()) | set(picks))])
+
+
+def plot_snapshots(f, sc, index, picks, structs, outdir, files, norm):
+    import matplotlib.pyplot as plt
+
+    if not picks:
+        return
+    for old in outdir.glob(f"snapshot_*.{_OPTS['format']}"):  # those of an earlier call
+        old.unlink()
+    frames = [read_frame(f, index[j][1]) for j in picks]
+    spacing = sc.get("fluid", {}).get("spacing", 0.01)
+    cmap = plt.get_cmap(PRESSURE_CMAP)
+    bounds = _bounds(frames[0], structs)
+    aspect = (bounds[1][1] - bounds[0][1]) / max(bounds[1][0] - bounds[0][0], 1e-12)
+    for n, (j, fr) in enumerate(zip(picks, frames)):
+        t = index[j][0]
+        fig, ax = plt.subplots(figsize=(8, max(2.5, min(8.0, 6.5 * aspect + 1.0))))
+        fig.subplots_adjust(left=0.1, right=0.88, bottom=0.12, top=0.92)
+        sc_ = draw_particles(ax, fig, fr, spacing, norm, cmap, structs, t, bounds)
+        fig.colorbar(sc_, ax=ax, label="pressure [Pa]", shrink=0.8)
+        files.append(_save(fig, outdir / f"snapshot_{n:02d}_t{t:.4f}.png"))
+    ncol = 2 if len(frames) > 1 else 1
+    nrow = math.ceil(len(frames) / ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(5.0 * ncol, max(2.0, 4.2 * aspect + 0.8) * nrow), squeeze=False)
+    for ax, j, fr in zip(axes.flat, picks, frames):
+        sc_ = draw_particles(ax, fig, fr, spacing, norm, cmap, structs, index[j][0], bounds)
+    for ax in list(axes.flat)[len(frames):]:
+        ax.axis("off")
+    fig.tight_layout()
+    fig.colorbar(sc_, ax=axes.ravel().tolist(), label="pressure [Pa]", shrink=0.6)
+    files.append(_save(fig, outdir / "snapshots.png"))
+
+
+def write_animation(f, sc, index, structs, outdir, files, notes, norm):
+    import matplotlib.pyplot as plt
+
+    try:
+        import PIL  # noqa: F401
+        from matplotlib.animation import PillowWriter
+    except ImportError:
+        notes.append("animation skipped: pillow is not installed (pip install pillow)")
+        return
+    step = max(1, math.ceil(len(index) / MAX_ANIMATION_FRAMES))
+    picks = list(range(0, len(index), step))
+    if picks[-1] != len(index) - 1:
+        picks.append(len(index) - 1)
+    first = read_frame(f, index[picks[0]][1])
+    spacing = sc.get("fluid", {}).get("spacing", 0.01)
+    cmap = plt.get_cmap(PRESSURE_CMAP)
+    bounds = _bounds(first, structs)
+    aspect = (bounds[1][1] - bounds[0][1]) / max(bounds[1][0] - bounds[0][0], 1e-12)
+    fig, ax = plt.subplots(figsize=(6.4, max(2.5, min(7.0, 5.0 * aspect + 1.0))))
+    fig.subplots_adjust(left=0.12, right=0.86, bottom=0.12, top=0.92)
+    path = outdir / "animation.gif"
+    writer = PillowWriter(fps=10)
+    cbar = None
+    with writer.saving(fig, str(path), dpi=min(_OPTS["dpi"], 100)):
+        for j in picks:
+            ax.clear()
+            fr = first if j == picks[0] else read_frame(f, index[j][1])
+            sc_ = draw_particles(ax, fig, fr, spacing, norm, cmap, structs, index[j][0], bounds)
+            if cbar is None:
+                cbar = fig.colorbar(sc_, ax=ax, label="pressure [Pa]", shrink=0.8)
+            writer.grab_frame()
+    plt.close(fig)
+    files.append(path)
+
+
+def plot_run(target, times=None, animation: bool = True, fmt: str = "png", dpi: float = 150,
+             magnify: float = 1.0):
+    """Write the figures of one run into ``<folder>/plots/``; return (files, notes)."""
+    if not have_matplotlib():
+        raise ImportError("matplotlib")
+    if fmt not in FORMATS:
+        raise PlotError(f"--format must be one of {', '.join(FORMATS)} (got {fmt!r})")
+    if not (math.isfinite(dpi) and 10 <= dpi <= 2400):
+        raise PlotError(f"--dpi must be a number from 10 to 2400 (got {dpi:g})")
+    if not (math.isfinite(magnify) and magnify > 0):
+        raise PlotError(f"--magnify must be a number > 0 (got {magnify:g})")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    saved = dict(_OPTS)
+    _OPTS.update(format=fmt, dpi=dpi, magnify=float(magnify))
+    try:
+        with matplotlib.rc_context({"axes.formatter.useoffset": False}):
+            return _plot_run(target, times, animation)
+    finally:
+        _OPTS.update(saved)
+
+
+def _plot_run(target, times, animation):
+    h5 = results_path(target)
+    outdir = h5.parent / "plots"
+    outdir.mkdir(exist_ok=True)
+    files, notes = [], []
+    f = open_results(h5)
+    try:
+        status = f.attrs.get("status", "unknown")
+        if status == "running":
+            notes.append("the run is still in progress: plotted what has been written so far")
+        sc = scene_from(f)
+        index = frame_index(f)
+        structs = structure_series(f)
+        probes = probe_data(f)
+        norm = None
+        if index:
+            ts = default_times(sc, [t for t, _ in index]) if times is None else times
+            picks = snapshot_picks(sc, index, ts, notes)
+            norm = shared_norm(f, index, picks)
+            plot_snapshots(f, sc, index, picks, structs, outdir, files, norm)
+        elif sc.get("fluid"):
+            notes.append("no particle frames in results.h5 (output.frames = false, or none written yet)")
+        if structs:
+            plot_structures(structs, outdir, files)
+        if probes and any(len(t) for t, _ in probes.values()):
+            plot_probes(probes, outdir, files)
+        if index and is_dam_break(sc):
+            plot_surge_front(f, sc, index, outdir, files)
+        if index and animation:
+            write_animation(f, sc, index, structs, outdir, files, notes, norm)
+    finally:
+        f.close()
+    return files, notes

@@ -1,0 +1,287 @@
+"""Validation cases of ``mpsfem verify``: each returns rows of reference against computed.
+
+A row is {"case", "quantity", "reference", "computed", "error", "tolerance", "pass"}
+with ``error`` relative (or absolute where the reference is 0, then said in the
+quantity). Cases run the built-in scenes at their default resolution in a
+temporary folder, so ``mpsfem verify`` measures exactly what users run.
+"""
+from __future__ import annotations
+
+import math
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from coupler.app.verify_row import row
+
+
+
+
+def _run_scene(name, overrides=()):
+    from coupler.runs.fluid import run_fluid
+    from coupler.app.scene import load_scene
+
+    sc = load_scene(name, overrides)
+    out = Path(tempfile.mkdtemp(prefix=f"mpsfem-verify-{name}-"))
+    res = run_fluid(sc, out, quiet=True)
+    return sc, out / "results.h5", res
+
+
+# --------------------------------------------------------------------------- fluid cases
+def case_operators():
+    """Gradient of a linear field, divergence of a linear velocity, Laplacian of a quadratic, on the lattice."""
+    from fluid_mps import operators as ops
+    from fluid_mps.geometry import lattice_in_box
+    from fluid_mps.kernel import lattice_reference
+    from fluid_mps.neighbors import CellGrid, neighbour_table
+
+    l0, re = 0.01, 0.021
+    pos = lattice_in_box([0, 0], [0.2, 0.2], l0)
+    ref = lattice_reference(l0, re, 2)
+    grid = CellGrid(pos.min(0) - l0, pos.max(0) + l0, re)
+    nbr, count, _ = neighbour_table(pos, grid, re)
+    kind = np.zeros(len(pos), np.int8)
+    inner = np.all((pos > 0.05) & (pos < 0.15), axis=1)
+    a = np.array([3.0, -2.0])
+    phi = pos @ a + 1.0
+    grad = ops.pressure_gradient(pos, phi, nbr, count, re, ref.n0, kind, False)
+    vel = np.stack([2.0 * pos[:, 0], -0.5 * pos[:, 1]], axis=1)  # div = 1.5
+    div = ops.divergence(pos, vel, nbr, count, re, ref.n0)
+    quad = np.stack([pos[:, 0] ** 2 + pos[:, 1] ** 2, np.zeros(len(pos))], axis=1)  # lap = 4
+    lap = ops.velocity_laplacian(pos, quad, nbr, count, re, ref.n0, ref.lam, kind)[:, 0]
+    nd = ops.number_density(pos, nbr, count, re)
+    rows = [
+        row("operators", "gradient of 3x - 2y + 1, x-component (eq. 3)", 3.0, np.max(np.abs(grad[inner, 0] - 3)) + 3, 1e-9),
+        row("operators", "gradient of 3x - 2y + 1, y-component (eq. 3)", -2.0, -2 - np.max(np.abs(grad[inner, 1] + 2)), 1e-9),
+        row("operators", "divergence of (2x, -y/2) (eq. 4)", 1.5, 1.5 + np.max(np.abs(div[inner] - 1.5)), 1e-9),
+        row("operators", "Laplacian of x^2 + y^2 (eqs. 5-6)", 4.0, 4 + np.max(np.abs(lap[inner] - 4)), 1e-9),
+        row("operators", "interior number density / n0 (eq. 7)", 1.0, np.max(nd[inner]) / ref.n0, 1e-12),
+        row("operators", "n0 at re = 2.1 l0 (FINDINGS: 4.916)", 4.916, ref.n0, 1e-3),
+        row("operators", "lambda / l0^2 at re = 2.1 l0 (FINDINGS: 1.416)", 1.416, ref.lam / l0 ** 2, 1e-3),
+    ]
+    return rows
+
+
+def case_hydrostatic():
+    """Still tank: bottom pressure (mean over 0.1 s after t = 1 s) against rho g h; nothing leaves the tank."""
+    sc, path, res = _run_scene("hydrostatic", ["scene.t_end=1.1", "output.frames=false"])
+    from coupler.app.analysis import probe_series
+
+    t, p = probe_series(path, "bottom")
+    sel = (t >= 1.0) & (t <= 1.1)
+    fl = sc["fluid"]
+    h = sc["fluid"]["regions"][0]["box"][1][1] - sc["tank"]["interior"][0][1]
+    ref = fl["density"] * abs(fl["gravity"][1]) * h
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        removed = int(f.attrs["removed_particles"])
+    return [
+        row("hydrostatic", f"bottom pressure [Pa], mean over t in [1.0, 1.1] s (status {res.status})", ref,
+            p[sel].mean() if sel.any() else float("nan"), 0.02),
+        row("hydrostatic", "particles that left the tank (absolute)", 0, removed, 0, relative=False),
+    ]
+
+
+def _front_rows(case, scene, ref_sets, overrides=()):
+    from coupler.app.analysis import front_history
+
+    sc, path, res = _run_scene(scene, overrides)
+    a = sc["fluid"]["regions"][0]["box"][1][0] - sc["tank"]["interior"][0][0]
+    g = abs(sc["fluid"]["gravity"][-1])
+    t, z = front_history(path)
+    T = t * math.sqrt(2 * g / a)
+    Z = z / a
+    # once the front reaches the opposite wall it no longer measures the surge: stop comparing there
+    z_wall = (sc["tank"]["interior"][1][0] - sc["tank"]["interior"][0][0]) / a
+    hit = np.flatnonzero(Z >= z_wall - 1.5 * sc["fluid"]["spacing"] / a)
+    t_hit = T[hit[0]] if len(hit) else np.inf
+    rows = []
+    for label, (tr, zr) in ref_sets.items():
+        sel = (tr >= 1.5) & (tr <= min(3.5, t_hit))
+        zs = np.interp(tr[sel], T, Z)
+        err = np.abs(zs - zr[sel]) / zr[sel]
+        k = int(np.argmax(err))
+        rows.append(row(case, f"front Z = z/a at T = {tr[sel][k]:.2f}, worst of T in [1.5, 3.5] ({label})",
+                        zr[sel][k], zs[k], 0.20))
+        slope_ref = np.polyfit(tr[sel], zr[sel], 1)[0]
+        slope_sim = np.polyfit(tr[sel], zs, 1)[0]
+        rows.append(row(case, f"front speed dZ/dT over T in [1.5, 3.5] ({label})", slope_ref, slope_sim, 0.10))
+    return rows
+
+
+def case_dam_break():
+    """Martin & Moyce (1952) surge front, position and speed for T in [1.5, 3.5]."""
+    from coupler.app.analysis import martin_moyce
+
+    return _front_rows("dam_break", "dam_break", martin_moyce())
+
+
+def case_dam_break_ko():
+    """Koshizuka & Oka (1996) geometry (0.146 m column, 0.584 m tank): front against Martin & Moyce.
+
+    Z(T) is scale-free, so the K&O column is held to the same measured data as
+    ``dam_break``. The K&O curve shipped in coupler/reference (of unstated
+    provenance) has a front speed of 0.94 over T in [1.5, 2.7], 30 % below both
+    Martin & Moyce sets (1.37), so it cannot serve as a pass/fail reference
+    together with them; docs/validation.md lists the comparison with it.
+    """
+    from coupler.app.analysis import martin_moyce
+
+    return _front_rows("dam_break_ko", "dam_break_ko", martin_moyce())
+
+
+CASES = {
+    "operators": (case_operators, "MPS models on the initial lattice (exact for linear / quadratic fields)"),
+    "hydrostatic": (case_hydrostatic, "still tank: bottom pressure vs rho g h, no particle lost"),
+    "dam_break": (case_dam_break, "Martin & Moyce (1952) surge front"),
+    "dam_break_ko": (case_dam_break_ko, "Koshizuka & Oka (1996) column: surge front vs Martin & Moyce"),
+}
+
+# --------------------------------------------------------------------------- structure cases
+def _run_structure_scene(name, overrides=()):
+    from coupler.app.scene import load_scene
+    from coupler.runs.structure import run_structure
+
+    sc = load_scene(name, overrides)
+    out = Path(tempfile.mkdtemp(prefix=f"mpsfem-verify-{name}-"))
+    res = run_structure(sc, out, quiet=True)
+    return sc, out / "results.h5", res
+
+
+def _structure_series(path, name):
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        g = f[f"structure/{name}"]
+        return {k: g[k][()] for k in g}
+
+
+def case_structure():
+    """structure_fem.verification.cases(): beam statics, frequencies, elastica, pure moment, energy, damping."""
+    from structure_fem.verification import cases
+
+    rows = []
+    for c in cases():
+        r = row("structure", f"{c['case']}: {c['quantity']}", c["reference"], c["computed"], c["tolerance"])
+        r["pass"] = r["pass"] and c["pass"]
+        rows.append(r)
+    return rows
+
+
+def case_cantilever_elastica():
+    """Built-in scene cantilever_elastica through `mpsfem run`: tip w/L, u/L at k = 1, 2, 5, 10 vs the elastica table."""
+    from structure_fem.verification import elastica_table
+
+    sc, path, res = _run_structure_scene("cantilever_elastica")
+    st = sc["structures"][0]
+    d = _structure_series(path, st["name"])
+    L = st["length"]
+    EI = st["youngs_modulus"] * st["thickness"] ** 3 / 12.0
+    force = st["loads"][0]["force"]
+    k_full = math.hypot(*force) * L ** 2 / EI
+    axis = np.asarray(st["direction"], float) / math.hypot(*st["direction"])
+    normal = np.array([-axis[1], axis[0]])
+    side = -1.0 if np.dot(force, normal) < 0 else 1.0
+    tab = elastica_table()
+    rows = []
+    for k_ref in (1.0, 2.0, 5.0, 10.0):
+        j = np.flatnonzero(np.abs(d["load_factor"] * k_full - k_ref) < 1e-9)
+        if not len(j):
+            rows.append(row("cantilever_elastica", f"k = {k_ref:g} reached (status {res.status})", 1, 0, 0))
+            continue
+        tip = d["tip"][j[0]]
+        i = int(np.flatnonzero(tab["k"] == k_ref)[0])
+        w, u = side * float(tip @ normal) / L, -float(tip @ axis) / L
+        rows.append(row("cantilever_elastica", f"w/L at k = PL^2/EI = {k_ref:g}", tab["w_over_L"][i], w, 0.005))
+        rows.append(row("cantilever_elastica", f"u/L at k = PL^2/EI = {k_ref:g}", tab["u_over_L"][i], u, 0.005))
+    i = int(np.flatnonzero(tab["k"] == 10.0)[0])
+    r_ref = math.hypot(1 - tab["u_over_L"][i], tab["w_over_L"][i])
+    rows.append(row("cantilever_elastica", "R/L (root-to-tip distance) at k = 10", r_ref, d["R"][-1] / L, 0.005))
+    return rows
+
+
+def _crossing_frequency(t, x):
+    """Mean frequency from the first to the last upward zero crossing (linear interpolation)."""
+    i = np.flatnonzero((x[:-1] < 0) & (x[1:] >= 0))
+    if len(i) < 2:
+        return float("nan")
+    tc = t[i] - x[i] * (t[i + 1] - t[i]) / (x[i + 1] - x[i])
+    return (len(tc) - 1) / (tc[-1] - tc[0])
+
+
+def _peak_damping_ratio(x):
+    """Damping ratio from the logarithmic decrement of the positive peaks (parabolic
+    interpolation), zeta = delta / sqrt(4 pi^2 + delta^2)."""
+    peaks = []
+    for i in range(1, len(x) - 1):
+        if x[i] >= x[i - 1] and x[i] > x[i + 1] and x[i] > 0:
+            y0, y1, y2 = x[i - 1], x[i], x[i + 1]
+            den = y0 - 2 * y1 + y2
+            off = 0.5 * (y0 - y2) / den if den != 0 else 0.0
+            peaks.append(y1 - 0.25 * (y0 - y2) * off)
+    if len(peaks) < 2:
+        return float("nan")
+    delta = -np.polyfit(np.arange(len(peaks)), np.log(peaks), 1)[0]
+    return delta / math.sqrt(4 * math.pi ** 2 + delta ** 2)
+
+
+def case_plate_vibration():
+    """Built-in scene plate_vibration: f1 of the seed plate from the tip history; with alpha2 = 0.025 its damping ratio."""
+    import structure_fem as sf
+
+    from coupler.runs.structure import build_beam
+
+    sc, path, res = _run_structure_scene("plate_vibration")
+    st = sc["structures"][0]
+    d = _structure_series(path, st["name"])
+    axis = np.asarray(st["direction"], float) / math.hypot(*st["direction"])
+    w = d["tip"] @ np.array([-axis[1], axis[0]])
+    f_sim = _crossing_frequency(d["time"], np.sign(w[0]) * w)
+    beam = build_beam(st, 0)
+    f_eb = float(sf.cantilever_frequencies(beam, 1)[0])
+    rows = [
+        row("plate_vibration", f"f1 [Hz] from tip zero crossings vs Euler-Bernoulli (status {res.status})", f_eb, f_sim, 0.01),
+        row("plate_vibration", "f1 [Hz] vs BENCHMARKS.md (1.64 Hz, 3 digits)", 1.64, f_sim, 0.02),
+    ]
+    a2 = 0.025
+    sc2, path2, res2 = _run_structure_scene("plate_vibration", [f"structures.0.rayleigh=[0.0,{a2}]"])
+    d2 = _structure_series(path2, st["name"])
+    w2 = d2["tip"] @ np.array([-axis[1], axis[0]])
+    omega = 2 * math.pi * float(sf.natural_frequencies(build_beam(sc2["structures"][0], 0), 1)[0][0])
+    rows.append(row("plate_vibration", f"damping ratio of mode 1, alpha2 = {a2}: alpha2 omega1 / 2 "
+                    f"(status {res2.status})", a2 * omega / 2, _peak_damping_ratio(np.sign(w2[0]) * w2), 0.02))
+    return rows
+
+
+STRUCTURE_CASES = {
+    "structure": (case_structure, "beam library: statics, frequencies, elastica, end moment, energy, damping"),
+    "cantilever_elastica": (case_cantilever_elastica, "scene cantilever_elastica: tip load up to k = 10 vs elastica table"),
+    "plate_vibration": (case_plate_vibration, "scene plate_vibration: seed plate f1 = 1.64 Hz, Rayleigh damping ratio"),
+}
+CASES.update(STRUCTURE_CASES)
+
+from coupler.app.verify_coupled import COUPLED_CASES  # noqa: E402
+
+CASES.update(COUPLED_CASES)
+
+
+def run_cases(names):
+    rows = []
+    for name in names:
+        rows += CASES[name][0]()
+    return rows
+
+
+def table(rows) -> str:
+    head = ("case", "quantity", "reference", "computed", "error", "tolerance", "pass")
+    body = [(r["case"], r["quantity"], f"{r['reference']:.6g}", f"{r['computed']:.6g}", f"{r['error']:.3g}",
+             f"{r['tolerance']:.3g}", "yes" if r["pass"] else "NO") for r in rows]
+    widths = [max(len(head[i]), *(len(b[i]) for b in body)) if body else len(head[i]) for i in range(len(head))]
+    fmt = "  ".join(f"{{:{'<' if i < 2 else '>'}{w}}}" for i, w in enumerate(widths))
+    lines = [fmt.format(*head), fmt.format(*("-" * w for w in widths))]
+    lines += [fmt.format(*b) for b in body]
+    passed = sum(r["pass"] for r in rows)
+    lines.append(f"{passed} passed, {len(rows) - passed} failed")
+    return "\n".join(lines)

@@ -1,0 +1,198 @@
+"""Coupled validation case of ``mpsfem verify``: Walhorn et al. (2005) elastic obstacle.
+
+The built-in scene ``walhorn_obstacle`` runs coupled (serial-explicit, one process) and the
+horizontal displacement of the obstacle's top-left corner (the point the references report)
+is compared with the band of the two reference solutions (Meduri et al. 2017, Ryzhakov et al.
+2010), which differ by about 20 % at the first peak: the first peak passes when it lies inside
+the band (the band is the tolerance), its time when it is within 5 % of the references' common
+peak time.
+"""
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+import tempfile
+
+import numpy as np
+
+
+def walhorn_reference():
+    path = resources.files("coupler.app") / "reference" / "walhorn2005_meduri_ryzhakov.tsv"
+    data = np.loadtxt(str(path), comments="#", skiprows=4)
+    return data[:, 0], data[:, 1], data[:, 2]
+
+
+def top_left_corner(nodes, thickness):
+    """Horizontal displacement history of the free end's left corner (nt,) from the nodes (nt, nn, 2).
+
+    The corner lies half a thickness from the last node along the end section's normal, taken
+    from the chord of the last element (direction turned +90 degrees: the left face).
+    """
+    X = np.asarray(nodes, float)
+    d = X[:, -1] - X[:, -2]
+    phi = np.arctan2(d[:, 1], d[:, 0])
+    corner = X[:, -1] + 0.5 * thickness * np.stack([-np.sin(phi), np.cos(phi)], axis=1)
+    return corner[:, 0] - corner[0, 0]
+
+
+def case_walhorn_obstacle(overrides=()):
+    """Walhorn et al. (2005) dam break on an elastic obstacle, coupled: first displacement peak vs the Meduri/Ryzhakov band."""
+    import h5py
+
+    from coupler.runs.coupled import run_coupled
+    from coupler.app.scene import load_scene
+    from coupler.app.verify_row import row
+
+    sc = load_scene("walhorn_obstacle", overrides)
+    out = Path(tempfile.mkdtemp(prefix="mpsfem-verify-walhorn-"))
+    res = run_coupled(sc, out, quiet=True)
+    case = "walhorn_obstacle"
+    if res.status != "completed":
+        return [row(case, f"run status ({res.message})", 1.0, 0.0, 0.0)]
+    with h5py.File(out / "results.h5") as f:
+        t = f["structure/obstacle/time"][()]
+        dx = top_left_corner(f["structure/obstacle/nodes"][()], sc["structures"][0]["thickness"])
+    tr, med, ryz = walhorn_reference()
+    sel = tr <= t[-1] + 1e-9
+    p_med, p_ryz = med[sel].max(), ryz[sel].max()
+    lo, hi = min(p_med, p_ryz), max(p_med, p_ryz)
+    # the first peak: the largest displacement of the run (t_end = 0.4 s ends before the second)
+    peak = float(dx.max())
+    mid = 0.5 * (lo + hi)
+    t_ref = 0.5 * (tr[sel][med[sel].argmax()] + tr[sel][ryz[sel].argmax()])
+    rows = [row(case, f"first peak of the top-left corner's dx [m] (inside the band {lo:.4f}-{hi:.4f})", mid, peak,
+                0.5 * (hi - lo), relative=False),
+            row(case, "time of the first peak [s]", t_ref, float(t[dx.argmax()]), 0.05)]
+    # mean distance from the band over the reference's time range up to t_end
+    band_lo = np.minimum(np.interp(t, tr, med), np.interp(t, tr, ryz))
+    band_hi = np.maximum(np.interp(t, tr, med), np.interp(t, tr, ryz))
+    outside = np.maximum(band_lo - dx, 0.0) + np.maximum(dx - band_hi, 0.0)
+    rows.append(row(case, "mean distance outside the band / peak of the band (absolute)", 0.0,
+                    float(outside.mean() / hi), 0.3, relative=False))
+    return rows
+
+
+# --------------------------------------------------------------------------- one-sided plate
+ONE_SIDED_PLATE = """
+[scene]
+name = "one_sided_plate"
+t_end = 1.5
+output_interval = 0.1
+[fluid]
+spacing = 0.02
+[[fluid.regions]]
+box = [[0.0, 0.0], [0.48, 0.5]]
+[tank]
+interior = [[0.0, 0.0], [1.0, 0.8]]
+[[structures]]
+name = "plate"
+root = [0.51, 0.0]
+direction = [0.0, 1.0]
+length = 0.7
+thickness = 0.06
+density = 2500.0
+youngs_modulus = 1.0e8
+poisson_ratio = 0.0
+elements = 14
+rayleigh = [15.0, 0.0]
+geometry = "linear"
+[coupling]
+k = 10
+checkpoint_interval = 0.0
+"""
+PLATE_DEPTH, PLATE_LENGTH = 0.5, 0.7
+
+# (layers, scheme) -> overrides. The explicit runs use a heavy plate (30 t/m^3): its added-mass
+# ratio keeps serial-explicit coupling stable; the 2-layer plate is stiffer, so both bend 6-9 mm.
+ONE_SIDED_CASES = {
+    (3, "serial-explicit"): ("structures.0.density=30000.0",),
+    (2, "serial-explicit"): ("structures.0.density=30000.0", "structures.0.youngs_modulus=5e8"),
+    (3, "implicit"): (),
+    (2, "implicit"): ("structures.0.youngs_modulus=5e8",),
+}
+
+
+def one_sided_plate_scene(layers=3, scheme="implicit", overrides=()):
+    """A cantilever plate clamped on the floor, 0.5 m of still water on its left, dry on its right."""
+    from coupler.app.scene import apply_override, parse_toml, resolve
+
+    h = layers * 0.02
+    raw = parse_toml(ONE_SIDED_PLATE, "one_sided_plate")
+    for ov in (f"structures.0.thickness={h}", f"structures.0.root=[{0.48 + h / 2},0.0]",
+               f"coupling.scheme='{scheme}'", *overrides):
+        apply_override(raw, ov)
+    return resolve(raw)
+
+
+def euler_bernoulli_triangle_tip(E, h, depth=PLATE_DEPTH, length=PLATE_LENGTH, rho=1000.0, g=9.81):
+    """Tip deflection of a cantilever (EI = E h^3/12) under the load rho g (H - y) on 0 <= y <= H."""
+    EI = E * h ** 3 / 12.0
+    q0 = rho * g * depth
+    return q0 * depth ** 4 / (30.0 * EI) + q0 * depth ** 3 / (24.0 * EI) * (length - depth)
+
+
+def one_sided_plate(layers=3, scheme="implicit", overrides=None, settle=0.75):
+    """Run the one-sided plate in this process; window means after ``settle`` seconds.
+
+    Returns a dict: ``load`` (nn, 3) mean nodal loads, ``tip`` mean tip deflection [m], ``p``
+    mean wetted structure-particle pressures, ``pos`` their positions, ``interface`` the
+    per-window force balance dicts, ``windows`` the per-window loads, ``sc``, ``interface_map``.
+    """
+    from adapters import create
+
+    from coupler.runs.coupled import participant_configs, settings
+    from coupler.schemes.schedule import Coupling, LocalHandle
+
+    ov = ONE_SIDED_CASES.get((layers, scheme), ()) if overrides is None else tuple(overrides)
+    sc = one_sided_plate_scene(layers, scheme, ov)
+    fluid = LocalHandle("fluid", create("fluid", "mps"))
+    structure = LocalHandle("structure", create("structure", "beam"))
+    rec = []
+
+    def on_window(r, fo, so):
+        s = fluid.p.solver
+        pos, _, p = s.structure_state()
+        nodes = so["kinematics"]["plate"]["x"]
+        rec.append({"t": r.t, "load": fo["loads"]["plate"].copy(), "tip": nodes[-1, 0] - nodes[0, 0],
+                    "p": p * s.structure_wetted(), "pos": pos, "interface": fo["interface"]["plate"]})
+
+    c = Coupling(settings(sc), fluid, structure, on_window=on_window)
+    c.initialize(*participant_configs(sc))
+    c.run()
+    late = [r for r in rec if r["t"] > settle]
+    return {"sc": sc, "interface_map": fluid.p.interfaces[0], "late": late,
+            "load": np.mean([r["load"] for r in late], axis=0), "tip": float(np.mean([r["tip"] for r in late])),
+            "p": np.mean([r["p"] for r in late], axis=0), "pos": late[-1]["pos"]}
+
+
+def one_sided_summary(r) -> dict:
+    """The figures of the one-sided plate: load, tip and wet-face pressure against hydrostatics."""
+    rho, g, H = 1000.0, 9.81, PLATE_DEPTH
+    st = r["sc"]["structures"][0]
+    bi, pos, p = r["interface_map"], r["pos"], r["p"]
+    wet = bi.left & (pos[:, 1] > 0.1) & (pos[:, 1] < 0.4)
+    ratio = p[wet] / (rho * g * (H - pos[wet, 1]))
+    ff = np.mean([w["interface"]["force_fluid"][0] for w in r["late"]])
+    fp = np.mean([w["interface"]["force_face"][0] for w in r["late"]])
+    loads = np.array([w["load"][:, 0].sum() for w in r["late"]])
+    return {"load": float(r["load"][:, 0].sum() / (rho * g * H ** 2 / 2)),
+            "tip": r["tip"] / euler_bernoulli_triangle_tip(st["youngs_modulus"], st["thickness"]),
+            "wet_p_min": float(ratio.min()), "wet_p_max": float(ratio.max()), "wet_p_mean": float(ratio.mean()),
+            "face_over_fluid": float(fp / ff), "swing": float(np.std(np.diff(loads)) / abs(loads.mean()))}
+
+
+def case_one_sided_plate(overrides=()):
+    """Plate wet on one side, 3 layers, implicit: settled load, tip and wet-face pressure vs hydrostatics."""
+    from coupler.app.verify_row import row
+
+    r = one_sided_summary(one_sided_plate(3, "implicit", tuple(overrides)))
+    case = "one_sided_plate"
+    return [row(case, "resultant / (rho g H^2/2)", 1.0, r["load"], 0.03),
+            row(case, "tip / Euler-Bernoulli (hydrostatic triangle)", 1.0, r["tip"], 0.05),
+            row(case, "wet-face pressure / rho g (H - y), 0.1 < y < 0.4 m (mean)", 1.0, r["wet_p_mean"], 0.05)]
+
+
+COUPLED_CASES = {
+    "walhorn_obstacle": (case_walhorn_obstacle, "Walhorn et al. (2005) elastic obstacle, coupled: displacement vs Meduri/Ryzhakov band"),
+    "one_sided_plate": (case_one_sided_plate, "Plate wet on one side (3 layers, implicit): hydrostatic load, Euler-Bernoulli tip"),
+}
