@@ -46,7 +46,8 @@ def main(argv=None):
                     help="Aitken with one relaxation factor for all unknowns (the textbook method)")
     a = ap.parse_args(argv)
     if a.settings:
-        print(f"IQN-ILS, tolerance {a.tolerance:g}: mean iterations a window (windows not converged in {a.max_iterations})")
+        print(f"IQN-ILS, tolerance {a.tolerance:g}: mean iterations a window "
+              f"(windows not converged in {a.max_iterations})")
         print("| columns | reused windows | QR filter | " + " | ".join(f"m_a/m_s = {r:g}" for r in RATIOS) + " |")
         print("|---" * (3 + len(RATIOS)) + "|")
         for cols, reuse, filt in SETTINGS:

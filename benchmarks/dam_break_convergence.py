@@ -74,7 +74,8 @@ def main(argv=None):
         print(f"# l0 = {h:g} m: {r['n_fluid']} fluid particles, {r['steps']} steps, {r['wall']:.1f} s, {r['status']}",
               file=sys.stderr, flush=True)
     print(f"scene {args.scene}, Martin & Moyce (1952) a = 2.25 in set, T in [1.5, 3.5]\n")
-    print("| l0 [m] | a/l0 | fluid particles | steps | wall [s] | worst position error | speed dZ/dT (ref) | speed error | Z(T=2) | Z(T=3) |")
+    print("| l0 [m] | a/l0 | fluid particles | steps | wall [s] | worst position error | speed dZ/dT (ref) "
+          "| speed error | Z(T=2) | Z(T=3) |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in runs:
         pos, spd, s_sim, s_ref = errors(r)

@@ -110,7 +110,8 @@ def mutate(rng, seq):
         except Exception:
             return b"\x81\xa1n" * 300
     if r == 8:  # extension type, timestamp
-        return _header(kind="result", body={"t": msgpack.ExtType(rng.randint(0, 10), b"xx") if rng.random() < 0.8 else msgpack.Timestamp(1, 2)})
+        ext = msgpack.ExtType(rng.randint(0, 10), b"xx") if rng.random() < 0.8 else msgpack.Timestamp(1, 2)
+        return _header(kind="result", body={"t": ext})
     if r == 9:  # huge declared lengths (map32 / array32 / bin32 / str32 headers with no data)
         return rng.choice([b"\xdf\xff\xff\xff\xff", b"\xdd\xff\xff\xff\xff", b"\xc6\xff\xff\xff\xff",
                            b"\xdb\x7f\xff\xff\xff"]) + os.urandom(rng.randint(0, 20))
@@ -428,7 +429,8 @@ def faults(tmp):
             ok = hub.lost == {} and link.lost is None and s.poll(2000) and worst < 1.0
             ctx.destroy(linger=0)
             link.close()
-            return ok, f"{len(big) / 1e6:.0f} MB refused; nobody lost; slowest round trip meanwhile {worst * 1e3:.0f} ms"
+            return ok, (f"{len(big) / 1e6:.0f} MB refused; nobody lost; "
+                        f"slowest round trip meanwhile {worst * 1e3:.0f} ms")
 
     def big_member():
         n, nmaps = 60000, 60  # a result of 3.6 million entries within the caps, from an introduced peer

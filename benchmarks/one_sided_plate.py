@@ -21,7 +21,8 @@ from coupler.app.scene import load_scene
 
 ONE_SIDED = ["fluid.regions.0.box=[[0.0, 0.0], [0.48, 0.2]]", "output.frames=false", "coupling.checkpoint_interval=0"]
 CASES = [("serial-explicit", []), ("beta = 0.7", ["coupling.acceleration_relaxation=0.7"]),
-         ("beta = 0.5", ["coupling.acceleration_relaxation=0.5"]), ("beta = 0.3", ["coupling.acceleration_relaxation=0.3"]),
+         ("beta = 0.5", ["coupling.acceleration_relaxation=0.5"]),
+         ("beta = 0.3", ["coupling.acceleration_relaxation=0.3"]),
          ("implicit", ['coupling.scheme="implicit"', 'coupling.on_nonconvergence="warn"'])]
 
 
@@ -33,7 +34,8 @@ def main(argv=None):
     res = {}
     for name, extra in CASES:
         folder = Path(a.out) / name.replace(" ", "").replace("=", "")
-        r = run_coupled(load_scene("dam_break_plate", ONE_SIDED + [f"scene.t_end={a.t_end}"] + extra), folder, quiet=True)
+        sc = load_scene("dam_break_plate", ONE_SIDED + [f"scene.t_end={a.t_end}"] + extra)
+        r = run_coupled(sc, folder, quiet=True)
         with h5py.File(folder / "results.h5") as f:
             tip = f["structure/plate/tip"][()][:, 0]
             res[name] = (r.status, tip - tip[0], f["coupling/windows/load"][()], str(f.attrs["oscillation"]),
@@ -41,7 +43,8 @@ def main(argv=None):
     ref = res["implicit"][1]
     n = len(ref)
     print(f"to {a.t_end:g} s; implicit: largest deflection {np.abs(ref).max():.4g} m")
-    print("| scheme | status | median swing after 0.2 s [N/m] | mean load [N/m] | largest tip difference from implicit [m] | it/window | not converged | oscillation |")
+    print("| scheme | status | median swing after 0.2 s [N/m] | mean load [N/m] "
+          "| largest tip difference from implicit [m] | it/window | not converged | oscillation |")
     print("|---|---|---|---|---|---|---|---|")
     for name, (st, tip, L, osc, nc, it) in res.items():
         k = len(L) // int(round(a.t_end / 0.2)) if a.t_end > 0.2 else 0

@@ -59,7 +59,8 @@ def main():
     with tempfile.TemporaryDirectory() as d:
         for i in range(a.tries):
             took, rc, st, msg = one(Path(d) / f"run{i}", a.heartbeat)
-            print(f"try {i + 1}: launcher exited {took:.2f} s after SIGTERM to the fluid, exit {rc}, status {st}: {msg}")
+            print(f"try {i + 1}: launcher exited {took:.2f} s after SIGTERM to the fluid, "
+                  f"exit {rc}, status {st}: {msg}")
 
 
 if __name__ == "__main__":

@@ -22,7 +22,6 @@ import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
 
 from coupler.runs.fluid import build_solver  # noqa: E402
 from coupler.app.scene import load_scene  # noqa: E402

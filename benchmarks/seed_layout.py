@@ -90,7 +90,8 @@ def main(argv=None):
                  wall=time.perf_counter() - t0)
         rows.append(r)
         if not a.json:
-            print(f"| {w:.1f} | {h:.1f} | {foot:.1f} | {r['t_front']:.2f} | {r['min_theta']:.1f} ({r['t_min_theta']:.2f}) "
+            print(f"| {w:.1f} | {h:.1f} | {foot:.1f} | {r['t_front']:.2f} "
+                  f"| {r['min_theta']:.1f} ({r['t_min_theta']:.2f}) "
                   f"| {r['peak_tip']:.3f} ({r['t_peak_tip']:.2f}) | {r['status']} | {r['wall']:.0f} |", flush=True)
     if a.json:
         print(json.dumps(rows, indent=1))

@@ -11,7 +11,7 @@ import pytest
 
 pytest.importorskip("matplotlib")
 
-from coupler.app import cli
+from coupler.app import cli  # noqa: E402
 
 from coupler.app import plots  # noqa: E402
 

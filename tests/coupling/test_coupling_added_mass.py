@@ -1,7 +1,6 @@
 """Added-mass instability of explicit coupling on the real MPS fluid: detected, named, stopped early."""
 import h5py
 import numpy as np
-import pytest
 
 from coupler.app import cli
 from coupler.runs.coupled import run_coupled

@@ -2,7 +2,6 @@
 import numpy as np
 import pytest
 
-from adapters.beam import BeamAdapter
 from adapters.mps import MPSAdapter
 from coupler.app.scene import load_scene
 
@@ -73,8 +72,9 @@ def test_coupled_results_count_the_fluids_missed_ppe_solves(tmp_path):
     assert res.status == "completed", res.message
     with h5py.File(tmp_path / "ok/results.h5") as f:
         assert f.attrs["ppe_missed"] == 0 and f.attrs["ppe_failed"] == 0
-    res = run_coupled(load_scene("dam_break_plate", ["scene.t_end=0.05", "fluid.ppe_maxiter=2",
-                                                     "fluid.on_ppe_nonconvergence='warn'"]), tmp_path / "few", quiet=True)
+    sc = load_scene("dam_break_plate", ["scene.t_end=0.05", "fluid.ppe_maxiter=2",
+                                        "fluid.on_ppe_nonconvergence='warn'"])
+    res = run_coupled(sc, tmp_path / "few", quiet=True)
     assert res.status == "completed", res.message
     with h5py.File(tmp_path / "few/results.h5") as f:
         assert f.attrs["ppe_missed"] == f.attrs["steps"] == 50

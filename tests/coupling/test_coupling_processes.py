@@ -1,6 +1,5 @@
 """Coupled runs as three processes: results as in one process, a dead peer named within seconds,
 the external example beam, swapping the structure adapter by configuration."""
-import os
 from pathlib import Path
 import signal
 import subprocess
@@ -16,7 +15,8 @@ from coupler.app.scene import load_scene
 
 ROOT = Path(__file__).resolve().parents[2]
 MPSFEM = [sys.executable, "-m", "coupler.app.cli"]
-EXTERNAL = ['structure.adapter=external', f'structure.command=["{sys.executable}","{ROOT / "examples" / "external_beam.py"}"]']
+EXTERNAL = ['structure.adapter=external',
+            f'structure.command=["{sys.executable}","{ROOT / "examples" / "external_beam.py"}"]']
 
 
 def _sets(items):
@@ -238,7 +238,8 @@ def test_curve_keys_reach_an_external_structure(tmp_path):
     keys = tmp_path / "keys"
     for name in ("coupler", "fluid", "structure"):
         subprocess.run(MPSFEM + ["keygen", str(keys), name], check=True, capture_output=True, cwd=ROOT)
-    sets = ["scene.t_end=0.05", "coupling.transport=tcp", f'coupling.curve_keys="{keys}"', "structures.0.geometry=linear",
+    sets = ["scene.t_end=0.05", "coupling.transport=tcp", f'coupling.curve_keys="{keys}"',
+            "structures.0.geometry=linear",
             "coupling.start_timeout=20"]
     r = subprocess.run(MPSFEM + ["run", "dam_break_plate", "--out", str(tmp_path / "run"), "--quiet"]
                        + _sets(sets + EXTERNAL), capture_output=True, text=True, timeout=120, cwd=ROOT)

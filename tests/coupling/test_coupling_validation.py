@@ -1,6 +1,5 @@
 """Coupled validation runs: the Walhorn obstacle in the fast suite (about 13 s), the seed scene slow."""
 import h5py
-import numpy as np
 import pytest
 
 from coupler.runs.coupled import run_coupled

@@ -409,7 +409,8 @@ def test_linear_geometry_uses_the_linear_beam(tmp_path, monkeypatch):
     assert res.status == "completed" and res.steps == 50
     with h5py.File(tmp_path / "alone/results.h5") as f:
         tip = f["structure/plate/tip"][()]
-    assert tip[0, 0] == pytest.approx(P * L ** 3 / (3 * 1e9 * H ** 3 / 12), rel=1e-6)  # linear (the co-rotational beam: 0.1 % less)
+    # linear (the co-rotational beam: 0.1 % less)
+    assert tip[0, 0] == pytest.approx(P * L ** 3 / (3 * 1e9 * H ** 3 / 12), rel=1e-6)
     assert abs(tip[0, 1]) < 1e-12  # no shortening: small-displacement beam
     res, d = _coupled(tmp_path, "coupled", 'structures.0.geometry="linear"', "scene.t_end=0.05")
     assert res.status == "completed" and _finite(d)

@@ -1,5 +1,4 @@
 """The scikit-fem plane-strain continuum plate against the beam (L/h = 20)."""
-import math
 
 import numpy as np
 import pytest

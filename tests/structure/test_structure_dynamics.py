@@ -1,5 +1,4 @@
 """Time integration: energy conservation, Rayleigh damping, schemes, state save/restore."""
-import math
 
 import numpy as np
 import pytest

@@ -1,5 +1,4 @@
 """Input validation and Newton failure reporting."""
-import math
 
 import numpy as np
 import pytest

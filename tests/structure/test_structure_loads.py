@@ -1,5 +1,4 @@
 """Load mapping: conservation and load stiffness."""
-import math
 
 import numpy as np
 import pytest
@@ -74,7 +73,9 @@ def test_pressure_load_stiffness_matches_finite_differences():
     nn = 6
     x = np.stack([np.linspace(0, 1, nn), 0.1 * rng.standard_normal(nn)], axis=1)
     pl, pr = rng.uniform(0, 2, nn), rng.uniform(0, 2, nn)
-    fun = lambda xx, th: sf.pressure_nodal_forces(xx, pl, pr, 1.5, 0.1, th)
+    def fun(xx, th):
+        return sf.pressure_nodal_forces(xx, pl, pr, 1.5, 0.1, th)
+
     Ke = sf.pressure_load_stiffness(x, pl, pr, 1.5, 0.1, 0.3)
     K = _assemble_dense(Ke, 3 * nn)
     Kfd = _fd_element_stiffness(fun, x, 0.3)
@@ -89,7 +90,9 @@ def test_gravity_total_and_stiffness():
     F = g.vector(0.0, b, x, np.zeros(b.n_nodes))
     Ftot, _ = sf.resultant(x, F)
     np.testing.assert_allclose(Ftot, [0.0, -9.81 * 500.0 * 0.1 * 2.0], rtol=1e-12)
-    fun = lambda xx, th: g.vector(0.0, b, xx, np.zeros(b.n_nodes))
+    def fun(xx, th):
+        return g.vector(0.0, b, xx, np.zeros(b.n_nodes))
+
     K = _assemble_dense(g.stiffness(0.0, b, x, None), b.ndof)
     np.testing.assert_allclose(K, _fd_element_stiffness(fun, x, 0.0), atol=1e-5)
 

@@ -174,7 +174,8 @@ def test_schema_refuses_what_the_coupler_would_not_accept():
     """The schema is strict where the coupler is: a structure result without output keys the
     recorder needs, a fluid result without loads, a reply without ref_seq."""
     schema = doc_schema()
-    kin = {k: np.zeros((3, 2)) if k in ("x", "v", "a") else np.zeros(3) for k in ("x", "theta", "v", "omega", "a", "alpha")}
+    kin = {k: np.zeros((3, 2)) if k in ("x", "v", "a") else np.zeros(3)
+           for k in ("x", "theta", "v", "omega", "a", "alpha")}
     out = {"time": 0.1, "nodes": np.zeros((3, 2)), "tip": np.zeros(2), "R": 1.0, "theta": 90.0}
     good = {"data": {"kinematics": {"plate": kin}, "output": {"plate": out}, "stats": {"steps": 1}}, "ref_seq": 4}
     validate(Message("structure", "result", body=good), "from_structure", schema)

@@ -516,7 +516,8 @@ def test_refused_message_log_is_rate_limited(tmp_path, closing, caplog):
 def test_fuzz_script_bounded_run_finds_no_crash():
     """benchmarks/fuzz_protocol.py with 1000 messages and no fault runs: 0 crashes, hangs, losses."""
     r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "fuzz_protocol.py"), "--messages", "1000",
-                        "--seconds", "60", "--no-faults", "--flood", "300", "--json"], capture_output=True, text=True, timeout=120, cwd=ROOT)
+                        "--seconds", "60", "--no-faults", "--flood", "300", "--json"],
+                       capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert r.returncode == 0, r.stdout + r.stderr
     import json
 
