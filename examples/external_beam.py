@@ -15,8 +15,8 @@ joins a coupled run as the peer "structure" when the scene says
 Model: each [[structures]] entry is a straight clamped-free beam per unit width,
 linear Euler-Bernoulli bending with Hermite cubics plus a linear bar (3 dofs per
 node, global u_x, u_y, theta), consistent mass, Rayleigh damping C = a1 M + a2 K
-(METHOD.md eqs. 11-12), and Newmark average acceleration beta = 1/4, gamma = 1/2
-(eqs. 13-14). It follows docs/protocol.md to the letter: it says hello with the run's
+(Zhang, Zou & Wan 2017 eqs. 11-12, docs/method.md), and Newmark average acceleration
+beta = 1/4, gamma = 1/2 (eqs. 13-14). It follows docs/protocol.md to the letter: it says hello with the run's
 token (``MPSFEM_RUN_TOKEN``, set by ``mpsfem run``) and, when ``MPSFEM_CURVE_SECRET`` and
 ``MPSFEM_CURVE_SERVER`` name key files, connects with CURVE; every reply carries the
 request's window and ``ref_seq``; a frame that is not a valid message or does not carry the
