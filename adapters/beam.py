@@ -1,7 +1,7 @@
 """The ``beam`` structure adapter: structure_fem beams (corotational or linear) with Newmark.
 
 Each ``[[structures]]`` entry of the scene is one clamped-free :class:`structure_fem.Beam`
-stepped by its own :class:`structure_fem.BeamSolver` (METHOD.md eqs. 11-14). The
+stepped by its own :class:`structure_fem.BeamSolver` (Zhang, Zou & Wan 2017 eqs. 11-14; docs/method.md). The
 interface loads are the nodal forces and moments the fluid side maps from its
 particle pressures (adapters/mapping.py), applied as :class:`structure_fem.NodalForces`
 held over the step (the window mean of eq. 15).

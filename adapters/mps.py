@@ -1,6 +1,6 @@
 """The ``mps`` fluid adapter: fluid_mps with moving structure-surface particles.
 
-In a window of k fluid steps from t_n (METHOD.md "Coupling"):
+In a window of k fluid steps from t_n (Zhang, Zou & Wan 2017 eqs. 15-16; docs/method.md, "Coupling"):
 
 * explicit schemes: the beams' nodes move with eq. (16) from the last structure
   kinematics, y'_{n+i} = y'_{n+i-1} + y''_n dt_f, y_{n+i} = y_{n+i-1} + y'_{n+i} dt_f;

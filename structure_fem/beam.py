@@ -18,7 +18,7 @@ axial (linear) and transverse (cubic) distribution of its mass inside the elemen
 rotated with it.  A constant ``M`` keeps the kinetic energy a fixed quadratic form (no
 gyroscopic terms), which is what the energy tests check.
 
-Rayleigh damping ``C = alpha1 M + alpha2 K_d`` (METHOD.md eq. 12).  Which ``K_d``:
+Rayleigh damping ``C = alpha1 M + alpha2 K_d`` (Zhang, Zou & Wan 2017 eq. 12; docs/method.md).  Which ``K_d``:
 
 * ``rayleigh_stiffness="material"`` (default): the *material* part of the tangent
   stiffness at the start of the step, ``K_d = sum_e B_e(u_n)^T D_l B_e(u_n)``.  Then

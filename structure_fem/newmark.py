@@ -8,7 +8,7 @@ Schemes (one code path, the generalized-alpha form of Chung & Hulbert 1993)::
     v_{n+1} = v_n + dt [(1 - gamma) a_n + gamma a_{n+1}]                            (N1)
 
 * ``"newmark"`` (default): ``am = af = 0``, ``beta = 1/4``, ``gamma = 1/2`` (Newmark 1959,
-  average acceleration; METHOD.md eqs. 13-14).  Unconditionally stable and energy
+  average acceleration; Zhang, Zou & Wan 2017 eqs. 13-14, docs/method.md).  Unconditionally stable and energy
   conserving for linear undamped systems.
 * ``"generalized-alpha"``: spectral radius at infinity ``rho_inf`` in [0, 1];
   ``am = (2 rho - 1)/(rho + 1)``, ``af = rho/(rho + 1)``, ``gamma = 1/2 - am + af``,

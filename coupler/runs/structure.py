@@ -8,8 +8,8 @@ A scene with ``[[structures]]`` and no ``[fluid]`` runs here directly, in this p
   load step is one saved sample with ``time = lambda * t_end`` (and ``load_factor = lambda``);
   the first sample is the undeformed beam (``lambda = 0``).
 * otherwise: ``M a + C v + f_int(u) = f_ext(u, t)`` integrated to ``scene.t_end`` with Newmark
-  (beta = 1/4, gamma = 1/2 by default; METHOD.md eqs. 11-14), generalized-alpha or HHT, Newton
-  in every step of a co-rotational beam (:class:`structure_fem.BeamSolver`). ``initial =
+  (beta = 1/4, gamma = 1/2 by default; Zhang, Zou & Wan 2017 eqs. 11-14; docs/method.md), generalized-alpha
+  or HHT, Newton in every step of a co-rotational beam (:class:`structure_fem.BeamSolver`). ``initial =
   "static"`` starts at rest from the static equilibrium under the full loads (so a load with
   ``release_time = 0`` is a released preload: free vibration from a deflected shape).
 

@@ -21,7 +21,7 @@ def _table(pos, re=RE, width=32):
 def test_kernel_is_the_mlparticle_sjtu_kernel():
     r = np.array([0.1, 0.5, 1.0, 2.0, 2.1, 3.0]) * L0
     w = weight_np(r, RE)
-    expected = np.where(r < RE, RE / (0.85 * r + 0.15 * RE) - 1.0, 0.0)  # METHOD.md kernel
+    expected = np.where(r < RE, RE / (0.85 * r + 0.15 * RE) - 1.0, 0.0)  # kernel of docs/method.md
     np.testing.assert_allclose(w, expected, rtol=1e-14, atol=0)
     assert w[-1] == 0.0 and w[-2] == 0.0
     assert weight_np(0.0, RE) == pytest.approx(1.0 / 0.15 - 1.0)  # finite at r = 0
