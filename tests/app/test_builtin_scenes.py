@@ -1,0 +1,124 @@
+"""Every built-in scene, coarsened to a run of a second or so, against numbers stored from the
+pre-refactor code (as scikit-fem and SPHinXsys keep their examples as regression tests).
+
+Each scene runs in this process through ``coupler.app.cli.main(["run", NAME, "--set", ...,
+"--single-process"])`` with the overrides of ``COARSE`` (coarser spacing, shorter t_end; the
+elastic window's water column starts against the window, so that the window is loaded from the
+first coupling window instead of after 0.5 s of flow). ``measure`` reads back from results.h5:
+the step count and end time; from the last particle frame the largest fluid pressure, the mean
+height of the fluid and its largest speed; the last pressure of every probe; the last tip position
+of every structure; the last coupling window's load.
+
+How STORED was made: by this file's ``__main__`` run on the pre-refactor code (commit 8a9b005,
+whose command line was ``coupler.cli``), from a worktree OLD of that commit:
+
+    cd OLD && PYTHONPATH=OLD python NEW/tests/app/test_builtin_scenes.py coupler.cli
+
+which prints the table below (``python tests/app/test_builtin_scenes.py`` prints it for this
+tree). The tolerance is rel 1e-9: the refactor keeps results bitwise, so any change of the
+numerics, a default or the output shows here.
+"""
+import importlib
+import sys
+import tempfile
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+COARSE = {
+    "cantilever_elastica": [],
+    "dam_break": ["fluid.spacing=0.02", "scene.t_end=0.1"],
+    "dam_break_ko": ["fluid.spacing=0.0146", "scene.t_end=0.08"],
+    "dam_break_plate": ["scene.t_end=0.3"],
+    "elastic_window": ["fluid.spacing=0.075", "fluid.dt=5e-4", "fluid.regions.0.box=[[2.0, 0.0], [5.0, 3.0]]",
+                       "scene.t_end=0.05", "scene.output_interval=0.025"],
+    "hydrostatic": ["fluid.spacing=0.03", "scene.t_end=0.1"],
+    "plate_vibration": ["scene.t_end=0.1"],
+    "walhorn_obstacle": ["fluid.spacing=0.006", "fluid.dt=5e-4", "scene.t_end=0.2"],
+}
+
+# printed by the pre-refactor code (commit 8a9b005) as the module docstring says; do not edit by hand
+STORED = {
+    'cantilever_elastica': {'steps': 10, 't_final': 1.0, 'tip_beam': [-0.5549809196341454, -0.8108023355302165]},
+    'dam_break': {'steps': 109, 't_final': 0.1, 'p_max': 3277.697841567675, 'y_mean': 0.1688654231378416,
+                  'speed_max': 1.8254209673716855, 'probe_right_wall': 0.0},
+    'dam_break_ko': {'steps': 102, 't_final': 0.08, 'p_max': 2285.5539950514735, 'y_mean': 0.1257176090400372,
+                     'speed_max': 1.4938831171738565, 'probe_right_wall': 0.0},
+    'dam_break_plate': {'steps': 300, 't_final': 0.3, 'p_max': 5429.452918729903, 'y_mean': 0.09392615772222905,
+                        'speed_max': 2.9168684639388593, 'probe_plate_foot': 4497.4251055128,
+                        'tip_plate': [0.00536540524697325, -4.4057409003197164e-05], 'load': -540.6236579901737},
+    'elastic_window': {'steps': 100, 't_final': 0.049999999999999996, 'p_max': 19846.258512986453,
+                       'y_mean': 1.4907910374072315, 'speed_max': 1.1069697600632105, 'probe_left_wall_bottom': 0.0,
+                       'probe_window_foot_left': 7607.174565174747,
+                       'tip_window': [-9.869603024563215e-05, 3.823762571357164e-07], 'load': -7604.887939296994},
+    'hydrostatic': {'steps': 65, 't_final': 0.1, 'p_max': 2906.4933886050794, 'y_mean': 0.14943954691799421,
+                    'speed_max': 0.021599239510671067, 'probe_bottom': 3029.1238327464257,
+                    'probe_mid_depth': 1514.9747004939215},
+    'plate_vibration': {'steps': 50, 't_final': 0.1, 'tip_plate': [0.05038458384842861, -0.0005264684407066448]},
+    'walhorn_obstacle': {'steps': 400, 't_final': 0.2, 'p_max': 6128.137272078616, 'y_mean': 0.07441494676774331,
+                         'speed_max': 2.953387500349685, 'tip_obstacle': [0.032487120759352145, -0.00797636534864472],
+                         'load': -194.9491030511957},
+}
+
+
+def measure(main, name, out) -> dict:
+    """Run the scene NAME coarsened by COARSE through the command line ``main`` into ``out``; its numbers."""
+    argv = ["run", name, "--out", str(out), "--quiet", "--single-process"]
+    for o in COARSE[name]:
+        argv += ["--set", o]
+    assert main(argv) == 0
+    got = {}
+    with h5py.File(Path(out) / "results.h5", "r") as f:
+        got["steps"] = int(f.attrs["steps"])
+        got["t_final"] = float(f.attrs["t_final"])
+        if "fluid/frames" in f:
+            last = f["fluid/frames"][sorted(f["fluid/frames"])[-1]]
+            fluid = last["kind"][()] == 0
+            got["p_max"] = float(last["pressure"][()][fluid].max())
+            got["y_mean"] = float(last["position"][()][fluid, 1].mean())
+            got["speed_max"] = float(np.hypot(*last["velocity"][()][fluid].T).max())
+        for probe in f.get("probes", {}):
+            got[f"probe_{probe}"] = float(f[f"probes/{probe}/pressure"][-1])
+        for st in f.get("structure", {}):
+            tip = f[f"structure/{st}/tip"][-1]
+            got[f"tip_{st}"] = [float(tip[0]), float(tip[1])]
+        if "coupling/windows" in f:
+            got["load"] = float(f["coupling/windows/load"][-1])
+    return got
+
+
+def test_every_builtin_scene_has_stored_numbers():
+    from coupler.app.scene import builtin_scenes
+
+    assert sorted(builtin_scenes()) == sorted(STORED) == sorted(COARSE)
+
+
+@pytest.mark.parametrize("name", sorted(COARSE))
+def test_builtin_scene_matches_stored_numbers(name, tmp_path):
+    from coupler.app.cli import main
+
+    got = measure(main, name, tmp_path / name)
+    want = STORED[name]
+    assert sorted(got) == sorted(want)
+    assert got["steps"] == want["steps"]
+    for key, value in want.items():
+        assert got[key] == pytest.approx(value, rel=1e-9, abs=1e-300), key
+
+
+if __name__ == "__main__":
+    cli = importlib.import_module(sys.argv[1] if len(sys.argv) > 1 else "coupler.app.cli")
+    with tempfile.TemporaryDirectory() as tmp:
+        table = {n: measure(cli.main, n, Path(tmp) / n) for n in COARSE}
+    print("STORED = {")
+    for n, nums in table.items():
+        line, lead = f"    {n!r}: {{", " " * (len(repr(n)) + 7)
+        for i, (k, v) in enumerate(nums.items()):
+            item = f"{k!r}: {v!r}" + ("}," if i == len(nums) - 1 else ",")
+            if len(line) + len(item) > 118:
+                print(line.rstrip())
+                line = lead
+            line += item + " "
+        print(line.rstrip())
+    print("}")
