@@ -5,7 +5,7 @@
 reference is zero (e.g. the tip of the full circle) it is the absolute error divided by the
 natural scale of the quantity (stated in ``quantity``).  Runs in a few seconds.
 
-References: BENCHMARKS.md section 3 -- closed-form cantilever deflections and frequencies,
+References (docs/structure.md): closed-form cantilever deflections and frequencies,
 the elastica table (Mattiasson 1981; ``structure_fem/reference/elastica_tipload_table.csv``), the
 circular arc of a pure end moment, energy conservation of Newmark (1/4, 1/2) and the Rayleigh
 damping ratio.

@@ -57,8 +57,8 @@ def case_operators():
         row("operators", "divergence of (2x, -y/2) (eq. 4)", 1.5, 1.5 + np.max(np.abs(div[inner] - 1.5)), 1e-9),
         row("operators", "Laplacian of x^2 + y^2 (eqs. 5-6)", 4.0, 4 + np.max(np.abs(lap[inner] - 4)), 1e-9),
         row("operators", "interior number density / n0 (eq. 7)", 1.0, np.max(nd[inner]) / ref.n0, 1e-12),
-        row("operators", "n0 at re = 2.1 l0 (FINDINGS: 4.916)", 4.916, ref.n0, 1e-3),
-        row("operators", "lambda / l0^2 at re = 2.1 l0 (FINDINGS: 1.416)", 1.416, ref.lam / l0 ** 2, 1e-3),
+        row("operators", "n0 at re = 2.1 l0 (docs/method.md: 4.916)", 4.916, ref.n0, 1e-3),
+        row("operators", "lambda / l0^2 at re = 2.1 l0 (docs/method.md: 1.416)", 1.416, ref.lam / l0 ** 2, 1e-3),
     ]
     return rows
 
@@ -243,7 +243,7 @@ def case_plate_vibration():
     f_eb = float(sf.cantilever_frequencies(beam, 1)[0])
     rows = [
         row("plate_vibration", f"f1 [Hz] from tip zero crossings vs Euler-Bernoulli (status {res.status})", f_eb, f_sim, 0.01),
-        row("plate_vibration", "f1 [Hz] vs BENCHMARKS.md (1.64 Hz, 3 digits)", 1.64, f_sim, 0.02),
+        row("plate_vibration", "f1 [Hz] vs 1.64 Hz (Euler-Bernoulli, 3 digits)", 1.64, f_sim, 0.02),
     ]
     a2 = 0.025
     sc2, path2, res2 = _run_structure_scene("plate_vibration", [f"structures.0.rayleigh=[0.0,{a2}]"])

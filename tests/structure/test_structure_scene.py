@@ -282,7 +282,7 @@ def test_verify_scene_cases_pass():
     f1 = [r for r in rows if r["quantity"].startswith("f1 [Hz] from")][0]
     assert abs(f1["computed"] - 1.6385) < 0.005
     zeta = [r for r in rows if "damping ratio" in r["quantity"]][0]
-    assert abs(zeta["computed"] - 0.1287) < 0.002  # BENCHMARKS.md: 0.13 with alpha2 = 0.025
+    assert abs(zeta["computed"] - 0.1287) < 0.002  # alpha2 omega1 / 2 = 0.13 with alpha2 = 0.025
 
 
 @pytest.mark.parametrize("load, q", [
