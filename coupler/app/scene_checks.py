@@ -1,0 +1,175 @@
+"""Scene checks that span keys: geometry, placement, sizes and time-step limits of a resolved scene.
+
+Called by :func:`coupler.app.scene.resolve` once every key has its type and default; each
+raises :class:`~adapters.base.SceneError` naming the dotted key to change.
+"""
+from __future__ import annotations
+
+import math
+
+from adapters.base import SceneError
+
+
+def _inside(box_lo, box_hi, lo, hi, tol):
+    return all(lo[d] >= box_lo[d] - tol and hi[d] <= box_hi[d] + tol for d in range(len(lo)))
+
+
+
+
+def _check_plain_name(key: str, name: str) -> None:
+    """A name that becomes a folder or an HDF5 group: non-empty, no path separator, no control
+    characters, not "." or ".." (``scene.name = "/abs/path"`` must not write there)."""
+    bad = [c for c in name if c in "/\\" or ord(c) < 32 or ord(c) == 127]
+    if not name.strip() or bad or name.strip() in (".", "..") or name != name.strip():
+        raise SceneError(key, f"must be a plain name (letters, digits, '_', '-', '.'; no '/', no spaces at the "
+                         f"ends, not empty) (got {name!r})")
+
+
+def _segment_distance(a0, a1, b0, b1) -> float:
+    """Shortest distance between the 2D segments a0-a1 and b0-b1."""
+    def point_seg(p, q0, q1):
+        dx, dy = q1[0] - q0[0], q1[1] - q0[1]
+        L2 = dx * dx + dy * dy
+        u = 0.0 if L2 == 0 else max(0.0, min(1.0, ((p[0] - q0[0]) * dx + (p[1] - q0[1]) * dy) / L2))
+        return math.hypot(p[0] - q0[0] - u * dx, p[1] - q0[1] - u * dy)
+
+    def cross(o, a, b):
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    d1, d2 = cross(b0, b1, a0), cross(b0, b1, a1)
+    d3, d4 = cross(a0, a1, b0), cross(a0, a1, b1)
+    if ((d1 > 0) != (d2 > 0)) and ((d3 > 0) != (d4 > 0)) and d1 * d2 != 0 and d3 * d4 != 0:
+        return 0.0
+    return min(point_seg(a0, b0, b1), point_seg(a1, b0, b1), point_seg(b0, a0, a1), point_seg(b1, a0, a1))
+
+
+def _check_structure_placement(sc: dict) -> None:
+    """Plates of a coupled scene must not overlap each other or lie inside a [[walls]] box."""
+    sts = sc.get("structures", [])
+    if sc["scene"]["dim"] != 2 or not sts:
+        return
+    segs = [(st["root"], structure_tip(st)) for st in sts]
+    for j in range(len(sts)):
+        for i in range(j):
+            gap = _segment_distance(*segs[i], *segs[j])
+            if gap < 0.5 * (sts[i]["thickness"] + sts[j]["thickness"]) * (1 - 1e-9):
+                raise SceneError(f"structures.{j}.root",
+                                 f"structure \"{sts[j]['name']}\" overlaps structure \"{sts[i]['name']}\" (centre "
+                                 f"lines {gap:.3g} m apart, less than half their thicknesses added)")
+    for j, st in enumerate(sts):
+        (x0, y0), (x1, y1) = segs[j]
+        for i, w in enumerate(sc.get("walls", [])):
+            (lo, hi) = w["box"]
+            tol = 1e-9 * max(1.0, *(abs(v) for c in w["box"] for v in c))
+            for k in range(1, 21):  # the centre line (the root may sit on the wall's face)
+                u = k / 20
+                x, y = x0 + u * (x1 - x0), y0 + u * (y1 - y0)
+                if lo[0] + tol < x < hi[0] - tol and lo[1] + tol < y < hi[1] - tol:
+                    raise SceneError(f"structures.{j}.root",
+                                     f"structure \"{st['name']}\" lies inside walls.{i} {w['box']} (at "
+                                     f"{[round(x, 9), round(y, 9)]})")
+
+
+def _estimate_particles(sc: dict) -> float:
+    """Upper estimate of the particle count on the lattice of the spacing (the tank's wall layers,
+    the walls' boxes with theirs, and the fluid regions) before anything is built."""
+    fl = sc["fluid"]
+    l0 = fl["spacing"]
+    dim = sc["scene"]["dim"]
+    layers = math.ceil(fl["re_ratio"]) + 1
+
+    def count(lo, hi, pad):
+        return math.prod((hi[d] - lo[d]) / l0 + 1 + 2 * pad for d in range(dim))
+
+    tlo, thi = sc["tank"]["interior"]
+    n = count(tlo, thi, layers) - count(tlo, thi, 0)  # the tank's wall and dummy layers
+    n += sum(count(*w["box"], layers) for w in sc["walls"])
+    n += sum(count(*r["box"], 0) for r in fl["regions"])
+    return n
+
+
+def _check_structure(prefix: str, st: dict) -> None:
+    """Ranges that the per-key checks cannot express (beam model: structure_fem.Beam)."""
+    name = st["name"]
+    if not name.strip() or "/" in name or name in (".", ".."):
+        raise SceneError(f"{prefix}.name", f"must be a non-empty name without '/' (got {name!r})")
+    if math.hypot(*st["direction"]) == 0.0:
+        raise SceneError(f"{prefix}.direction", "must not be the zero vector")
+    if not -1.0 < st["poisson_ratio"] < 0.5:
+        raise SceneError(f"{prefix}.poisson_ratio", f"must lie in (-1, 0.5) (got {st['poisson_ratio']!r})")
+
+
+def structure_tip(st: dict) -> list:
+    """Free-end centre of an undeformed structure: root + length * direction / |direction|."""
+    d = st["direction"]
+    n = math.hypot(*d)
+    return [st["root"][k] + st["length"] * d[k] / n for k in range(len(d))]
+
+
+def _check_consistency(sc: dict) -> None:
+    dim = sc["scene"]["dim"]
+    if "tank" in sc:
+        tlo, thi = sc["tank"]["interior"]
+        tol = 1e-9 * max(1.0, *(abs(v) for c in sc["tank"]["interior"] for v in c))
+        for i, st in enumerate(sc.get("structures", [])):
+            for what, x in (("root", st["root"]), ("free end", structure_tip(st))):
+                if not all(tlo[d] - tol <= x[d] <= thi[d] + tol for d in range(dim)):
+                    raise SceneError(f"structures.{i}.root" if what == "root" else f"structures.{i}.length",
+                                     f"the {what} {[round(v, 12) for v in x]} lies outside the tank interior "
+                                     f"{sc['tank']['interior']} (structure \"{st['name']}\")")
+    if "fluid" not in sc:
+        if not sc.get("structures"):
+            raise SceneError("fluid", "section is required (or at least one [[structures]] for a structure-only scene)")
+        for sec in ("walls", "probes"):
+            if sc[sec]:
+                raise SceneError(sec, "need a [fluid]; this scene has only structures")
+        return
+    fl = sc["fluid"]
+    l0 = fl["spacing"]
+    tlo, thi = sc["tank"]["interior"]
+    tol = 1e-9 + 1e-6 * l0
+    n_est = _estimate_particles(sc)
+    if n_est > fl["max_particles"]:
+        raise SceneError("fluid.spacing", f"{l0:g} m would make about {n_est:.3g} particles, more than "
+                         f"fluid.max_particles = {fl['max_particles']} (use a coarser spacing, or raise "
+                         f"fluid.max_particles to run it anyway)")
+    _check_structure_placement(sc)
+    if min(thi[d] - tlo[d] for d in range(dim)) < 4 * l0:
+        raise SceneError("tank.interior", f"is smaller than 4 particle spacings ({l0} m) across")
+    top = math.inf if sc["tank"]["open_top"] else thi[-1]
+    for i, r in enumerate(fl["regions"]):
+        lo, hi = r["box"]
+        if not _inside(tlo, thi, lo, hi, tol):
+            raise SceneError(f"fluid.regions.{i}.box",
+                             f"{r['box']} is not inside the tank interior {sc['tank']['interior']}")
+        if min(hi[d] - lo[d] for d in range(dim)) < l0 - tol:
+            raise SceneError(f"fluid.regions.{i}.box", f"is thinner than one particle spacing ({l0} m)")
+    layers = math.ceil(fl["re_ratio"])
+    for i, w in enumerate(sc["walls"]):
+        lo, hi = w["box"]
+        if min(hi[d] - lo[d] for d in range(dim)) < l0 - tol:
+            raise SceneError(f"walls.{i}.box", f"is thinner than one particle spacing ({l0} m)")
+    dlo = [tlo[d] - layers * l0 for d in range(dim)]
+    dhi = [thi[d] + layers * l0 for d in range(dim)]
+    if sc["tank"]["open_top"]:
+        dhi[-1] = thi[-1] + 0.5 * (thi[-1] - tlo[-1])
+    for i, pr in enumerate(sc["probes"]):
+        x = pr["position"]
+        if not all(dlo[d] - tol <= x[d] <= dhi[d] + tol for d in range(dim)):
+            raise SceneError(f"probes.{i}.position", f"{x} lies outside the domain {[dlo, dhi]}")
+    names = [p["name"] for p in sc["probes"]]
+    if len(set(names)) != len(names):
+        raise SceneError("probes", "probe names must be unique")
+    g = math.sqrt(sum(v * v for v in fl["gravity"]))
+    height = max(r["box"][1][-1] for r in fl["regions"]) - tlo[-1]
+    u_ref = math.sqrt(2 * g * height) if g > 0 else 1.0
+    if fl["dt"] != "auto":
+        courant = fl["dt"] * u_ref / l0
+        if courant > 0.5:
+            raise SceneError("fluid.dt", f"{fl['dt']} s is above the stability limit: Courant number "
+                             f"{courant:.2f} > 0.5 for sqrt(2 g H) = {u_ref:.3g} m/s at spacing {l0} m "
+                             f"(use dt <= {0.5 * l0 / u_ref:.3g} s or dt = \"auto\")")
+        if fl["viscosity"] > 0 and fl["dt"] > 0.2 * l0 * l0 / fl["viscosity"]:
+            raise SceneError("fluid.dt", f"{fl['dt']} s is above the viscous limit 0.2 l0^2/nu = "
+                             f"{0.2 * l0 * l0 / fl['viscosity']:.3g} s")
+    fl["domain"] = [dlo, dhi]
