@@ -156,11 +156,16 @@ def _dec(obj, classes: dict, depth: int):
 
 
 def _class_table(classes) -> dict:
+    """{"module.Class": class} of a sequence of classes; a mapping is taken as it is (a caller's
+    table may add old names of moved classes, e.g. coupler/io/checkpoint.py ``ALIASES``)."""
+    if isinstance(classes, dict):
+        return dict(classes)
     return {_class_name(c): c for c in classes}
 
 
 def dumps(obj, classes=()) -> bytes:
-    """``obj`` as bytes of this format; ``classes``: the classes whose instances may appear."""
+    """``obj`` as bytes of this format; ``classes``: the classes whose instances may appear (a
+    sequence, or a mapping {"module.Class": class})."""
     tree = _enc(obj, _class_table(classes), 0)
     return msgpack.packb({"format": FORMAT, "version": VERSION, "data": tree}, use_bin_type=True)
 

@@ -280,7 +280,7 @@ def flood(n, tmp):
 
 # ---------------------------------------------------------------------------- faults
 def _remote(tmp, answer, **kw):
-    from coupler.schemes.schedule import RemoteHandle
+    from coupler.schemes.handles import RemoteHandle
 
     ep = f"ipc://{tmp}/f{random.random():.6f}.ipc"
     hub = Hub(ep, ["structure"], peer_timeout=2.0, **FAST)

@@ -30,7 +30,8 @@ def flap_gate(t_end=1.5):
     for free surface, share with P = 0, the fluid's reaction force and the face pressure integral."""
     from adapters import create
     from coupler.runs.coupled import participant_configs, settings
-    from coupler.schemes.schedule import Coupling, LocalHandle
+    from coupler.schemes.coupling import Coupling
+    from coupler.schemes.handles import LocalHandle
     from coupler.app.scene import apply_override, parse_toml, resolve
 
     text = (ONE_SIDED_PLATE.replace("[0.0, 0.0], [1.0, 0.8]", "[0.0, 0.0], [1.5, 0.8]")

@@ -16,7 +16,7 @@ import tempfile
 
 import numpy as np
 
-import coupler.schemes.schedule as S
+import coupler.schemes.coupling as S
 from coupler.runs.coupled import run_coupled
 from coupler.app.scene import load_scene
 

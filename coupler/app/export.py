@@ -35,7 +35,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from coupler.io.output import _reference_line, _xyz, bending_moment
+from coupler.io.xdmf import bending_moment, reference_line, xyz
 
 
 class ExportError(Exception):
@@ -138,8 +138,8 @@ def export_vtk(f, sc: dict, out: Path) -> list:
             pos, vel = g["position"][()], g["velocity"][()]
             n = len(pos)
             path = pdir / f"frame_{k:06d}.vtp"
-            write_vtp(path, _xyz(pos), "Verts", np.arange(n), np.arange(1, n + 1),
-                      {"velocity": _xyz(vel), "pressure": g["pressure"][()].astype("<f8"),
+            write_vtp(path, xyz(pos), "Verts", np.arange(n), np.arange(1, n + 1),
+                      {"velocity": xyz(vel), "pressure": g["pressure"][()].astype("<f8"),
                        "kind": g["kind"][()].astype("<i1")})
             entries.append((t, f"particles/{path.name}"))
         write_pvd(out / "particles.pvd", entries)
@@ -151,15 +151,15 @@ def export_vtk(f, sc: dict, out: Path) -> list:
         attrs = dict(g.attrs)
         nt, nn = d["nodes"].shape[:2]
         rot = g["rotation"][:nt] if "rotation" in g else None
-        ref = _reference_line(attrs, nn)
+        ref = reference_line(attrs, nn)
         ref = d["nodes"][0] if ref is None else ref
         sdir = out / "structures"
         sdir.mkdir(parents=True, exist_ok=True)
         entries = []
         seg = np.column_stack([np.arange(nn - 1), np.arange(1, nn)]).ravel()
         for k in _listed(d["time"], step):
-            pts = _xyz(d["nodes"][k])
-            pdata = {"displacement": pts - _xyz(ref)}
+            pts = xyz(d["nodes"][k])
+            pdata = {"displacement": pts - xyz(ref)}
             cdata = {}
             if rot is not None:
                 pdata["rotation"] = rot[k]
@@ -183,7 +183,7 @@ def _write_csv(path, header, columns):
 
 
 def export_csv(f, out: Path) -> list:
-    from coupler.schemes.schedule import WindowRecord
+    from coupler.schemes.records import WindowRecord
     from coupler.app.plots import probe_data, structure_series
 
     out.mkdir(parents=True, exist_ok=True)

@@ -143,10 +143,10 @@ def structure_series(f) -> dict:
 
 
 def _reference_line(attrs, n_nodes):
-    from coupler.io.output import _reference_line as ref
+    from coupler.io.xdmf import reference_line
 
     try:
-        return ref(attrs, n_nodes)
+        return reference_line(attrs, n_nodes)
     except (KeyError, TypeError, ValueError):
         return None
 

@@ -141,7 +141,8 @@ def one_sided_plate(layers=3, scheme="implicit", overrides=None, settle=0.75):
     from adapters import create
 
     from coupler.runs.coupled import participant_configs, settings
-    from coupler.schemes.schedule import Coupling, LocalHandle
+    from coupler.schemes.coupling import Coupling
+    from coupler.schemes.handles import LocalHandle
 
     ov = ONE_SIDED_CASES.get((layers, scheme), ()) if overrides is None else tuple(overrides)
     sc = one_sided_plate_scene(layers, scheme, ov)

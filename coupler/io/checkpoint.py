@@ -40,10 +40,29 @@ class CheckpointError(ValueError):
     """A checkpoint file that cannot be used (not this format, or not a checkpoint)."""
 
 
-def _classes():
-    from coupler.schemes.schedule import Aitken, Constant, IQNILS, WindowRecord
+#: the module a checkpointed class lived in before it moved -> where it is now: checkpoints name
+#: classes by module path (adapters/statecodec.py), so files written by an earlier layout load too
+#: (coupler/schedule.py until the layered layout; coupler/schemes/schedule.py until its split)
+ALIASES = {
+    "coupler.schedule": {"Aitken": "accelerators", "Constant": "accelerators", "IQNILS": "accelerators",
+                         "WindowRecord": "records"},
+    "coupler.schemes.schedule": {"Aitken": "accelerators", "Constant": "accelerators", "IQNILS": "accelerators",
+                                 "WindowRecord": "records"},
+}
 
-    return (Aitken, Constant, IQNILS, WindowRecord)
+
+def _classes() -> dict:
+    """{"module.Class": class} of the classes a checkpoint may hold, under their current names
+    and under the old names of :data:`ALIASES`."""
+    from coupler.schemes import accelerators, records
+
+    now = {"accelerators": accelerators, "records": records}
+    table = {f"{c.__module__}.{c.__qualname__}": c
+             for c in (accelerators.Aitken, accelerators.Constant, accelerators.IQNILS, records.WindowRecord)}
+    for old, names in ALIASES.items():
+        for name, module in names.items():
+            table[f"{old}.{name}"] = getattr(now[module], name)
+    return table
 
 
 class Checkpointer:
@@ -119,7 +138,7 @@ def load(path) -> dict:
         raise CheckpointError(f"{path}: not a checkpoint of a coupled run (keys {sorted(st)[:12]})")
     if not isinstance(st["scene"], str) or not isinstance(st["window"], int) or not isinstance(st["time"], float):
         raise CheckpointError(f"{path}: scene, window or time of the wrong type")
-    from coupler.schemes.schedule import WindowRecord
+    from coupler.schemes.records import WindowRecord
 
     if not isinstance(st["records"], list) or not all(isinstance(r, WindowRecord) for r in st["records"]):
         raise CheckpointError(f"{path}: records are not window records")

@@ -14,8 +14,9 @@ Layout of results.h5::
         M_e = EI (theta_{e+1} - theta_e) / l_e follows)
     /xdmf/...              what the XDMF files point at and results.h5 does not already hold in
         that form: polyvertex connectivity per particle count, 3-component velocities of 2D
-        frames (float32: a view for ParaView; the frame's own velocity stays float64), and per listed structure sample the centre line as XYZ points with
-        displacement, rotation and bending moment (see :meth:`ResultsWriter._write_xdmf`)
+        frames (float32: a view for ParaView; the frame's own velocity stays float64), and per
+        listed structure sample the centre line as XYZ points with displacement, rotation and
+        bending moment (see :meth:`ResultsWriter._structure_view` and :mod:`coupler.io.xdmf`)
 
 Every frame is flushed when written, so a run that stops early (divergence,
 Ctrl-C, a crash) leaves a readable results.h5 with every frame written so far.
@@ -26,16 +27,12 @@ machine's disk (docs/performance.md), and ParaView reads the frames from
 results.h5 anyway. Only a killed run can leave an index a few frames short.
 structure.xdmf is rewritten on the same schedule, from the structure samples flushed so far.
 
-Both XDMF files are written for ParaView's three readers ("XDMF Reader", the legacy one the
-vtk wheel also carries as vtkXdmfReader, and "Xdmf3 Reader S/T"): every topology has explicit
-connectivity, vectors have three components, no geometry or attribute is a HyperSlab (the
-Xdmf3 readers drop or crash on those), and every DataItem names its Format.
+The XDMF text itself, written for ParaView's three readers, is built in :mod:`coupler.io.xdmf`.
 """
 from __future__ import annotations
 
 import errno
 import fcntl
-import logging
 import math
 import os
 from pathlib import Path
@@ -46,6 +43,7 @@ import h5py
 import numpy as np
 
 from coupler import __version__
+from coupler.io.xdmf import bending_moment, particles_xdmf, reference_line, replace_text, structure_xdmf, xyz
 
 
 class OutputError(Exception):
@@ -287,7 +285,7 @@ class ResultsWriter:
                                   chunks=(max(1, min(1024, 65536 // max(1, int(np.prod(shp, dtype=int))))), *shp))
               for k, shp in shapes.items()}
         self._struct[name] = (ds, {k: [] for k in shapes})
-        self._struct_view[name] = {"listed": [], "next": -math.inf, "reference": _reference_line(g.attrs, n_nodes),
+        self._struct_view[name] = {"listed": [], "next": -math.inf, "reference": reference_line(g.attrs, n_nodes),
                                    "EI": float(g.attrs["EI"]) if "EI" in g.attrs else None,
                                    "length": float(g.attrs["length"]) if "length" in g.attrs else None}
 
@@ -336,11 +334,11 @@ class ResultsWriter:
         rotation (nodes) and element-mean bending moment ``EI (theta_{e+1} - theta_e) / l_e``."""
         view = self._struct_view[name]
         g = self.f.require_group(f"xdmf/structure/{name}").create_group(f"{k:06d}")
-        pts = _xyz(sample["nodes"])
+        pts = xyz(sample["nodes"])
         if view["reference"] is None:  # no root/direction/length attrs: displacement from the first sample
             view["reference"] = np.asarray(sample["nodes"], dtype="f8")
         g.create_dataset("points", data=pts)
-        g.create_dataset("displacement", data=pts - _xyz(view["reference"]))
+        g.create_dataset("displacement", data=pts - xyz(view["reference"]))
         if "rotation" in sample:
             rot = np.asarray(sample["rotation"], dtype="f8")
             g.create_dataset("rotation", data=rot)
@@ -445,41 +443,14 @@ class ResultsWriter:
         """Rewrite structure.xdmf when it would list more samples: at once for its first ones,
         then at most every ``xdmf_interval`` seconds of wall time."""
         listed = sum(len(v["listed"]) for v in self._struct_view.values())
-        if (self.structure_xdmf and listed > self._struct_xdmf_listed and self.f.id.valid
-                and (self._struct_xdmf_listed == 0 or time.perf_counter() - self._struct_xdmf_at >= self.xdmf_interval)):
+        due = self._struct_xdmf_listed == 0 or time.perf_counter() - self._struct_xdmf_at >= self.xdmf_interval
+        if self.structure_xdmf and listed > self._struct_xdmf_listed and self.f.id.valid and due:
             self._write_structure_xdmf()
             self._struct_xdmf_listed = listed
 
     def _write_structure_xdmf(self):
-        """``structure.xdmf``: per structure a temporal collection of line meshes (the centre
-        line, root first, one two-node segment per element), one per listed sample, with
-        displacement (vector), rotation (nodes) and bending moment (elements) where present."""
-        h5 = self.path.name
-        parts = ['<?xml version="1.0" ?>', '<Xdmf Version="3.0">', "<Domain>"]
-        for name, view in self._struct_view.items():
-            if not view["listed"]:
-                continue
-            parts.append(f'<Grid Name="{name}" GridType="Collection" CollectionType="Temporal">')
-            for k, t, nn, fields in view["listed"]:
-                base = f"{h5}:/xdmf/structure/{name}/{k:06d}"
-                conn = " ".join(f"{i} {i + 1}" for i in range(nn - 1))
-                parts.append(f'<Grid Name="{name}{k:06d}" GridType="Uniform"><Time Value="{t!r}"/>'
-                             f'<Topology TopologyType="Polyline" NumberOfElements="{nn - 1}" NodesPerElement="2">'
-                             f'<DataItem Dimensions="{nn - 1} 2" NumberType="Int" Precision="4" Format="XML">{conn}'
-                             f'</DataItem></Topology>'
-                             f'<Geometry GeometryType="XYZ">{_h5item(base + "/points", (nn, 3))}</Geometry>'
-                             f'<Attribute Name="displacement" AttributeType="Vector" Center="Node">'
-                             f'{_h5item(base + "/displacement", (nn, 3))}</Attribute>')
-                if "rotation" in fields:
-                    parts.append(f'<Attribute Name="rotation" AttributeType="Scalar" Center="Node">'
-                                 f'{_h5item(base + "/rotation", (nn,))}</Attribute>')
-                if "bending_moment" in fields:
-                    parts.append(f'<Attribute Name="bending_moment" AttributeType="Scalar" Center="Cell">'
-                                 f'{_h5item(base + "/bending_moment", (nn - 1,))}</Attribute>')
-                parts.append("</Grid>")
-            parts.append("</Grid>")
-        parts += ["</Domain>", "</Xdmf>", ""]
-        _replace_text(self.folder / "structure.xdmf", "\n".join(parts))
+        """Rewrite ``structure.xdmf`` from the samples listed so far (:func:`structure_xdmf`)."""
+        replace_text(self.folder / "structure.xdmf", structure_xdmf(self.path.name, self._struct_view))
         self._struct_xdmf_at = time.perf_counter()
 
     def _xdmf_frame_data(self, idx: int, n: int, vel):
@@ -491,76 +462,12 @@ class ResultsWriter:
             self.f.create_dataset(f"xdmf/polyvertex/{n}", data=np.arange(n, dtype="i4"))
             self._polyvertex.add(n)
         if self.dim == 2:
-            self.f.create_dataset(f"xdmf/fluid/{idx:06d}/velocity", data=_xyz(vel).astype("f4"))
+            self.f.create_dataset(f"xdmf/fluid/{idx:06d}/velocity", data=xyz(vel).astype("f4"))
 
     def _write_xdmf(self):
-        """A temporal collection of Polyvertex grids (one vertex cell per particle) pointing into
-        results.h5: geometry, velocity (a 3-component vector), pressure and kind."""
-        h5 = self.path.name
-        geo = "XY" if self.dim == 2 else "XYZ"
-        parts = ['<?xml version="1.0" ?>', '<Xdmf Version="3.0">', "<Domain>",
-                 '<Grid Name="particles" GridType="Collection" CollectionType="Temporal">']
-        for idx, t, n in self._frame_meta:
-            base = f"{h5}:/fluid/frames/{idx:06d}"
-            vel = f"{h5}:/xdmf/fluid/{idx:06d}/velocity" if self.dim == 2 else f"{base}/velocity"
-            parts.append(f'<Grid Name="frame{idx:06d}" GridType="Uniform"><Time Value="{t!r}"/>'
-                         f'<Topology TopologyType="Polyvertex" NumberOfElements="{n}" NodesPerElement="1">'
-                         f'{_h5item(f"{h5}:/xdmf/polyvertex/{n}", (n,), "Int", 4)}</Topology>'
-                         f'<Geometry GeometryType="{geo}">{_h5item(base + "/position", (n, self.dim))}</Geometry>'
-                         f'<Attribute Name="velocity" AttributeType="Vector" Center="Node">'
-                         f'{_h5item(vel, (n, 3), "Float", 4 if self.dim == 2 else 8)}</Attribute>'
-                         f'<Attribute Name="pressure" AttributeType="Scalar" Center="Node">'
-                         f'{_h5item(base + "/pressure", (n,))}</Attribute>'
-                         f'<Attribute Name="kind" AttributeType="Scalar" Center="Node">'
-                         f'{_h5item(base + "/kind", (n,), "Char", 1)}</Attribute></Grid>')
-        parts += ["</Grid>", "</Domain>", "</Xdmf>", ""]
-        _replace_text(self.xdmf_path, "\n".join(parts))
+        """Rewrite ``results.xdmf`` from the frames written so far (:func:`particles_xdmf`)."""
+        replace_text(self.xdmf_path, particles_xdmf(self.path.name, self._frame_meta, self.dim))
         self._xdmf_at = time.perf_counter()
-
-
-def _h5item(path: str, shape, number: str = "Float", precision: int = 8) -> str:
-    dims = " ".join(str(int(d)) for d in shape)
-    return f'<DataItem Dimensions="{dims}" NumberType="{number}" Precision="{precision}" Format="HDF">{path}</DataItem>'
-
-
-def _replace_text(path: Path, text: str):
-    """Write ``text`` to ``path`` through a temporary file and a rename (a reader never sees half)."""
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        tmp.write_text(text)
-        tmp.replace(path)
-    except OSError as exc:  # an index only (rebuilt at the next rewrite): never stops the run
-        tmp.unlink(missing_ok=True)
-        logging.getLogger("mpsfem").warning("cannot write %s: %s", path.name, exc)
-
-
-def _xyz(a) -> np.ndarray:
-    """(n, 2) or (n, 3) -> (n, 3) float64 with z = 0 for 2D."""
-    a = np.asarray(a, dtype="f8")
-    if a.shape[-1] == 3:
-        return a.copy()
-    out = np.zeros(a.shape[:-1] + (3,))
-    out[..., : a.shape[-1]] = a
-    return out
-
-
-def _reference_line(attrs, n_nodes: int):
-    """The straight centre line ``root + s direction``, s = 0 .. length (None without the attrs)."""
-    if not all(k in attrs for k in ("root", "direction", "length")):
-        return None
-    root, d = np.asarray(attrs["root"], float), np.asarray(attrs["direction"], float)
-    d = d / np.linalg.norm(d)
-    return root + np.linspace(0.0, float(attrs["length"]), n_nodes)[:, None] * d
-
-
-def bending_moment(rotation, EI: float, length: float) -> np.ndarray:
-    """Element-mean bending moment ``M_e = EI (theta_{e+1} - theta_e) / l_e`` [N m per unit width]
-    of a beam of ``len(rotation) - 1`` equal elements: the mean of ``EI kappa`` over an element
-    whose end rotations are theta_e, theta_{e+1} (Hermite and co-rotational beams alike, since the
-    chord rotation cancels in the difference). Works on (..., nn) arrays."""
-    rot = np.asarray(rotation, dtype="f8")
-    le = length / (rot.shape[-1] - 1)
-    return EI * np.diff(rot, axis=-1) / le
 
 
 def read_frames(path):

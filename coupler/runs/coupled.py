@@ -1,6 +1,6 @@
 """Coupled runs: a scene with a [fluid] and [[structures]] -> coupler + fluid + structure.
 
-* :func:`run_coupled` runs the schedule (coupler/schemes/schedule.py) in this process
+* :func:`run_coupled` runs the schedule (coupler/schemes/coupling.py) in this process
   with the participants as objects (``mpsfem run SCENE --single-process``).
 * :func:`run_coupler` is the coupler process (``mpsfem coupler SCENE --bind EP``):
   it binds a :class:`~coupler.wire.transport.Hub`, waits for the peers "fluid" and
@@ -36,8 +36,10 @@ from coupler.io.output import ResultsWriter
 from coupler.io.progress import Progress
 from coupler.app.scene import to_toml
 from coupler.runtime import signals
-from coupler.schemes.schedule import (AddedMassInstability, Coupling, CouplingError, LocalHandle, RemoteHandle, Settings,
-                       WindowRecord)
+from coupler.schemes.coupling import Coupling
+from coupler.schemes.handles import LocalHandle, RemoteHandle
+from coupler.schemes.records import WindowRecord
+from coupler.schemes.settings import AddedMassInstability, CouplingError, Settings
 
 log = logging.getLogger("mpsfem")
 

@@ -5,7 +5,8 @@ import pytest
 
 from coupler.app import cli
 from coupler.runs.fluid import landing_dt
-from coupler.schemes.schedule import Coupling, Settings
+from coupler.schemes.coupling import Coupling
+from coupler.schemes.settings import Settings
 
 
 @pytest.mark.parametrize("t_end,dt", [(0.1, 0.00099), (0.1, 0.001), (1.0, 0.3), (0.25, 0.1), (0.05, 0.07)])

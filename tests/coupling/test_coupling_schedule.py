@@ -8,8 +8,11 @@ from adapters import create
 from adapters.mps import MPSAdapter
 from coupler.runs.coupled import participant_configs, run_coupled
 from coupler.app.scene import SceneError, load_scene
-from coupler.schemes.schedule import (AddedMassInstability, Aitken, Coupling, CouplingError, LocalHandle, Settings,
-                              WindowRecord, _pack, _unpack)
+from coupler.schemes.accelerators import Aitken
+from coupler.schemes.coupling import Coupling, _pack, _unpack
+from coupler.schemes.handles import LocalHandle
+from coupler.schemes.records import WindowRecord
+from coupler.schemes.settings import AddedMassInstability, CouplingError, Settings
 
 import h5py
 

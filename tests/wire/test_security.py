@@ -404,7 +404,7 @@ def test_refused_peer_is_one_line_exit_2(tmp_path):
 # ------------------------------------------------------------------ 8. replies matched to requests
 def _remote(tmp_path, closing, answer, **kw):
     """A hub, a RemoteHandle "structure" and a peer thread that answers with ``answer(link, msg)``."""
-    from coupler.schemes.schedule import RemoteHandle
+    from coupler.schemes.handles import RemoteHandle
 
     ep = f"ipc://{tmp_path}/r.ipc"
     h = Hub(ep, ["structure"], peer_timeout=2.0, **FAST)

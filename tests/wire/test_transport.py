@@ -559,7 +559,7 @@ def test_a_send_interrupted_after_its_frames_left_does_not_reuse_its_seq(closing
 def test_finalize_skips_the_answer_of_a_request_still_in_flight(closing):
     """A run interrupted while a window's request is out: the peer's result comes before its bye,
     and finalize takes the bye (it raised ReplyMismatch on the result)."""
-    from coupler.schemes.schedule import RemoteHandle
+    from coupler.schemes.handles import RemoteHandle
 
     h = hub(closing, names=["structure"])
     p = peer(closing, h.endpoint, "structure")

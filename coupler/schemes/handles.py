@@ -1,0 +1,165 @@
+"""Handles: the participants as the coupling schemes see them.
+
+:class:`LocalHandle` wraps a participant object in this process (``--single-process``),
+:class:`RemoteHandle` one behind the ZeroMQ hub (another process, maybe another machine; the
+requests of docs/protocol.md). Both offer the same calls, so a scheme does not know which it has.
+"""
+from __future__ import annotations
+
+import time
+
+
+class LocalHandle:
+    """A participant object in this process (``--single-process``)."""
+
+    def __init__(self, name, participant):
+        self.name = name
+        self.p = participant
+        self._pending = None
+
+    def initialize(self, config):
+        return self.p.initialize(config)
+
+    def start(self, window, t, dt, data):
+        t0 = time.perf_counter()
+        out = self.p.advance(window, t, dt, data)
+        out.setdefault("stats", {}).setdefault("wall", time.perf_counter() - t0)
+        self._pending = out
+
+    def finish(self):
+        out, self._pending = self._pending, None
+        return out
+
+    def advance(self, window, t, dt, data):
+        self.start(window, t, dt, data)
+        return self.finish()
+
+    def save(self, tag="window"):
+        self.p.save_state(tag)
+
+    def restore(self, tag="window"):
+        self.p.restore_state(tag)
+
+    def finalize(self):
+        return self.p.finalize() or {}
+
+    def take_bytes(self):
+        return 0
+
+    def export(self):
+        return self.p.export_state()
+
+    def import_(self, data):
+        self.p.import_state(data)
+
+
+class RemoteHandle:
+    """A participant behind the hub (another process, maybe another machine).
+
+    Every reply must name its request (window and ``ref_seq``; transport.ReplyMismatch
+    otherwise). A peer that stays alive (heartbeats) but does not answer is reported by name
+    (PeerLost) once a request has waited ``factor`` times the slowest answer so far, at least
+    ``floor`` seconds (``first`` before anything was measured)."""
+
+    def __init__(self, name, hub, floor=60.0, factor=20.0, first=600.0):
+        self.name = name
+        self.hub = hub
+        self.floor, self.factor, self.first = float(floor), float(factor), float(first)
+        self.slowest = None
+        self._window = (0, 0.0)
+        self._pending = None
+
+    def bound(self) -> float:
+        """Seconds a request may wait for its answer."""
+        return self.first if self.slowest is None else max(self.floor, self.factor * self.slowest)
+
+    def _wait(self, kind, window, seq, t0):
+        from coupler.wire.transport import PeerLost, TransportTimeout
+
+        limit = self.bound()
+        try:
+            msg = self.hub.recv_reply(self.name, kind, window, seq, max(0.0, t0 + limit - time.perf_counter()))
+        except TransportTimeout:
+            ref = (f"{self.factor:g} x the slowest answer so far, {self.slowest:.3g} s, at least {self.floor:g} s"
+                   if self.slowest is not None else "nothing measured yet")
+            raise PeerLost(self.name, f"alive but no {kind} for window {window} after {limit:.3g} s "
+                                      f"(limit: {ref})") from None
+        took = time.perf_counter() - t0
+        self.slowest = took if self.slowest is None else max(self.slowest, took)
+        return msg
+
+    def _request(self, kind, body, window=0, t=0.0):
+        from coupler.wire.transport import REPLY_KIND
+
+        t0 = time.perf_counter()
+        seq = self.hub.send(self.name, kind, body, window=window, time=float(t))
+        return self._wait(REPLY_KIND[kind], window, seq, t0)
+
+    def initialize(self, config):
+        t0 = time.perf_counter()
+        seq = self.hub.send(self.name, "config", {"config": config})
+        from coupler.wire.transport import PeerLost, TransportTimeout
+
+        try:  # building the solver is not a step: it only gets the first-answer bound
+            return self.hub.recv_reply(self.name, "config", 0, seq, self.first).body.get("interface", {})
+        except TransportTimeout:
+            raise PeerLost(self.name, f"alive but no config answer after {self.first:g} s") from None
+
+    def start(self, window, t, dt, data):
+        self._window = (window, t)
+        t0 = time.perf_counter()
+        seq = self.hub.send(self.name, "advance", {"dt": float(dt), "data": data}, window=window, time=float(t))
+        self._pending = (window, seq, t0)
+
+    def finish(self):
+        window, seq, t0 = self._pending
+        self._pending = None
+        return self._wait("result", window, seq, t0).body.get("data", {})
+
+    def advance(self, window, t, dt, data):
+        self.start(window, t, dt, data)
+        return self.finish()
+
+    def save(self, tag="window"):
+        self._request("save", {"tag": tag}, *self._window)
+
+    def restore(self, tag="window"):
+        self._request("restore", {"tag": tag}, *self._window)
+
+    def finalize(self, timeout=60.0):
+        """Stop the peer. The answer of a request still in flight (a run interrupted during a
+        window) may come before the peer's "bye": it is skipped, not taken for a protocol error."""
+        from coupler.wire.transport import TransportTimeout, _check_reply
+
+        end = time.perf_counter() + timeout
+        seq = self.hub.send(self.name, "finalize", {})
+        while True:
+            left = end - time.perf_counter()
+            if left <= 0:
+                raise TransportTimeout(f"no bye from {self.name!r} after {timeout:g} s")
+            msg = self.hub.recv(self.name, left)
+            if msg.kind != "error" and msg.body.get("ref_seq") != seq:
+                continue  # the reply to an earlier request
+            return _check_reply(self.name, msg, "bye", 0, seq).body.get("stats", {})
+
+    def take_bytes(self):
+        return 0  # counted by the hub as a whole, see Coupling.traffic
+
+    def export(self):
+        return self._request("save", {"tag": "checkpoint", "export": True}, *self._window).body.get("state")
+
+    def import_(self, data):
+        self._request("restore", {"tag": "checkpoint", "state": data}, *self._window)
+
+
+def _is_participant_failure(exc) -> bool:
+    """A participant answered a request with a failure (not a lost process or a bug here)."""
+    from adapters.base import AdapterError
+
+    if isinstance(exc, AdapterError):
+        return exc.code == "diverged"
+    try:
+        from coupler.wire.transport import RemoteError
+    except ImportError:  # pragma: no cover
+        return False
+    return isinstance(exc, RemoteError) and exc.code == "diverged"
