@@ -9,7 +9,8 @@
     mpsfem keygen DIR NAME
     mpsfem plot DIR [--times t1,t2,...] [--no-animation] [--format png|pdf|svg] [--dpi N] [--magnify M]
     mpsfem export DIR [--vtk] [--csv] [--out DIR]
-    mpsfem study SCENE --vary KEY=v1,v2,... [--vary ...] [--set KEY=VALUE ...] [--reference finest|data] [--jobs N] [--out DIR]
+    mpsfem study SCENE --vary KEY=v1,v2,... [--vary ...] [--set KEY=VALUE ...] [--reference finest|data]
+                 [--jobs N] [--out DIR]
 
 A scene with a [fluid] and [[structures]] runs coupled: ``mpsfem run`` starts the
 coupler, the fluid and the structure as three processes (``--single-process``
@@ -29,7 +30,7 @@ from pathlib import Path
 import sys
 
 from coupler.io.output import OutputError, check_out_folder
-from coupler.app.scene import SceneError, builtin_scenes, load_scene, parse_toml, read_scene_text
+from coupler.app.scene import SceneError, builtin_scenes, load_scene, parse_toml, read_scene_text, restart_scene
 
 EXIT_SCENE = 2
 EXIT_DIVERGED = 3
@@ -115,7 +116,8 @@ def _parser() -> argparse.ArgumentParser:
     st.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                     help="override a scene key in every run (repeatable)")
     st.add_argument("--reference", choices=("finest", "data"),
-                    help="errors against the finest run or the scene's reference data (default: data where there is some)")
+                    help="errors against the finest run or the scene's reference data "
+                         "(default: data where there is some)")
     st.add_argument("--jobs", type=int, default=1, help="runs at a time (default 1)")
     st.add_argument("--out", help="study folder (default studies/<scene name>)")
     st.add_argument("--metric", help="the measured figure to use as the error (default: per kind of scene)")
@@ -194,7 +196,7 @@ def _restart(args) -> int:
     from coupler.runs import coupled as coupled_run
 
     out = Path(args.restart)
-    sc, path = coupled_run.restart_scene(out)
+    sc, path = restart_scene(out)
     if args.single_process:
         res = coupled_run.run_coupled(sc, out, quiet=args.quiet, restart=path)
     else:
@@ -213,7 +215,7 @@ def _coupler(args) -> int:
 
     restart = None
     if args.restart:
-        sc, restart = coupled_run.restart_scene(args.restart)
+        sc, restart = restart_scene(args.restart)
         args.out = args.out or args.restart
     elif not args.scene:
         raise SceneError("", "give a scene (or --restart DIR)")
@@ -423,7 +425,8 @@ def _verify(args) -> int:
 
 
 def _plot(args) -> int:
-    from coupler.app.plots import PlotError, have_matplotlib, parse_times, plot_run
+    from coupler.app.plots import have_matplotlib, parse_times, plot_run
+    from coupler.app.results import ResultsError
 
     if not have_matplotlib():
         print("mpsfem plot: matplotlib is not installed (pip install 'mpsfem[plot]' or pip install matplotlib)",
@@ -432,7 +435,7 @@ def _plot(args) -> int:
     try:
         files, notes = plot_run(args.dir, times=parse_times(args.times), animation=not args.no_animation,
                                 fmt=args.format, dpi=args.dpi, magnify=args.magnify)
-    except PlotError as exc:
+    except ResultsError as exc:  # PlotError too
         print(f"mpsfem plot: {exc}", file=sys.stderr)
         return EXIT_SCENE
     return _report_files("plot", files, notes)

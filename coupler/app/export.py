@@ -30,11 +30,12 @@ import base64
 import csv
 import math
 from pathlib import Path
-import tomllib
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
+from coupler.app.results import (ResultsError, frame_index, open_results, probe_data, results_path, scene_from,
+                                 structure_series)
 from coupler.io.xdmf import bending_moment, reference_line, xyz
 
 
@@ -93,21 +94,11 @@ def write_pvd(path, entries):
 
 # --------------------------------------------------------------------------- reading
 def _open(target):
-    from coupler.app.plots import PlotError, open_results, results_path
-
     try:
         h5 = results_path(target)
         return h5, open_results(h5)
-    except PlotError as exc:
+    except ResultsError as exc:
         raise ExportError(str(exc)) from None
-
-
-def _scene(f) -> dict:
-    text = f.attrs.get("scene", "")
-    try:
-        return tomllib.loads(text.decode() if isinstance(text, bytes) else text)
-    except tomllib.TOMLDecodeError:
-        return {}
 
 
 def _listed(times, step: float):
@@ -125,8 +116,6 @@ def _listed(times, step: float):
 
 # --------------------------------------------------------------------------- exports
 def export_vtk(f, sc: dict, out: Path) -> list:
-    from coupler.app.plots import frame_index, structure_series
-
     files = []
     index = frame_index(f)
     if index:
@@ -184,7 +173,6 @@ def _write_csv(path, header, columns):
 
 def export_csv(f, out: Path) -> list:
     from coupler.schemes.records import WindowRecord
-    from coupler.app.plots import probe_data, structure_series
 
     out.mkdir(parents=True, exist_ok=True)
     files = []
@@ -224,7 +212,7 @@ def export_run(target, vtk: bool = True, csv_: bool = True, out=None):
     try:
         if f.attrs.get("status", "") == "running":
             notes.append("the run is still in progress: exported what has been written so far")
-        sc = _scene(f)
+        sc = scene_from(f)
         if vtk:
             got = export_vtk(f, sc, root / "vtk")
             if not got:

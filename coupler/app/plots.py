@@ -26,18 +26,20 @@ fluid pressure over the snapshot frames and up to 12 frames evenly spaced over t
 
 The file is opened read-only without HDF5 file locking, so a run still in progress can be
 plotted: everything is drawn from what has been flushed so far (frames whose datasets are not
-all there yet are skipped; time series of unequal lengths are cut to the shortest).
+all there yet are skipped; time series of unequal lengths are cut to the shortest; the reading
+is :mod:`coupler.app.results`).
 """
 from __future__ import annotations
 
 import math
 from pathlib import Path
-import tomllib
 
 import numpy as np
 
+from coupler.app.results import (ResultsError, frame_index, open_results, probe_data, read_frame, results_path,
+                                 scene_from, structure_series)
+
 PAPER_TIMES = (0.5, 0.75, 1.0, 1.5, 2.5, 3.75, 6.25, 10.0)
-FRAME_FIELDS = ("position", "pressure", "kind")
 MAX_ANIMATION_FRAMES = 150
 FORMATS = ("png", "pdf", "svg")
 PRESSURE_CMAP = "viridis"
@@ -45,8 +47,8 @@ NORM_FRAMES = 12  # frames evenly spaced over the run that set the shared pressu
 _OPTS = {"format": "png", "dpi": 150, "magnify": 1.0}  # set by plot_run for the one call
 
 
-class PlotError(Exception):
-    """Bad input of ``mpsfem plot`` (the command line prints it in one line, exit code 2)."""
+class PlotError(ResultsError):
+    """Bad input of ``mpsfem plot``, or no readable results.h5 (one line, exit code 2)."""
 
 
 def have_matplotlib() -> bool:
@@ -57,100 +59,7 @@ def have_matplotlib() -> bool:
     return True
 
 
-# --------------------------------------------------------------------------- reading
-def results_path(target) -> Path:
-    """``DIR/results.h5`` (or the file itself when ``target`` is a .h5 file)."""
-    p = Path(target)
-    if p.is_file() and p.suffix == ".h5":
-        return p
-    h5 = p / "results.h5"
-    if not h5.is_file():
-        raise PlotError(f"no results.h5 in {str(p)!r} (give the output folder of `mpsfem run`)")
-    return h5
-
-
-def open_results(path):
-    """Open a results.h5 read-only without file locking (a running writer holds the lock)."""
-    import h5py
-
-    try:
-        return h5py.File(path, "r", locking=False)
-    except (OSError, TypeError) as exc:
-        raise PlotError(f"cannot read {path}: {exc}") from None
-
-
-def scene_from(f) -> dict:
-    text = f.attrs.get("scene", "")
-    if isinstance(text, bytes):
-        text = text.decode()
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError:
-        return {}
-
-
-def frame_index(f):
-    """[(time, group name)] of the complete particle frames, in time order."""
-    frames = f.get("fluid/frames")
-    out = []
-    if frames is None:
-        return out
-    for name in sorted(frames):
-        g = frames[name]
-        try:
-            if "time" not in g.attrs or not all(k in g for k in FRAME_FIELDS):
-                continue
-            n = g["pressure"].shape[0]
-            if g["position"].shape[0] != n or g["kind"].shape[0] != n:
-                continue
-            out.append((float(g.attrs["time"]), name))
-        except (KeyError, OSError, RuntimeError):
-            continue  # a frame being written
-    out.sort()
-    return out
-
-
-def read_frame(f, name) -> dict:
-    g = f["fluid/frames"][name]
-    return {k: g[k][()] for k in FRAME_FIELDS}
-
-
-def _series(g, keys):
-    """Datasets of one group cut to their common length (a writer may be extending them)."""
-    data = {}
-    for k in keys:
-        if k in g:
-            data[k] = g[k][()]
-    if not data:
-        return data
-    n = min(len(v) for v in data.values())
-    return {k: v[:n] for k, v in data.items()}
-
-
-def structure_series(f) -> dict:
-    """{name: {time, nodes, tip, R, theta[, load_factor]}} of every structure."""
-    out = {}
-    grp = f.get("structure")
-    if grp is None:
-        return out
-    for name in grp:
-        d = _series(grp[name], ("time", "nodes", "tip", "R", "theta", "load_factor"))
-        if "time" in d and len(d["time"]):
-            ref = _reference_line(grp[name].attrs, d["nodes"].shape[1]) if "nodes" in d else None
-            d["reference"] = d["nodes"][0] if ref is None and "nodes" in d else ref
-            out[name] = d
-    return out
-
-
-def _reference_line(attrs, n_nodes):
-    from coupler.io.xdmf import reference_line
-
-    try:
-        return reference_line(attrs, n_nodes)
-    except (KeyError, TypeError, ValueError):
-        return None
-
-
+# --------------------------------------------------------------------------- drawing helpers
 def magnified(nodes, reference, factor: float):
     """Centre-line nodes with the deflection from ``reference`` scaled by ``factor``."""
     nodes = np.asarray(nodes, float)
@@ -163,18 +72,6 @@ def magnified(nodes, reference, factor: float):
 def _magnify_label():
     m = _OPTS["magnify"]
     return "" if m == 1.0 else f", deflection x {m:g}"
-
-
-def probe_data(f) -> dict:
-    out = {}
-    grp = f.get("probes")
-    if grp is None:
-        return out
-    for name in grp:
-        d = _series(grp[name], ("time", "pressure"))
-        if "time" in d:
-            out[name] = (d["time"], d["pressure"])
-    return out
 
 
 # --------------------------------------------------------------------------- choosing
@@ -222,7 +119,8 @@ def parse_times(text) -> list:
 
 
 # --------------------------------------------------------------------------- drawing
-KIND_STYLE = {1: ("#b8b8b8", "wall"), 2: ("#7a7a7a", "dummy"), 3: ("#e8112d", "structure surface")}  # 3: not a colour of viridis
+# 3: a red that is not a colour of viridis
+KIND_STYLE = {1: ("#b8b8b8", "wall"), 2: ("#7a7a7a", "dummy"), 3: ("#e8112d", "structure surface")}
 
 
 def _marker_area(ax, fig, spacing):
