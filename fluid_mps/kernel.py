@@ -27,6 +27,42 @@ def weight(r, re):
     return re / (0.85 * r + 0.15 * re) - 1.0
 
 
+# The pair helpers below take ``dim`` from the caller (its ``pos.shape[1]``, read once): reading
+# pos.shape inside the inlined helper made the collision kernel 30 % slower (numba 0.68).
+@njit(cache=True, inline="always")
+def pair_r2(pos, i, j, dim):
+    """|r_ij|^2 with r_ij = r_j - r_i, summed over the ``dim`` coordinates in order.
+
+    The distance of every pair loop of :mod:`fluid_mps.operators` and :mod:`fluid_mps.ppe`;
+    inlined (numba IR), so a kernel that calls it compiles to the loop it replaces.
+    """
+    r2 = 0.0
+    for d in range(dim):
+        dx = pos[j, d] - pos[i, d]
+        r2 += dx * dx
+    return r2
+
+
+@njit(cache=True, inline="always")
+def pair_weight(pos, i, j, dim, re):
+    """(|r_ij|^2, W(|r_ij|)) of the pair i, j (r_ij = r_j - r_i; W is finite at r = 0)."""
+    r2 = pair_r2(pos, i, j, dim)
+    return r2, weight(np.sqrt(r2), re)
+
+
+@njit(cache=True, inline="always")
+def pair_weight_along(a, pos, i, j, dim, re):
+    """(W(|r_ij|), a . r_ij) of the pair i, j for a vector ``a`` of ``dim`` components (the
+    hydrostatic terms rho g.r_ij), in one pass over the coordinates (two passes cost 2-5 %)."""
+    r2 = 0.0
+    s = 0.0
+    for d in range(dim):
+        dx = pos[j, d] - pos[i, d]
+        r2 += dx * dx
+        s += a[d] * dx
+    return weight(np.sqrt(r2), re), s
+
+
 def weight_np(r, re):
     """Vectorised numpy twin of :func:`weight`, for set-up and tests."""
     r = np.asarray(r, dtype=float)

@@ -21,7 +21,9 @@ lets the AMG hierarchy of an earlier step serve as the preconditioner.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 import time
+from typing import ClassVar
 
 import numpy as np
 import scipy.sparse as sp
@@ -29,7 +31,7 @@ import scipy.sparse.linalg as spla
 from numba import njit, prange
 
 from .amg import Hierarchy
-from .kernel import weight
+from .kernel import pair_weight, pair_weight_along
 from .operators import DUMMY, FLUID
 
 
@@ -88,11 +90,7 @@ def assemble_csr(pos, nbr, count, re, m, active, diag_shift, dry):
             j = nbr[i, c]
             if j >= m or dry[j]:
                 continue
-            r2 = 0.0
-            for d in range(dim):
-                dx = pos[j, d] - pos[i, d]
-                r2 += dx * dx
-            w = weight(np.sqrt(r2), re)
+            w = pair_weight(pos, i, j, dim, re)[1]
             diag += w
             if active[j]:
                 indices[k] = j
@@ -111,47 +109,6 @@ def mixed_source(div, nd, active, n0, rho, dt, gamma, scale):
         if active[i]:
             b[i] = -scale * ((1.0 - gamma) * rho / dt * div[i] - gamma * rho / (dt * dt) * (nd[i] - n0) / n0)
     return b
-
-
-@njit(cache=True)
-def _jacobi_pcg(indptr, indices, data, b, x, tol, maxiter):
-    """Conjugate gradients with the diagonal (Jacobi) preconditioner, in numba."""
-    m = b.size
-    dinv = np.empty(m)
-    for i in range(m):
-        dinv[i] = 1.0 / data[indptr[i]]  # diagonal is stored first in each row
-    r = np.empty(m)
-    for i in range(m):
-        s = 0.0
-        for k in range(indptr[i], indptr[i + 1]):
-            s += data[k] * x[indices[k]]
-        r[i] = b[i] - s
-    bnorm = np.sqrt(np.dot(b, b))
-    if bnorm == 0.0:
-        x[:] = 0.0
-        return 0, 0.0
-    z = r * dinv
-    p = z.copy()
-    rz = np.dot(r, z)
-    q = np.empty(m)
-    it = 0
-    res = np.sqrt(np.dot(r, r)) / bnorm
-    while it < maxiter and res > tol:
-        for i in range(m):
-            s = 0.0
-            for k in range(indptr[i], indptr[i + 1]):
-                s += data[k] * p[indices[k]]
-            q[i] = s
-        alpha = rz / np.dot(p, q)
-        x += alpha * p
-        r -= alpha * q
-        res = np.sqrt(np.dot(r, r)) / bnorm
-        z = r * dinv
-        rz_new = np.dot(r, z)
-        p = z + (rz_new / rz) * p
-        rz = rz_new
-        it += 1
-    return it, res
 
 
 @njit(cache=True)
@@ -206,24 +163,48 @@ def _ic0(indptr, indices, data):
 
 
 @njit(cache=True)
-def _ic0_pcg(indptr, indices, data, lp, li, lv, b, x, tol, maxiter):
-    """Conjugate gradients preconditioned by IC(0), z = (L L^T)^-1 r."""
-    m = b.size
+def _diagonal_inverse(indptr, data):
+    """1 / a_ii of every row of the PPE matrix (:func:`assemble_csr` stores the diagonal first in each row)."""
+    m = indptr.size - 1
+    dinv = np.empty(m)
+    for i in range(m):
+        dinv[i] = 1.0 / data[indptr[i]]
+    return dinv
 
-    def apply(r, z, y):
-        for i in range(m):  # L y = r
-            s = r[i]
-            for q in range(lp[i], lp[i + 1] - 1):
-                s -= lv[q] * y[li[q]]
-            y[i] = s / lv[lp[i + 1] - 1]
+
+@njit(cache=True)
+def _precondition(r, z, y, dinv, lp, li, lv):
+    """z = M^-1 r: IC(0), z = (L L^T)^-1 r, when the factor (lp, li, lv) of :func:`_ic0` has rows
+    (y is work space); else Jacobi, z = D^-1 r with ``dinv`` = 1 / a_ii."""
+    m = r.size
+    if lp.size == 0:
         for i in range(m):
-            z[i] = y[i]
-        for i in range(m - 1, -1, -1):  # L^T z = y
-            z[i] /= lv[lp[i + 1] - 1]
-            zi = z[i]
-            for q in range(lp[i], lp[i + 1] - 1):
-                z[li[q]] -= lv[q] * zi
+            z[i] = r[i] * dinv[i]
+        return
+    for i in range(m):  # L y = r
+        s = r[i]
+        for q in range(lp[i], lp[i + 1] - 1):
+            s -= lv[q] * y[li[q]]
+        y[i] = s / lv[lp[i + 1] - 1]
+    for i in range(m):
+        z[i] = y[i]
+    for i in range(m - 1, -1, -1):  # L^T z = y
+        z[i] /= lv[lp[i + 1] - 1]
+        zi = z[i]
+        for q in range(lp[i], lp[i + 1] - 1):
+            z[li[q]] -= lv[q] * zi
 
+
+@njit(cache=True)
+def _pcg(indptr, indices, data, b, x, tol, maxiter, dinv, lp, li, lv):
+    """Preconditioned conjugate gradients on A x = b, in place on x, in numba.
+
+    The preconditioner is that of :func:`_precondition`: IC(0) with the factor (lp, li, lv),
+    or Jacobi with ``dinv`` when the factor is empty. Stops when |r| <= tol |b|; returns
+    (iterations, relative residual). (The AMG method has its own CG, :func:`fluid_mps.amg._pcg`,
+    with a sequential dot product and the V-cycle's stacked level arrays.)
+    """
+    m = b.size
     r = np.empty(m)
     for i in range(m):
         s = 0.0
@@ -236,7 +217,7 @@ def _ic0_pcg(indptr, indices, data, lp, li, lv, b, x, tol, maxiter):
         return 0, 0.0
     z = np.empty(m)
     y = np.empty(m)
-    apply(r, z, y)
+    _precondition(r, z, y, dinv, lp, li, lv)
     p = z.copy()
     rz = np.dot(r, z)
     q = np.empty(m)
@@ -252,7 +233,7 @@ def _ic0_pcg(indptr, indices, data, lp, li, lv, b, x, tol, maxiter):
         x += alpha * p
         r -= alpha * q
         res = np.sqrt(np.dot(r, r)) / bnorm
-        apply(r, z, y)
+        _precondition(r, z, y, dinv, lp, li, lv)
         rz_new = np.dot(r, z)
         p = z + (rz_new / rz) * p
         rz = rz_new
@@ -260,6 +241,10 @@ def _ic0_pcg(indptr, indices, data, lp, li, lv, b, x, tol, maxiter):
     return it, res
 
 
+_NO_FACTOR = (np.zeros(0, np.int32), np.zeros(0, np.int32), np.zeros(0))  # (lp, li, lv) of Jacobi
+
+
+@dataclass(eq=False)
 class PPESolver:
     """Solves the PPE system, keeping what can be reused between steps.
 
@@ -280,19 +265,19 @@ class PPESolver:
     ``warm_start`` starts CG from the previous pressure.
     """
 
-    METHODS = ("amg", "pyamg", "ic0", "jacobi", "direct")
+    METHODS: ClassVar[tuple] = ("amg", "pyamg", "ic0", "jacobi", "direct")
 
-    def __init__(self, method="amg", tol=1e-8, maxiter=2000, warm_start=True,
-                 rebuild_interval=20, rebuild_growth=3.0):
-        if method not in self.METHODS:
-            raise ValueError(f"unknown PPE method {method!r}")
-        self.method = method
-        self.tol = tol
-        self.maxiter = maxiter
-        self.warm_start = warm_start
-        self.rebuild_interval = rebuild_interval
-        self.rebuild_growth = rebuild_growth
-        self._ml = None
+    method: str = "amg"
+    tol: float = 1e-8
+    maxiter: int = 2000
+    warm_start: bool = True
+    rebuild_interval: int = 20
+    rebuild_growth: float = 3.0
+
+    def __post_init__(self):
+        if self.method not in self.METHODS:
+            raise ValueError(f"unknown PPE method {self.method!r}")
+        self._ml = None  # the AMG hierarchy, its age in solves, its size and its first CG count
         self._ml_age = 0
         self._ml_size = -1
         self._ml_iters = None
@@ -310,7 +295,8 @@ class PPESolver:
         if m == 0:
             return x, 0, 0.0
         if self.method == "jacobi":
-            it, res = _jacobi_pcg(indptr, indices, data, b, x, self.tol, self.maxiter)
+            it, res = _pcg(indptr, indices, data, b, x, self.tol, self.maxiter, _diagonal_inverse(indptr, data),
+                           *_NO_FACTOR)
             return x, it, res
         if self.method == "amg":
             return self._solve_amg(indptr, indices, data, b, x)
@@ -322,70 +308,66 @@ class PPESolver:
         if self.method == "ic0":
             A.sort_indices()
             lp, li, lv = _ic0(A.indptr, A.indices, A.data)
-            it, res = _ic0_pcg(A.indptr, A.indices, A.data, lp, li, lv, b, x, self.tol, self.maxiter)
+            it, res = _pcg(A.indptr, A.indices, A.data, b, x, self.tol, self.maxiter, np.zeros(0), lp, li, lv)
             return x, it, res
         return self._solve_pyamg(A, b, x)
 
-    def _rebuild(self, indptr, indices, data):
+    def _rebuild(self, build, size):
+        """Take ``build()`` as the hierarchy of systems of ``size`` rows; count it and its set-up time."""
         t0 = time.perf_counter()
-        self._ml = Hierarchy(indptr, indices, data)
-        self._ml_size = indptr.size - 1
+        self._ml = build()
+        self._ml_size = size
         self._ml_age = 0
         self._ml_iters = None
         self.rebuilds += 1
         self.setup_time += time.perf_counter() - t0
 
-    def _stale_limit(self):
-        fresh = self._ml_iters is None
-        return fresh, (self.maxiter if fresh else min(self.maxiter, int(self.rebuild_growth * self._ml_iters) + 5))
+    def _reuse(self, m, build, cg, empty=False):
+        """Run ``cg(maxiter) -> (iterations, stopped at maxiter unconverged)`` on a reused hierarchy.
 
-    def _solve_amg(self, indptr, indices, data, b, x):
-        """CG with a reused AMG hierarchy.
-
-        A hierarchy built for an earlier matrix stays a good preconditioner
-        while the particle arrangement changes little, but when rows switch
-        between free-surface (identity) and interior it can degrade abruptly
-        (measured with pyamg: 10 -> 150 iterations from one step to the next).
-        So CG on a stale hierarchy is given at most ``rebuild_growth`` times
-        the iterations it needed right after its last rebuild (plus 5); past
-        that the hierarchy is rebuilt for the current matrix and CG goes on
-        from where it stopped.
+        The one staleness rule of both AMG methods. The hierarchy is rebuilt (``build()``) when
+        there is none, the size changed or it is ``rebuild_interval`` solves old. A hierarchy built
+        for an earlier matrix stays a good preconditioner while the particle arrangement changes
+        little, but when rows switch between free-surface (identity) and interior it can degrade
+        abruptly (measured with pyamg: 10 -> 150 iterations from one step to the next). So CG on a
+        stale hierarchy is given at most ``rebuild_growth`` times the iterations it needed right
+        after its last rebuild (plus 5); past that the hierarchy is rebuilt for the current matrix
+        and CG goes on from where it stopped. ``empty`` (b = 0): only the age advances. Returns
+        the iterations of both CG runs together.
         """
-        m = b.size
         if self._ml is None or self._ml_size != m or self._ml_age >= self.rebuild_interval:
-            self._rebuild(indptr, indices, data)
+            self._rebuild(build, m)
         self._ml_age += 1
-        fresh, limit = self._stale_limit()
-        it, res = self._ml.solve(indptr, indices, data, b, x, self.tol, limit)
-        if res > self.tol and it >= limit and not fresh:
-            self._rebuild(indptr, indices, data)
+        if empty:
+            return 0
+        fresh = self._ml_iters is None
+        limit = self.maxiter if fresh else min(self.maxiter, int(self.rebuild_growth * self._ml_iters) + 5)
+        it, stalled = cg(limit)
+        if stalled and not fresh:
+            self._rebuild(build, m)
             self._ml_age = 1
-            it2, res = self._ml.solve(indptr, indices, data, b, x, self.tol, self.maxiter)
+            it2, _ = cg(self.maxiter)
             it += it2
             self._ml_iters = max(it2, 1)
         elif fresh:
             self._ml_iters = max(it, 1)
-        res = _relative_residual(indptr, indices, data, b, x)
-        return x, it, res
+        return it
+
+    def _solve_amg(self, indptr, indices, data, b, x):
+        """CG preconditioned by the numba hierarchy of :mod:`fluid_mps.amg`, reused as :meth:`_reuse` says."""
+
+        def cg(limit):
+            it, res = self._ml.solve(indptr, indices, data, b, x, self.tol, limit)
+            return it, res > self.tol and it >= limit
+
+        it = self._reuse(b.size, lambda: Hierarchy(indptr, indices, data), cg)
+        return x, it, _relative_residual(indptr, indices, data, b, x)
 
     # symmetric pair of Gauss-Seidel sweeps: the V-cycle stays a symmetric preconditioner for CG
     # at half the smoothing cost of pyamg's default symmetric sweeps (docs/performance.md)
-    AMG_OPTIONS = dict(symmetry="symmetric", max_coarse=300,
+    AMG_OPTIONS: ClassVar[dict] = dict(symmetry="symmetric", max_coarse=300,
                        presmoother=("gauss_seidel", {"sweep": "forward"}),
                        postsmoother=("gauss_seidel", {"sweep": "backward"}))
-
-    def _rebuild_pyamg(self, A):
-        import pyamg
-
-        t0 = time.perf_counter()
-        A.sort_indices()
-        self._ml = pyamg.smoothed_aggregation_solver(A, **self.AMG_OPTIONS)
-        self._M = self._ml.aspreconditioner(cycle="V")
-        self._ml_size = A.shape[0]
-        self._ml_age = 0
-        self._ml_iters = None
-        self.rebuilds += 1
-        self.setup_time += time.perf_counter() - t0
 
     def _cg(self, A, b, x, maxiter):
         count = [0]
@@ -398,25 +380,25 @@ class PPESolver:
 
     def _solve_pyamg(self, A, b, x):
         """As :meth:`_solve_amg`, with pyamg's hierarchy (fine level included, stale) and scipy's CG."""
-        m = b.size
-        if self._ml is None or self._ml_size != m or self._ml_age >= self.rebuild_interval:
-            self._rebuild_pyamg(A)
-        self._ml_age += 1
+        import pyamg
+
+        def build():
+            A.sort_indices()
+            ml = pyamg.smoothed_aggregation_solver(A, **self.AMG_OPTIONS)
+            self._M = ml.aspreconditioner(cycle="V")
+            return ml
+
+        def cg(limit):
+            state[0], it, info = self._cg(A, b, state[0], limit)
+            return it, info > 0
+
+        state = [x]
         bnorm = np.linalg.norm(b)
+        it = self._reuse(b.size, build, cg, empty=bnorm == 0.0)
         if bnorm == 0.0:
-            return np.zeros(m), 0, 0.0
-        fresh, limit = self._stale_limit()
-        x, it, info = self._cg(A, b, x, limit)
-        if info > 0 and not fresh:
-            self._rebuild_pyamg(A)
-            self._ml_age = 1
-            x, it2, info = self._cg(A, b, x, self.maxiter)
-            it += it2
-            self._ml_iters = max(it2, 1)
-        elif fresh:
-            self._ml_iters = max(it, 1)
-        res = np.linalg.norm(b - A @ x) / bnorm
-        return x, it, res
+            return np.zeros(b.size), 0, 0.0
+        x = state[0]
+        return x, it, np.linalg.norm(b - A @ x) / bnorm
 
 
 @njit(cache=True)
@@ -454,13 +436,8 @@ def dummy_neumann(pos, nbr, count, re, m, active, g, rho, dry):
             j = nbr[i, c]
             if j < m and not dry[j]:
                 continue
-            r2 = 0.0
-            gr = 0.0
-            for d in range(dim):
-                dx = pos[j, d] - pos[i, d]
-                r2 += dx * dx
-                gr += g[d] * dx
-            s += weight(np.sqrt(r2), re) * gr
+            w, gr = pair_weight_along(g, pos, i, j, dim, re)
+            s += w * gr
         out[i] = rho * s
     return out
 
