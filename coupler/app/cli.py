@@ -48,6 +48,17 @@ def _exit_code(status: str) -> int:
     return {"completed": 0, "diverged": EXIT_DIVERGED, "interrupted": EXIT_INTERRUPTED}.get(status, EXIT_FAILED)
 
 
+def _outcome(res, quiet: bool, failed: str, completed: str) -> int:
+    """The exit code of a run's status, and its one line on stderr: ``failed`` when it did not
+    complete, else ``completed`` (unless --quiet)."""
+    if res.status != "completed":
+        print(failed, file=sys.stderr)
+        return _exit_code(res.status)
+    if not quiet:
+        print(completed, file=sys.stderr)
+    return 0
+
+
 class UsageError(ValueError):
     """A bad flag or flag combination (e.g. CURVE settings): one line naming the flag, exit 2."""
 
@@ -201,13 +212,9 @@ def _restart(args) -> int:
         res = coupled_run.run_coupled(sc, out, quiet=args.quiet, restart=path)
     else:
         res = coupled_run.launch(None, [], sc, out, quiet=args.quiet, restart=True)
-    if res.status != "completed":
-        print(f"mpsfem: run {res.status}: {res.message}; {_where(out)}", file=sys.stderr)
-        return _exit_code(res.status)
-    if not args.quiet:
-        print(f"mpsfem: completed to t = {res.time:.4g} s (restarted from {path.name}); results in "
-              f"{out}/results.h5", file=sys.stderr)
-    return 0
+    return _outcome(res, args.quiet, f"mpsfem: run {res.status}: {res.message}; {_where(out)}",
+                    f"mpsfem: completed to t = {res.time:.4g} s (restarted from {path.name}); results in "
+                    f"{out}/results.h5")
 
 
 def _coupler(args) -> int:
@@ -233,31 +240,37 @@ def _coupler(args) -> int:
     check_out_folder(out)
     res = coupled_run.run_coupler(sc, out, args.bind, quiet=args.quiet, curve=curve, restart=restart,
                                   token=os.environ.get(TOKEN_ENV) or None)
-    if res.status != "completed":
-        print(f"mpsfem coupler: run {res.status}: {res.message}", file=sys.stderr)
-        return _exit_code(res.status)
-    if not args.quiet:
-        print(f"mpsfem coupler: completed {res.steps} fluid steps to t = {res.time:.4g} s in "
-              f"{res.wall_time:.1f} s; results in {out}/results.h5", file=sys.stderr)
-    return 0
+    return _outcome(res, args.quiet, f"mpsfem coupler: run {res.status}: {res.message}",
+                    f"mpsfem coupler: completed {res.steps} fluid steps to t = {res.time:.4g} s in "
+                    f"{res.wall_time:.1f} s; results in {out}/results.h5")
 
 
 def _coupler_curve(args):
     """The coupler's CurveServer from --curve-secret/--curve-authorized (both or neither)."""
     from coupler.wire.transport import CurveServer, load_authorized_roles
 
-    if not args.curve_secret and not args.curve_authorized:
+    given = _curve_files(args, "--curve-authorized", "the folder of the peers' *.key files", "the coupler's",
+                         load_authorized_roles)
+    if given is None:
+        return None
+    public, secret, (keys, roles) = given
+    return CurveServer(public, secret, keys, roles)
+
+
+def _curve_files(args, flag: str, what: str, whose: str, load):
+    """(public, secret, ``load(FILE)``) of --curve-secret and ``flag`` FILE, given both or neither (None)."""
+    other = getattr(args, flag[2:].replace("-", "_"))
+    if not args.curve_secret and not other:
         return None
     if not args.curve_secret:
-        raise UsageError("--curve-authorized needs --curve-secret (the coupler's *.key_secret file)")
-    if not args.curve_authorized:
-        raise UsageError("--curve-secret needs --curve-authorized (the folder of the peers' *.key files)")
+        raise UsageError(f"{flag} needs --curve-secret ({whose} *.key_secret file)")
+    if not other:
+        raise UsageError(f"--curve-secret needs {flag} ({what})")
     public, secret = _secret_pair(args.curve_secret)
     try:
-        keys, roles = load_authorized_roles(args.curve_authorized)
+        return public, secret, load(other)
     except (OSError, ValueError) as exc:
-        raise UsageError(f"--curve-authorized: {_reason(exc)}") from None
-    return CurveServer(public, secret, keys, roles)
+        raise UsageError(f"{flag}: {_reason(exc)}") from None
 
 
 def _secret_pair(path):
@@ -303,20 +316,11 @@ def _check_bind(bind: str, curve: bool, insecure: bool) -> None:
 def _peer(args) -> int:
     from coupler.runtime.peer import serve
 
-    curve = None
-    if args.curve_secret or args.curve_server:
-        from coupler.wire.transport import CurveClient, load_keypair
+    from coupler.wire.transport import CurveClient, load_keypair
 
-        if not args.curve_secret:
-            raise UsageError("--curve-server needs --curve-secret (this peer's *.key_secret file)")
-        if not args.curve_server:
-            raise UsageError("--curve-secret needs --curve-server (the coupler's public *.key file)")
-        public, secret = _secret_pair(args.curve_secret)
-        try:
-            server = load_keypair(args.curve_server)[0]
-        except (OSError, ValueError) as exc:
-            raise UsageError(f"--curve-server: {_reason(exc)}") from None
-        curve = CurveClient(public, secret, server)
+    given = _curve_files(args, "--curve-server", "the coupler's public *.key file", "this peer's",
+                         lambda path: load_keypair(path)[0])
+    curve = None if given is None else CurveClient(*given)
     from coupler.runtime.signals import handled
 
     with handled(raise_now=True):  # SIGTERM/SIGHUP stop the peer like Ctrl-C
@@ -349,20 +353,14 @@ def _run(args) -> int:
                       "step (once; later runs load them)", file=sys.stderr)
     res = runner(sc, out, quiet=args.quiet) if runner is not _run_coupled else runner(sc, out, args.quiet, args)
     if res.status == "diverged":
-        print(f"mpsfem: run diverged: {res.message}; the frames written so far are kept in {out}/results.h5",
-              file=sys.stderr)
-        return EXIT_DIVERGED
-    if res.status == "interrupted":
-        print(f"mpsfem: {res.message}; {_where(out)}", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    if res.status != "completed":
-        print(f"mpsfem: run {res.status}: {res.message}; {_where(out)}", file=sys.stderr)
-        return EXIT_FAILED
-    if not args.quiet:
-        xdmf = "".join(f" and {out}/{n}" for n in ("results.xdmf", "structure.xdmf") if (out / n).exists())
-        print(f"mpsfem: completed {res.steps} steps to t = {res.time:.4g} s in {res.wall_time:.1f} s; "
-              f"results in {out}/results.h5{xdmf}", file=sys.stderr)
-    return 0
+        failed = f"mpsfem: run diverged: {res.message}; the frames written so far are kept in {out}/results.h5"
+    elif res.status == "interrupted":
+        failed = f"mpsfem: {res.message}; {_where(out)}"
+    else:
+        failed = f"mpsfem: run {res.status}: {res.message}; {_where(out)}"
+    xdmf = "".join(f" and {out}/{n}" for n in ("results.xdmf", "structure.xdmf") if (out / n).exists())
+    return _outcome(res, args.quiet, failed, f"mpsfem: completed {res.steps} steps to t = {res.time:.4g} s in "
+                                             f"{res.wall_time:.1f} s; results in {out}/results.h5{xdmf}")
 
 
 def _scenes() -> int:
