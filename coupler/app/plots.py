@@ -199,14 +199,9 @@ def plot_structures(structs, outdir, files):
         ax.plot(d["tip"][:, 0], d["tip"][:, 1], "-", lw=1, label=name)
         ax.plot(d["tip"][0, 0], d["tip"][0, 1], "o", color="green", ms=4)
         ax.plot(d["tip"][-1, 0], d["tip"][-1, 1], "s", color="red", ms=4)
-    ax.set_xlabel("tip x displacement [m]")
-    ax.set_ylabel("tip y displacement [m]")
     ax.set_title("tip trajectory (circle: start, square: end)", fontsize=9)
     ax.set_aspect("equal", adjustable="datalim")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    files.append(_save(fig, outdir / "tip_trajectory.png"))
+    files.append(_panel(fig, ax, "tip x displacement [m]", "tip y displacement [m]", outdir / "tip_trajectory.png"))
 
     fig, ax = plt.subplots(figsize=(6, 5))
     cmap = plt.get_cmap("viridis")
@@ -218,14 +213,9 @@ def plot_structures(structs, outdir, files):
             xy = magnified(d["nodes"][j], d.get("reference"), _OPTS["magnify"])
             ax.plot(xy[:, 0], xy[:, 1], "-", color=cmap(c / max(1, len(idx) - 1)), label=f"{name}, {when}")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
     if _OPTS["magnify"] != 1.0:
         ax.set_title(f"centre lines (deflection x {_OPTS['magnify']:g})", fontsize=9)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    files.append(_save(fig, outdir / "structure_shapes.png"))
+    files.append(_panel(fig, ax, "x [m]", "y [m]", outdir / "structure_shapes.png", legend=7))
 
 
 def plot_probes(probes, outdir, files):
@@ -234,12 +224,7 @@ def plot_probes(probes, outdir, files):
     fig, ax = plt.subplots(figsize=(7, 4))
     for name, (t, p) in probes.items():
         ax.plot(t, p, lw=0.8, label=name)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("pressure [Pa]")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    files.append(_save(fig, outdir / "probes.png"))
+    files.append(_panel(fig, ax, "t [s]", "pressure [Pa]", outdir / "probes.png"))
 
 
 def plot_surge_front(f, sc, index, outdir, files):
@@ -265,12 +250,7 @@ def plot_surge_front(f, sc, index, outdir, files):
         sel = tr <= t_max
         tr, zr = tr[sel], zr[sel]
         ax.plot(tr, zr, m, mfc="none", color="black", ms=5, label=f"Martin & Moyce 1952, {label}")
-    ax.set_xlabel("T = t sqrt(2 g / a)")
-    ax.set_ylabel("Z = z / a")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    files.append(_save(fig, outdir / "surge_front.png"))
+    files.append(_panel(fig, ax, "T = t sqrt(2 g / a)", "Z = z / a", outdir / "surge_front.png"))
 
 
 def _two_panels(structs, top, bottom, path):
@@ -285,6 +265,16 @@ def _two_panels(structs, top, bottom, path):
         ax.grid(alpha=0.3)
     axes[1].set_xlabel(_time_label(next(iter(structs.values()))))
     axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _panel(fig, ax, xlabel: str, ylabel: str, path, legend: float = 8):
+    """Finish a one-panel figure (axis labels, grid, legend of that font size) and :func:`_save` it."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=legend)
     fig.tight_layout()
     return _save(fig, path)
 
