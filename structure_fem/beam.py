@@ -43,36 +43,12 @@ import numpy as np
 
 from . import assembly as asm
 from .elements import corot_assemble, linear_element_global
-from .errors import StructureInputError
+from .errors import StructureInputError, finite_positive, unit_vector2, vector2
 
 __all__ = ["Beam", "GEOMETRIES", "RAYLEIGH_STIFFNESS"]
 
 GEOMETRIES = ("corotational", "linear")
 RAYLEIGH_STIFFNESS = ("material", "tangent", "initial")
-
-
-def _finite_positive(key, value):
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise StructureInputError(key, f"must be a number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise StructureInputError(key, f"must be finite, got {v}")
-    if v <= 0.0:
-        raise StructureInputError(key, f"must be positive, got {v}")
-    return v
-
-
-def _vec2(key, value):
-    try:
-        a = np.asarray(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise StructureInputError(key, f"must be a 2-vector, got {value!r}") from None
-    if a.shape != (2,):
-        raise StructureInputError(key, f"must be a 2-vector, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise StructureInputError(key, f"must be finite, got {a.tolist()}")
-    return a
 
 
 @dataclass
@@ -107,16 +83,12 @@ class Beam:
     rayleigh_stiffness: str = "material"
 
     def __post_init__(self):
-        self.root = _vec2("root", self.root)
-        d = _vec2("direction", self.direction)
-        nd = float(np.hypot(*d))
-        if nd == 0.0:
-            raise StructureInputError("direction", "must not be the zero vector")
-        self.direction = d / nd
-        self.length = _finite_positive("length", self.length)
-        self.thickness = _finite_positive("thickness", self.thickness)
-        self.density = _finite_positive("density", self.density)
-        self.E = _finite_positive("E", self.E)
+        self.root = vector2("root", self.root)
+        self.direction = unit_vector2("direction", self.direction)
+        self.length = finite_positive("length", self.length)
+        self.thickness = finite_positive("thickness", self.thickness)
+        self.density = finite_positive("density", self.density)
+        self.E = finite_positive("E", self.E)
         try:
             self.nu = float(self.nu)
         except (TypeError, ValueError):

@@ -29,8 +29,7 @@ import math
 import numpy as np
 import scipy.sparse.linalg as spla
 
-from .beam import _finite_positive, _vec2
-from .errors import NewtonDivergence, StructureInputError
+from .errors import NewtonDivergence, StructureInputError, finite_positive, unit_vector2, vector2
 
 __all__ = ["ContinuumPlate"]
 
@@ -58,16 +57,13 @@ class ContinuumPlate:
                  density=1000.0, E=1e9, nu=0.3, nx=40, ny=2, order=2, rayleigh=(0.0, 0.0),
                  formulation="linear", beta=0.25, gamma=0.5, tol=1e-8, max_iter=25):
         sk = _skfem()
-        self.root = _vec2("root", root)
-        d = _vec2("direction", direction)
-        if float(np.hypot(*d)) == 0.0:
-            raise StructureInputError("direction", "must not be the zero vector")
-        self.direction = d / np.hypot(*d)
+        self.root = vector2("root", root)
+        self.direction = unit_vector2("direction", direction)
         self.normal = np.array([-self.direction[1], self.direction[0]])   # towards "left"
-        self.length = _finite_positive("length", length)
-        self.thickness = _finite_positive("thickness", thickness)
-        self.density = _finite_positive("density", density)
-        self.E = _finite_positive("E", E)
+        self.length = finite_positive("length", length)
+        self.thickness = finite_positive("thickness", thickness)
+        self.density = finite_positive("density", density)
+        self.E = finite_positive("E", E)
         self.nu = float(nu)
         if not (-1.0 < self.nu < 0.5):
             raise StructureInputError("nu", f"must lie in (-1, 0.5), got {nu}")

@@ -8,10 +8,18 @@ Two kinds of failure are reported, never a silent NaN:
 * :class:`NewtonDivergence` -- the Newton-Raphson iteration of a time step or a load
   step did not converge (or produced non-finite numbers).  It names the step and the
   time (or load factor) at which it happened.
+
+The input checks shared by the models and loads (:func:`finite_number`, :func:`finite_positive`,
+:func:`vector2`, :func:`unit_vector2`, :func:`finite_vector2`) raise the first kind.
 """
 from __future__ import annotations
 
-__all__ = ["StructureError", "StructureInputError", "NewtonDivergence"]
+import math
+
+import numpy as np
+
+__all__ = ["StructureError", "StructureInputError", "NewtonDivergence", "finite_number", "finite_positive",
+           "vector2", "unit_vector2", "finite_vector2"]
 
 
 class StructureError(Exception):
@@ -64,3 +72,53 @@ class NewtonDivergence(StructureError, RuntimeError):
         if detail:
             msg += f" ({detail})"
         super().__init__(msg)
+
+
+# --------------------------------------------------------------------------- input checks
+def finite_number(key, value) -> float:
+    """``float(value)``; :class:`StructureInputError` naming ``key`` when it is no number or not finite."""
+    try:
+        f = float(value)
+    except (TypeError, ValueError):
+        raise StructureInputError(key, f"must be a number, got {value!r}") from None
+    if not math.isfinite(f):
+        raise StructureInputError(key, f"must be finite, got {f}")
+    return f
+
+
+def finite_positive(key, value) -> float:
+    """As :func:`finite_number`, and > 0."""
+    v = finite_number(key, value)
+    if v <= 0.0:
+        raise StructureInputError(key, f"must be positive, got {v}")
+    return v
+
+
+def vector2(key, value) -> np.ndarray:
+    """A finite 2-vector (float array of shape (2,)), each fault named in its own message."""
+    try:
+        a = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise StructureInputError(key, f"must be a 2-vector, got {value!r}") from None
+    if a.shape != (2,):
+        raise StructureInputError(key, f"must be a 2-vector, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise StructureInputError(key, f"must be finite, got {a.tolist()}")
+    return a
+
+
+def unit_vector2(key, value) -> np.ndarray:
+    """:func:`vector2` normalised to length 1 (a direction; the zero vector is refused)."""
+    d = vector2(key, value)
+    nd = float(np.hypot(*d))
+    if nd == 0.0:
+        raise StructureInputError(key, "must not be the zero vector")
+    return d / nd
+
+
+def finite_vector2(key, value) -> np.ndarray:
+    """The vector of a load: a finite 2-vector, one message for every fault."""
+    a = np.asarray(value, dtype=float).reshape(-1)
+    if a.shape != (2,) or not np.all(np.isfinite(a)):
+        raise StructureInputError(key, f"must be a finite 2-vector, got {value!r}")
+    return a

@@ -41,7 +41,7 @@ import math
 
 import numpy as np
 
-from .errors import StructureInputError
+from .errors import StructureInputError, finite_number, finite_vector2
 
 __all__ = [
     "pressure_nodal_forces", "pressure_load_stiffness", "sample_pressure_nodal_forces",
@@ -72,16 +72,6 @@ def _nodal_values(key, p, nn):
     return a
 
 
-def _finite_scalar(key, v):
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        raise StructureInputError(key, f"must be a number, got {v!r}") from None
-    if not math.isfinite(f):
-        raise StructureInputError(key, f"must be finite, got {f}")
-    return f
-
-
 # --------------------------------------------------------------------------- plain functions
 def pressure_nodal_forces(x, p_left=0.0, p_right=0.0, p_end=0.0, thickness=0.0,
                           tip_angle=None):
@@ -104,7 +94,7 @@ def pressure_nodal_forces(x, p_left=0.0, p_right=0.0, p_end=0.0, thickness=0.0,
     F[1:, :2] += ((3 * qa + 7 * qb) / 20)[:, None] * Pd
     F[:-1, 2] += (3 * qa + 2 * qb) / 60 * l2
     F[1:, 2] -= (2 * qa + 3 * qb) / 60 * l2
-    p_end = _finite_scalar("p_end", p_end)
+    p_end = finite_number("p_end", p_end)
     if p_end != 0.0:
         phi = math.atan2(d[-1, 1], d[-1, 0]) if tip_angle is None else float(tip_angle)
         F[-1, :2] -= p_end * thickness * np.array([math.cos(phi), math.sin(phi)])
@@ -135,7 +125,7 @@ def pressure_load_stiffness(x, p_left=0.0, p_right=0.0, p_end=0.0, thickness=0.0
         g = 2.0 * k[:, None] * d
         dF[:, row, 3:5] += g
         dF[:, row, 0:2] -= g
-    p_end = _finite_scalar("p_end", p_end)
+    p_end = finite_number("p_end", p_end)
     if p_end != 0.0 and tip_angle is not None:
         phi = float(tip_angle)
         dF[-1, 3:5, 5] += -p_end * thickness * np.array([-math.sin(phi), math.cos(phi)])
@@ -269,10 +259,7 @@ class TipForce(Load):
     """Force of fixed direction at the tip node, ``F(t) = force * min(t/ramp_time, 1)``."""
 
     def __init__(self, force, ramp_time=0.0):
-        f = np.asarray(force, dtype=float).reshape(-1)
-        if f.shape != (2,) or not np.all(np.isfinite(f)):
-            raise StructureInputError("tip_force", f"must be a finite 2-vector, got {force!r}")
-        self.force = f
+        self.force = finite_vector2("tip_force", force)
         self.ramp_time = float(ramp_time)
 
     def vector(self, t, beam, x, theta):
@@ -285,7 +272,7 @@ class TipMoment(Load):
     """Moment (counter-clockwise positive) at the tip node."""
 
     def __init__(self, moment, ramp_time=0.0):
-        self.moment = _finite_scalar("tip_moment", moment)
+        self.moment = finite_number("tip_moment", moment)
         self.ramp_time = float(ramp_time)
 
     def vector(self, t, beam, x, theta):
@@ -304,7 +291,7 @@ class FacePressure(Load):
     def __init__(self, p_left=0.0, p_right=0.0, p_end=0.0, follower=True, ramp_time=0.0):
         self.p_left = np.asarray(p_left, dtype=float)
         self.p_right = np.asarray(p_right, dtype=float)
-        self.p_end = _finite_scalar("p_end", p_end)
+        self.p_end = finite_number("p_end", p_end)
         for key, a in (("p_left", self.p_left), ("p_right", self.p_right)):
             if not np.all(np.isfinite(a)):
                 raise StructureInputError(key, "contains non-finite values")
@@ -333,7 +320,7 @@ class UniformPressure(FacePressure):
     """Uniform pressure ``p`` on the ``"left"`` or ``"right"`` face (follower)."""
 
     def __init__(self, p, face="left", follower=True, ramp_time=0.0):
-        p = _finite_scalar("pressure", p)
+        p = finite_number("pressure", p)
         if face not in ("left", "right"):
             raise StructureInputError("face", f"must be 'left' or 'right', got {face!r}")
         self.face = face
@@ -361,10 +348,7 @@ class Gravity(Load):
     """Self weight ``rho A g`` per unit reference length, fixed direction."""
 
     def __init__(self, g=(0.0, -9.81), ramp_time=0.0):
-        g = np.asarray(g, dtype=float).reshape(-1)
-        if g.shape != (2,) or not np.all(np.isfinite(g)):
-            raise StructureInputError("gravity", f"must be a finite 2-vector, got {g!r}")
-        self.g = g
+        self.g = finite_vector2("gravity", g)
         self.ramp_time = float(ramp_time)
 
     def vector(self, t, beam, x, theta):

@@ -27,7 +27,7 @@ from .newmark import BeamSolver
 from .static import solve_static
 
 __all__ = ["cases", "elastica_table", "elastica_tip", "pure_moment_tip", "unit_beam",
-           "energy_drift", "measured_damping_ratio", "pressure_conservation"]
+           "energy_drift", "measured_damping_ratio", "peak_damping_ratio", "pressure_conservation"]
 
 
 def _case(case, quantity, reference, computed, tolerance, scale=None):
@@ -121,18 +121,24 @@ def measured_damping_ratio(alpha1, alpha2, geometry="linear", n_elements=20,
     for _ in range(n_periods * steps_per_period):
         s.advance(dt)
         w.append(s.u[-2])
-    w = np.array(w)
+    return peak_damping_ratio(np.array(w)), damping_ratio(beam, omega)
+
+
+def peak_damping_ratio(x):
+    """Damping ratio of a free decay ``x`` (samples) from the logarithmic decrement of its positive
+    peaks (each refined by a parabola through it and its neighbours): delta = minus the slope of a
+    straight line through log(peak), zeta = delta / sqrt(4 pi^2 + delta^2). NaN with fewer than 2 peaks."""
     peaks = []
-    for i in range(1, len(w) - 1):
-        if w[i] >= w[i - 1] and w[i] > w[i + 1] and w[i] > 0:
-            y0, y1, y2 = w[i - 1], w[i], w[i + 1]
+    for i in range(1, len(x) - 1):
+        if x[i] >= x[i - 1] and x[i] > x[i + 1] and x[i] > 0:
+            y0, y1, y2 = x[i - 1], x[i], x[i + 1]
             den = y0 - 2 * y1 + y2
             off = 0.5 * (y0 - y2) / den if den != 0 else 0.0
             peaks.append(y1 - 0.25 * (y0 - y2) * off)
-    peaks = np.array(peaks)
-    slope = np.polyfit(np.arange(len(peaks)), np.log(peaks), 1)[0]
-    delta = -slope
-    return delta / math.sqrt(4 * math.pi**2 + delta**2), damping_ratio(beam, omega)
+    if len(peaks) < 2:
+        return float("nan")
+    delta = -np.polyfit(np.arange(len(peaks)), np.log(np.array(peaks)), 1)[0]
+    return delta / math.sqrt(4 * math.pi ** 2 + delta ** 2)
 
 
 def pressure_conservation(n_elements=12, n_sub=4000, seed=3):

@@ -211,25 +211,10 @@ def _crossing_frequency(t, x):
     return (len(tc) - 1) / (tc[-1] - tc[0])
 
 
-def _peak_damping_ratio(x):
-    """Damping ratio from the logarithmic decrement of the positive peaks (parabolic
-    interpolation), zeta = delta / sqrt(4 pi^2 + delta^2)."""
-    peaks = []
-    for i in range(1, len(x) - 1):
-        if x[i] >= x[i - 1] and x[i] > x[i + 1] and x[i] > 0:
-            y0, y1, y2 = x[i - 1], x[i], x[i + 1]
-            den = y0 - 2 * y1 + y2
-            off = 0.5 * (y0 - y2) / den if den != 0 else 0.0
-            peaks.append(y1 - 0.25 * (y0 - y2) * off)
-    if len(peaks) < 2:
-        return float("nan")
-    delta = -np.polyfit(np.arange(len(peaks)), np.log(peaks), 1)[0]
-    return delta / math.sqrt(4 * math.pi ** 2 + delta ** 2)
-
-
 def case_plate_vibration():
     """Built-in scene plate_vibration: f1 of the seed plate from the tip history; with alpha2 = 0.025 its damping ratio."""
     import structure_fem as sf
+    from structure_fem.verification import peak_damping_ratio
 
     from coupler.runs.structure import build_beam
 
@@ -251,7 +236,8 @@ def case_plate_vibration():
     w2 = d2["tip"] @ np.array([-axis[1], axis[0]])
     omega = 2 * math.pi * float(sf.natural_frequencies(build_beam(sc2["structures"][0], 0), 1)[0][0])
     rows.append(row("plate_vibration", f"damping ratio of mode 1, alpha2 = {a2}: alpha2 omega1 / 2 "
-                    f"(status {res2.status})", a2 * omega / 2, _peak_damping_ratio(np.sign(w2[0]) * w2), 0.02))
+                    f"(status {res2.status})", a2 * omega / 2,
+                    peak_damping_ratio(np.sign(w2[0]) * w2), 0.02))
     return rows
 
 
