@@ -69,6 +69,7 @@ class Beam:
     rayleigh_stiffness : ``"material"`` (default), ``"tangent"`` or ``"initial"``.
     """
 
+    # (duplicates pairs these declarations with other dataclasses' fields by shape only: no shared logic)
     root: np.ndarray = field(default_factory=lambda: np.zeros(2))
     direction: np.ndarray = field(default_factory=lambda: np.array([0.0, 1.0]))
     length: float = 1.0

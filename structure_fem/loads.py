@@ -255,30 +255,40 @@ class NodalForces(Load):
         return ramp(t, self.ramp_time) * self.F
 
 
-class TipForce(Load):
+class _TipLoad(Load):
+    """A load of fixed direction on the tip node's degrees of freedom ``_DOFS``, ramped:
+    ``F(t) = value * min(t/ramp_time, 1)``."""
+
+    _DOFS: slice | int  # set by each subclass
+
+    def _set(self, value, ramp_time):
+        self._value = value
+        self.ramp_time = float(ramp_time)
+
+    def vector(self, t, beam, x, theta):
+        F = np.zeros(beam.ndof)
+        F[self._DOFS] = ramp(t, self.ramp_time) * self._value
+        return F
+
+
+class TipForce(_TipLoad):
     """Force of fixed direction at the tip node, ``F(t) = force * min(t/ramp_time, 1)``."""
+
+    _DOFS = slice(-3, -1)
 
     def __init__(self, force, ramp_time=0.0):
         self.force = finite_vector2("tip_force", force)
-        self.ramp_time = float(ramp_time)
-
-    def vector(self, t, beam, x, theta):
-        F = np.zeros(beam.ndof)
-        F[-3:-1] = ramp(t, self.ramp_time) * self.force
-        return F
+        self._set(self.force, ramp_time)
 
 
-class TipMoment(Load):
+class TipMoment(_TipLoad):
     """Moment (counter-clockwise positive) at the tip node."""
+
+    _DOFS = -1
 
     def __init__(self, moment, ramp_time=0.0):
         self.moment = finite_number("tip_moment", moment)
-        self.ramp_time = float(ramp_time)
-
-    def vector(self, t, beam, x, theta):
-        F = np.zeros(beam.ndof)
-        F[-1] = ramp(t, self.ramp_time) * self.moment
-        return F
+        self._set(self.moment, ramp_time)
 
 
 class FacePressure(Load):
