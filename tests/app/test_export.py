@@ -13,12 +13,6 @@ vtk_xml = pytest.importorskip("vtkmodules.vtkIOXML", reason="the vtk wheel (test
 from vtkmodules.util.numpy_support import vtk_to_numpy  # noqa: E402
 
 
-def _cli(capsys, *argv):
-    rc = cli.main([str(a) for a in argv])
-    out = capsys.readouterr()
-    return rc, out.out, out.err
-
-
 @pytest.fixture(scope="module")
 def coupled(tmp_path_factory):
     out = tmp_path_factory.mktemp("exc") / "ew"
@@ -56,8 +50,8 @@ def _pad3(a):
     return np.column_stack([a, np.zeros((len(a), 3 - a.shape[1]))]) if a.shape[1] < 3 else a
 
 
-def test_export_vtk_particles_and_structure(coupled, capsys):
-    rc, out, err = _cli(capsys, "export", coupled, "--vtk")
+def test_export_vtk_particles_and_structure(coupled, mpsfem):
+    rc, out, err = mpsfem("export", coupled, "--vtk")
     assert rc == 0, err
     vdir = coupled / "export" / "vtk"
     assert {p.strip() for p in out.splitlines()} >= {str(vdir / "particles.pvd"), str(vdir / "window.pvd")}
@@ -88,8 +82,8 @@ def test_export_vtk_particles_and_structure(coupled, capsys):
             assert d["displacement"].shape == (nn, 3) and d["cell:bending_moment"].shape == (nn - 1,)
 
 
-def test_export_vtk_structure_values_of_the_elastica(elastica, capsys):
-    rc, _, err = _cli(capsys, "export", elastica, "--vtk", "--out", elastica / "e2")
+def test_export_vtk_structure_values_of_the_elastica(elastica, mpsfem):
+    rc, _, err = mpsfem("export", elastica, "--vtk", "--out", elastica / "e2")
     assert rc == 0, err
     entries = pvd(elastica / "e2" / "vtk" / "beam.pvd")
     assert len(entries) == 11  # static: every load step
@@ -108,8 +102,8 @@ def _read_csv(path):
     return rows[0], np.array(rows[1:], dtype=float)
 
 
-def test_export_csv(coupled, capsys):
-    rc, out, err = _cli(capsys, "export", coupled, "--csv")
+def test_export_csv(coupled, mpsfem):
+    rc, out, err = mpsfem("export", coupled, "--csv")
     assert rc == 0, err
     cdir = coupled / "export" / "csv"
     with h5py.File(coupled / "results.h5", "r") as f:
@@ -133,15 +127,15 @@ def test_export_csv(coupled, capsys):
             np.testing.assert_array_equal(data[:, j], f[f"coupling/windows/{h}"][()])
 
 
-def test_export_static_csv_has_the_load_factor(elastica, capsys):
-    rc, _, err = _cli(capsys, "export", elastica, "--csv", "--out", elastica / "e3")
+def test_export_static_csv_has_the_load_factor(elastica, mpsfem):
+    rc, _, err = mpsfem("export", elastica, "--csv", "--out", elastica / "e3")
     assert rc == 0, err
     head, data = _read_csv(elastica / "e3" / "csv" / "tip_beam.csv")
     assert head[-1] == "load_factor"
     np.testing.assert_allclose(data[:, -1], np.arange(11) / 10, atol=1e-12)
 
 
-def test_export_bad_folder_is_one_line(tmp_path, capsys):
-    rc, out, err = _cli(capsys, "export", tmp_path / "nothing", "--vtk")
+def test_export_bad_folder_is_one_line(tmp_path, mpsfem):
+    rc, out, err = mpsfem("export", tmp_path / "nothing", "--vtk")
     assert rc == 2 and out == ""
     assert err.count("\n") == 1 and "no results.h5" in err and "Traceback" not in err

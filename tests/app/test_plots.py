@@ -18,12 +18,6 @@ from coupler.app import plots  # noqa: E402
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
-def _cli(capsys, *argv):
-    rc = cli.main([str(a) for a in argv])
-    out = capsys.readouterr()
-    return rc, out.out, out.err
-
-
 def _is_png(path):
     data = Path(path).read_bytes()
     return data[:8] == PNG and len(data) > 2000
@@ -42,8 +36,8 @@ def dam_break_run(tmp_path_factory):
     return out
 
 
-def test_plot_dam_break(dam_break_run, capsys):
-    rc, out, err = _cli(capsys, "plot", dam_break_run)
+def test_plot_dam_break(dam_break_run, mpsfem):
+    rc, out, err = mpsfem("plot", dam_break_run)
     assert rc == 0, err
     files = _written(out)
     names = {p.name for p in files}
@@ -64,8 +58,8 @@ def test_plot_dam_break(dam_break_run, capsys):
         assert im.n_frames == 11  # frames at t = 0, 0.01, ..., 0.1
 
 
-def test_plot_times_pick_nearest_frames(dam_break_run, capsys):
-    rc, out, err = _cli(capsys, "plot", dam_break_run, "--times", "0.031,0.07,5", "--no-animation")
+def test_plot_times_pick_nearest_frames(dam_break_run, mpsfem):
+    rc, out, err = mpsfem("plot", dam_break_run, "--times", "0.031,0.07,5", "--no-animation")
     assert rc == 0, err
     snaps = sorted(p.name for p in _written(out) if p.name.startswith("snapshot_"))
     with h5py.File(dam_break_run / "results.h5", "r") as f:
@@ -78,10 +72,10 @@ def test_plot_times_pick_nearest_frames(dam_break_run, capsys):
     assert sorted(p.name for p in (dam_break_run / "plots").glob("snapshot_*.png")) == snaps  # old ones removed
 
 
-def test_plot_structure_run(tmp_path, capsys):
+def test_plot_structure_run(tmp_path, mpsfem):
     out = tmp_path / "pv"
     assert cli.main(["run", "plate_vibration", "--out", str(out), "--quiet", "--set", "scene.t_end=0.5"]) == 0
-    rc, stdout, err = _cli(capsys, "plot", out)
+    rc, stdout, err = mpsfem("plot", out)
     assert rc == 0, err
     names = {p.name for p in _written(stdout)}
     assert names == {"tip_displacement.png", "R_theta.png", "tip_trajectory.png", "structure_shapes.png"}
@@ -129,7 +123,7 @@ WRITER = textwrap.dedent("""
 """)
 
 
-def test_plot_of_a_run_in_progress(tmp_path, capsys):
+def test_plot_of_a_run_in_progress(tmp_path, mpsfem):
     """A writer process holds results.h5 open (status "running"); plotting reads what it flushed."""
     script = tmp_path / "writer.py"
     script.write_text(WRITER)
@@ -142,7 +136,7 @@ def test_plot_of_a_run_in_progress(tmp_path, capsys):
             time.sleep(0.05)
         with h5py.File(folder / "results.h5", "r", locking=False) as f:
             assert f.attrs["status"] == "running"
-        rc, out, err = _cli(capsys, "plot", folder)
+        rc, out, err = mpsfem("plot", folder)
         assert rc == 0, err
         assert "still in progress" in err
         names = {p.name for p in _written(out)}
@@ -182,14 +176,14 @@ def test_partial_datasets_are_cut_or_skipped(tmp_path):
         assert plots.frame_index(f) == [(0.0, "000000")]
 
 
-def test_plot_bad_input(tmp_path, capsys, monkeypatch):
-    rc, out, err = _cli(capsys, "plot", tmp_path / "nothing")
+def test_plot_bad_input(tmp_path, mpsfem, monkeypatch):
+    rc, out, err = mpsfem("plot", tmp_path / "nothing")
     assert rc == 2 and out == ""
     assert len(err.strip().splitlines()) == 1 and "no results.h5" in err and "Traceback" not in err
-    rc, _, err = _cli(capsys, "plot", tmp_path, "--times", "0.1,abc")
+    rc, _, err = mpsfem("plot", tmp_path, "--times", "0.1,abc")
     assert rc == 2 and len(err.strip().splitlines()) == 1
     monkeypatch.setattr(plots, "have_matplotlib", lambda: False)
-    rc, out, err = _cli(capsys, "plot", tmp_path)
+    rc, out, err = mpsfem("plot", tmp_path)
     assert rc == 2 and "matplotlib is not installed" in err and len(err.strip().splitlines()) == 1
 
 
@@ -201,11 +195,11 @@ def plate_run(tmp_path_factory):
     return out
 
 
-def test_plot_formats_and_dpi(dam_break_run, capsys):
+def test_plot_formats_and_dpi(dam_break_run, mpsfem):
     from PIL import Image
 
     for fmt, magic in (("svg", b"<svg"), ("pdf", b"%PDF")):
-        rc, out, err = _cli(capsys, "plot", dam_break_run, "--format", fmt, "--no-animation", "--times", "0.05")
+        rc, out, err = mpsfem("plot", dam_break_run, "--format", fmt, "--no-animation", "--times", "0.05")
         assert rc == 0, err
         files = _written(out)
         assert files and all(p.suffix == "." + fmt for p in files)
@@ -214,17 +208,17 @@ def test_plot_formats_and_dpi(dam_break_run, capsys):
             assert magic in head, p
     sizes = {}
     for dpi in (50, 100):
-        rc, out, err = _cli(capsys, "plot", dam_break_run, "--dpi", dpi, "--no-animation", "--times", "0.05")
+        rc, out, err = mpsfem("plot", dam_break_run, "--dpi", dpi, "--no-animation", "--times", "0.05")
         assert rc == 0, err
         with Image.open(dam_break_run / "plots" / "probes.png") as im:
             sizes[dpi] = im.size
     assert sizes[100][0] == 2 * sizes[50][0] and sizes[100][1] == 2 * sizes[50][1]  # a fixed figure size in inches
     for bad in (["--format", "jpg"], ["--dpi", "0"], ["--magnify", "-2"]):
-        rc, out, err = _cli(capsys, "plot", dam_break_run, *bad)
+        rc, out, err = mpsfem("plot", dam_break_run, *bad)
         assert rc == 2 and out == "" and len(err.strip().splitlines()) == 1 and bad[0] in err
 
 
-def test_one_viridis_scale_for_snapshots_and_animation(dam_break_run, capsys, monkeypatch):
+def test_one_viridis_scale_for_snapshots_and_animation(dam_break_run, mpsfem, monkeypatch):
     seen = []
     original = plots.draw_particles
 
@@ -233,7 +227,7 @@ def test_one_viridis_scale_for_snapshots_and_animation(dam_break_run, capsys, mo
         return original(ax, fig, frame, spacing, norm, cmap, *rest)
 
     monkeypatch.setattr(plots, "draw_particles", spy)
-    rc, out, err = _cli(capsys, "plot", dam_break_run, "--times", "0.02,0.09")
+    rc, out, err = mpsfem("plot", dam_break_run, "--times", "0.02,0.09")
     assert rc == 0, err
     assert len(seen) == 2 + 2 + 11  # two snapshots, their panels, 11 animation frames
     assert len(set(seen)) == 1, set(seen)
@@ -256,11 +250,11 @@ def _figures_saved(monkeypatch):
     return figs
 
 
-def test_no_offset_notation(plate_run, capsys, monkeypatch):
+def test_no_offset_notation(plate_run, mpsfem, monkeypatch):
     """R of the vibrating plate stays within a few micrometres of 3 m: matplotlib's default
     would label that axis '+2.99999' offsets; every axis shows plain values."""
     figs = _figures_saved(monkeypatch)
-    rc, _, err = _cli(capsys, "plot", plate_run)
+    rc, _, err = mpsfem("plot", plate_run)
     assert rc == 0, err
     with h5py.File(plate_run / "results.h5", "r") as f:
         R = f["structure/plate/R"][()]
@@ -271,7 +265,7 @@ def test_no_offset_notation(plate_run, capsys, monkeypatch):
                 assert axis.get_major_formatter().get_offset() == "", (name, axis)
 
 
-def test_magnify_scales_the_drawn_deflection(plate_run, capsys, monkeypatch):
+def test_magnify_scales_the_drawn_deflection(plate_run, mpsfem, monkeypatch):
     with h5py.File(plate_run / "results.h5", "r") as f:
         nodes = f["structure/plate/nodes"][()]
         root, direction, length = (f["structure/plate"].attrs[k] for k in ("root", "direction", "length"))
@@ -279,7 +273,7 @@ def test_magnify_scales_the_drawn_deflection(plate_run, capsys, monkeypatch):
     tips = {}
     for m in (1, 25):
         figs = _figures_saved(monkeypatch)
-        rc, _, err = _cli(capsys, "plot", plate_run, "--magnify", m)
+        rc, _, err = mpsfem("plot", plate_run, "--magnify", m)
         assert rc == 0, err
         ax = figs["structure_shapes"].axes[0]
         tips[m] = np.array([[ln.get_xdata()[-1], ln.get_ydata()[-1]] for ln in ax.get_lines()])

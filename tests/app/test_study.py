@@ -4,17 +4,10 @@ from pathlib import Path
 
 import pytest
 
-from coupler.app import cli
 from coupler.app.study import finest, parse_vary, plan, split_values, StudyError
 from coupler.app.study_report import pareto_front
 
 PNG = b"\x89PNG\r\n\x1a\n"
-
-
-def _cli(capsys, *argv):
-    rc = cli.main([str(a) for a in argv])
-    out = capsys.readouterr()
-    return rc, out.out, out.err
 
 
 def _rows(folder):
@@ -27,11 +20,11 @@ def _png(path):
     return data[:8] == PNG and len(data) > 2000
 
 
-def test_dam_break_spacing_study_against_martin_moyce(tmp_path, capsys):
+def test_dam_break_spacing_study_against_martin_moyce(tmp_path, mpsfem):
     """Two spacings to T = 3.6: both runs measured against Martin & Moyce; the finer one has the
     smaller front-speed error (0.14 -> 0.08 to 0.09 measured), more particles and more steps."""
     out = tmp_path / "db"
-    rc, stdout, err = _cli(capsys, "study", "dam_break", "--vary", "fluid.spacing=0.02,0.01",
+    rc, stdout, err = mpsfem("study", "dam_break", "--vary", "fluid.spacing=0.02,0.01",
                            "--set", "scene.t_end=0.36", "--jobs", "2", "--out", out)
     assert rc == 0, err
     rows = _rows(out)
@@ -55,9 +48,9 @@ def test_dam_break_spacing_study_against_martin_moyce(tmp_path, capsys):
     assert (out / "run_00" / "results.h5").is_file() and (out / "run_01" / "results.h5").is_file()
 
 
-def test_diverged_run_is_a_row(tmp_path, capsys):
+def test_diverged_run_is_a_row(tmp_path, mpsfem):
     out = tmp_path / "div"
-    rc, stdout, err = _cli(capsys, "study", "dam_break", "--vary", "fluid.velocity_limit=0.2,0",
+    rc, stdout, err = mpsfem("study", "dam_break", "--vary", "fluid.velocity_limit=0.2,0",
                            "--set", "fluid.spacing=0.02", "--set", "scene.t_end=0.05", "--jobs", "2",
                            "--out", out)
     assert rc == 0, err
@@ -69,11 +62,11 @@ def test_diverged_run_is_a_row(tmp_path, capsys):
     assert _png(out / "pareto.png")
 
 
-def test_structure_time_step_study_against_finest(tmp_path, capsys):
+def test_structure_time_step_study_against_finest(tmp_path, mpsfem):
     """plate_vibration with Newmark dt 0.01, 0.005, 0.0025 s: tip error against the dt = 0.0025 s run
     falls about 4x per halving (second order)."""
     out = tmp_path / "pv"
-    rc, _, err = _cli(capsys, "study", "plate_vibration", "--vary", "structure.dt=0.01,0.005,0.0025",
+    rc, _, err = mpsfem("study", "plate_vibration", "--vary", "structure.dt=0.01,0.005,0.0025",
                       "--set", "scene.t_end=1.0", "--reference", "finest", "--jobs", "2", "--out", out)
     assert rc == 0, err
     rows = _rows(out)
@@ -83,16 +76,16 @@ def test_structure_time_step_study_against_finest(tmp_path, capsys):
     assert 1.5 < float(rows[1]["order"]) < 2.5
 
 
-def test_elastica_element_study_against_data(tmp_path, capsys):
+def test_elastica_element_study_against_data(tmp_path, mpsfem):
     out = tmp_path / "ce"
-    rc, stdout, err = _cli(capsys, "study", "cantilever_elastica", "--vary", "structures.0.elements=2,4,8",
+    rc, stdout, err = mpsfem("study", "cantilever_elastica", "--vary", "structures.0.elements=2,4,8",
                            "--jobs", "2", "--out", out)
     assert rc == 0, err
     e = [float(r["tip_error"]) for r in _rows(out)]
     assert e[0] > e[1] > e[2] > 0 and e[2] < 0.005  # against the elastica table at k = 10
     assert "elastica table" in stdout
     # measured again against the finest run, without running again
-    rc, stdout, err = _cli(capsys, "study", "cantilever_elastica", "--vary", "structures.0.elements=2,4,8",
+    rc, stdout, err = mpsfem("study", "cantilever_elastica", "--vary", "structures.0.elements=2,4,8",
                            "--reference", "finest", "--reuse", "--out", out)
     assert rc == 0, err
     assert err.count("(reused)") == 3
@@ -110,15 +103,15 @@ def test_elastica_element_study_against_data(tmp_path, capsys):
     (["--vary", "fluid.spacing=-0.01"], "must be > 0"),
     (["--vary", "fluid.spacing=0.02", "--metric", "nonsense"], "--metric nonsense"),
 ])
-def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, argv, words):
-    rc, out, err = _cli(capsys, "study", "dam_break", *argv, "--out", tmp_path / "s")
+def test_bad_input_is_one_line_and_exit_2(tmp_path, mpsfem, argv, words):
+    rc, out, err = mpsfem("study", "dam_break", *argv, "--out", tmp_path / "s")
     assert rc == 2
     assert len(err.strip().splitlines()) == 1 and words in err and "Traceback" not in err
     assert not (tmp_path / "s" / "run_00").exists()
 
 
-def test_no_reference_data_is_refused(tmp_path, capsys):
-    rc, _, err = _cli(capsys, "study", "plate_vibration", "--vary", "structure.dt=0.01",
+def test_no_reference_data_is_refused(tmp_path, mpsfem):
+    rc, _, err = mpsfem("study", "plate_vibration", "--vary", "structure.dt=0.01",
                       "--set", "structures.0.loads.0.release_time=1.0", "--reference", "data", "--out", tmp_path)
     assert rc == 2 and "no reference data" in err
 
@@ -145,11 +138,11 @@ def test_pareto_front():
     assert pareto_front(pts) == [4, 0, 2, 5]
 
 
-def test_coupled_rows_show_nonconvergence_and_oscillation(tmp_path, capsys):
+def test_coupled_rows_show_nonconvergence_and_oscillation(tmp_path, mpsfem):
     """Plate wet on one side: the serial-explicit row shows the detected limit cycle, the implicit
     row held to 2 iterations (accepted with "warn") its non-converged windows."""
     out = tmp_path / "cp"
-    rc, stdout, err = _cli(capsys, "study", "dam_break_plate", "--vary", "coupling.scheme=serial-explicit,implicit",
+    rc, stdout, err = mpsfem("study", "dam_break_plate", "--vary", "coupling.scheme=serial-explicit,implicit",
                            "--set", "fluid.regions.0.box=[[0.0, 0.0], [0.48, 0.2]]", "--set", "scene.t_end=0.25",
                            "--set", "coupling.max_iterations=2", "--set", 'coupling.on_nonconvergence="warn"',
                            "--set", "output.frames=false", "--out", out)
