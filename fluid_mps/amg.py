@@ -35,96 +35,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .csr import csr_matmat, csr_matvec, csr_to_dense, csr_transpose, diagonal, inverse_diagonal, spmv
 
-# ----------------------------------------------------------------- CSR algebra
-@njit(cache=True)
-def _spmv(indptr, indices, data, x, xo, y, yo, add):
-    """y[yo:] (+)= A x[xo:] (offsets into stacked level vectors; add=False overwrites)."""
-    for i in range(indptr.size - 1):
-        s = 0.0
-        for k in range(indptr[i], indptr[i + 1]):
-            s += data[k] * x[xo + indices[k]]
-        if add:
-            y[yo + i] += s
-        else:
-            y[yo + i] = s
-
-
-@njit(cache=True)
-def csr_matvec(indptr, indices, data, x, y):
-    """y = A x."""
-    _spmv(indptr, indices, data, x, 0, y, 0, False)
-
-
-@njit(cache=True)
-def diagonal(indptr, indices, data):
-    """a_ii of every row (0 where the row stores no diagonal entry)."""
-    n = indptr.size - 1
-    d = np.zeros(n)
-    for i in range(n):
-        for k in range(indptr[i], indptr[i + 1]):
-            if indices[k] == i:
-                d[i] += data[k]
-    return d
-
-
-@njit(cache=True)
-def csr_transpose(indptr, indices, data, ncol):
-    """CSR arrays of A^T for an (n x ncol) CSR matrix A (column indices come out sorted)."""
-    n = indptr.size - 1
-    tp = np.zeros(ncol + 1, dtype=np.int32)
-    for k in range(indptr[n]):
-        tp[indices[k] + 1] += 1
-    for j in range(ncol):
-        tp[j + 1] += tp[j]
-    fill = tp[:-1].copy()
-    ti = np.empty(indptr[n], dtype=np.int32)
-    td = np.empty(indptr[n])
-    for i in range(n):
-        for k in range(indptr[i], indptr[i + 1]):
-            j = indices[k]
-            q = fill[j]
-            ti[q] = i
-            td[q] = data[k]
-            fill[j] = q + 1
-    return tp, ti, td
-
-
-@njit(cache=True)
-def csr_matmat(ap, ai, ad, bp, bi, bd, ncol):
-    """CSR arrays of C = A B (Gustavson's row-by-row product, two passes)."""
-    n = ap.size - 1
-    mark = np.full(ncol, -1, dtype=np.int64)
-    cp = np.zeros(n + 1, dtype=np.int32)
-    for i in range(n):
-        c = 0
-        for k in range(ap[i], ap[i + 1]):
-            j = ai[k]
-            for q in range(bp[j], bp[j + 1]):
-                col = bi[q]
-                if mark[col] != i:
-                    mark[col] = i
-                    c += 1
-        cp[i + 1] = cp[i] + c
-    ci = np.empty(cp[n], dtype=np.int32)
-    cd = np.zeros(cp[n])
-    slot = np.full(ncol, -1, dtype=np.int64)
-    for i in range(n):
-        s = cp[i]
-        for k in range(ap[i], ap[i + 1]):
-            j = ai[k]
-            a = ad[k]
-            for q in range(bp[j], bp[j + 1]):
-                col = bi[q]
-                t = slot[col]
-                if t < cp[i]:
-                    slot[col] = s
-                    ci[s] = col
-                    cd[s] = a * bd[q]
-                    s += 1
-                else:
-                    cd[t] += a * bd[q]
-    return cp, ci, cd
+__all__ = ["Hierarchy", "aggregate", "spectral_radius", "smoothed_prolongator", "tentative_prolongator",
+           "csr_matmat", "csr_matvec", "csr_transpose"]
 
 
 # ------------------------------------------------------------------- set-up
@@ -292,23 +206,6 @@ def smoothed_prolongator(indptr, indices, data, agg, na, omega):
     return pp, pi, pd
 
 
-@njit(cache=True)
-def _inverse_diagonal(indptr, indices, data, out, off):
-    """out[off + i] = 1 / a_ii (0 where the diagonal is missing or zero)."""
-    d = diagonal(indptr, indices, data)
-    for i in range(d.size):
-        out[off + i] = 1.0 / d[i] if d[i] != 0.0 else 0.0
-
-
-@njit(cache=True)
-def csr_to_dense(indptr, indices, data, n):
-    out = np.zeros((n, n))
-    for i in range(n):
-        for k in range(indptr[i], indptr[i + 1]):
-            out[i, indices[k]] += data[k]
-    return out
-
-
 # ------------------------------------------------------------------ cycling
 @njit(cache=True)
 def _gauss_seidel(indptr, indices, data, dinv, b, x, off, forward):
@@ -361,7 +258,7 @@ def _vcycle(fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn
                 s -= A_d[k] * x[o + A_i[k]]
             res[o + i] = s
         oc = v_off[lev + 1]
-        _spmv(r_p[rp_off[lev]:rp_off[lev + 1]], r_i[rn_off[lev]:rn_off[lev + 1]],
+        spmv(r_p[rp_off[lev]:rp_off[lev + 1]], r_i[rn_off[lev]:rn_off[lev + 1]],
               r_d[rn_off[lev]:rn_off[lev + 1]], res, o, b, oc, False)
     # coarse solve
     lev = nlev - 1
@@ -376,7 +273,7 @@ def _vcycle(fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn
         n = sizes[lev]
         o = v_off[lev]
         oc = v_off[lev + 1]
-        _spmv(p_p[pp_off[lev]:pp_off[lev + 1]], p_i[pn_off[lev]:pn_off[lev + 1]],
+        spmv(p_p[pp_off[lev]:pp_off[lev + 1]], p_i[pn_off[lev]:pn_off[lev + 1]],
               p_d[pn_off[lev]:pn_off[lev + 1]], x, oc, x, o, True)
         A_p, A_i, A_d, D = _level(lev, fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, dinv, v_off)
         _gauss_seidel(A_p, A_i, A_d, D, b, x, o, False)
@@ -398,10 +295,12 @@ def _pcg(indptr, indices, data, b, x, tol, maxiter,
     """Conjugate gradients on A x = b preconditioned by one V-cycle per iteration.
 
     Stops when |r| <= tol |b| (the recursively updated residual, as scipy's
-    cg). Returns (iterations, relative residual).
+    cg). Returns (iterations, relative residual). Not :func:`fluid_mps.ppe._pcg`: this one tests
+    convergence before the first V-cycle, takes the stacked level arrays and uses the sequential
+    :func:`_dot`, whose rounding sharing the loop would impose on the Jacobi and IC(0) solves.
     """
     m = b.size
-    _inverse_diagonal(indptr, indices, data, dinv, 0)
+    inverse_diagonal(indptr, indices, data, dinv, 0)
     total = v_off[-1]
     vb = np.zeros(total)
     vx = np.zeros(total)
@@ -510,7 +409,7 @@ class Hierarchy:
         self._A = _stack(levels[1:])
         self._dinv = np.zeros(self._voff[-1])
         for lev in range(1, len(levels)):
-            _inverse_diagonal(*levels[lev], self._dinv, self._voff[lev])
+            inverse_diagonal(*levels[lev], self._dinv, self._voff[lev])
         self.operator_complexity = sum(m[1].size for m in levels) / max(levels[0][1].size, 1)
 
     @property

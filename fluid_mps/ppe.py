@@ -31,6 +31,7 @@ import scipy.sparse.linalg as spla
 from numba import njit, prange
 
 from .amg import Hierarchy
+from .csr import csr_matvec
 from .kernel import pair_weight, pair_weight_along
 from .operators import DUMMY, FLUID
 
@@ -206,11 +207,9 @@ def _pcg(indptr, indices, data, b, x, tol, maxiter, dinv, lp, li, lv):
     """
     m = b.size
     r = np.empty(m)
+    csr_matvec(indptr, indices, data, x, r)
     for i in range(m):
-        s = 0.0
-        for k in range(indptr[i], indptr[i + 1]):
-            s += data[k] * x[indices[k]]
-        r[i] = b[i] - s
+        r[i] = b[i] - r[i]
     bnorm = np.sqrt(np.dot(b, b))
     if bnorm == 0.0:
         x[:] = 0.0
@@ -224,11 +223,7 @@ def _pcg(indptr, indices, data, b, x, tol, maxiter, dinv, lp, li, lv):
     it = 0
     res = np.sqrt(np.dot(r, r)) / bnorm
     while it < maxiter and res > tol:
-        for i in range(m):
-            s = 0.0
-            for k in range(indptr[i], indptr[i + 1]):
-                s += data[k] * p[indices[k]]
-            q[i] = s
+        csr_matvec(indptr, indices, data, p, q)
         alpha = rz / np.dot(p, q)
         x += alpha * p
         r -= alpha * q
