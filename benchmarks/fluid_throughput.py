@@ -56,10 +56,12 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=40)
     ap.add_argument("--warmup", type=int, default=10)
     ap.add_argument("--t-start", type=float, default=0.0, help="simulated time to run before timing")
-    ap.add_argument("--threads", default="1", help="comma-separated thread counts of the particle kernels (fluid.threads)")
+    ap.add_argument("--threads", default="1",
+                    help="comma-separated thread counts of the particle kernels (fluid.threads)")
     args = ap.parse_args(argv)
     warms = {"on": [True], "off": [False], "both": [True, False]}[args.warm_start]
-    cols = ["n_fluid", "n_all", "threads", "ppe", "warm"] + list(PHASES) + ["total", "PPE it", "p-steps/s all", "p-steps/s fluid"]
+    cols = (["n_fluid", "n_all", "threads", "ppe", "warm"] + list(PHASES)
+            + ["total", "PPE it", "p-steps/s all", "p-steps/s fluid"])
     print(" | ".join(cols))
     print(" | ".join("---" for _ in cols))
     for n in (int(s) for s in args.sizes.split(",")):

@@ -2,7 +2,7 @@
 
     python benchmarks/fuzz_protocol.py [--messages 5000] [--seconds 120] [--seed 1] [--json]
 
-Part 1 (fuzz): a Hub (coupler/wire/transport.py) serves two live peers ("fluid", "structure", each a
+Part 1 (fuzz): a Hub (coupler/wire/hub.py) serves two live peers ("fluid", "structure", each a
 PeerLink answering requests in a thread) on ipc in a temporary folder, while malformed messages
 are sent (a) by a stranger that never says hello, (b) on the registered connection of a third
 peer, and (c) by a raw ROUTER to a PeerLink and to examples/external_beam.py. Mutations: random
@@ -47,7 +47,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from coupler.wire.protocol import Message, encode  # noqa: E402
-from coupler.wire.transport import Hub, PeerLink, PeerLost, RemoteError, ReplyMismatch  # noqa: E402
+from coupler.wire.errors import PeerLost, RemoteError, ReplyMismatch  # noqa: E402
+from coupler.wire.hub import Hub  # noqa: E402
+from coupler.wire.link import PeerLink  # noqa: E402
 
 FAST = dict(heartbeat_interval=0.2)
 
@@ -127,8 +129,8 @@ def mutate(rng, seq):
 def fuzz(n_messages, seconds, seed, tmp):
     rng = random.Random(seed)
     errors = _Errors()
-    logging.getLogger("coupler.wire.transport").addHandler(errors)
-    logging.getLogger("coupler.wire.transport").setLevel(logging.CRITICAL)  # refusals are expected
+    logging.getLogger("coupler.wire").addHandler(errors)
+    logging.getLogger("coupler.wire").setLevel(logging.CRITICAL)  # refusals are expected
     ep = f"ipc://{tmp}/fuzz.ipc"
     tally = {"messages": 0, "crashes": 0, "hangs": 0, "lost": 0, "checks": 0, "example_messages": 0,
              "example_crashes": 0, "peer_messages": 0, "peer_crashes": 0}
@@ -250,7 +252,7 @@ def flood(n, tmp):
 
     buf = io.StringIO()
     handler = logging.StreamHandler(buf)
-    lg = logging.getLogger("coupler.wire.transport")
+    lg = logging.getLogger("coupler.wire")
     level = lg.level
     lg.addHandler(handler)
     lg.setLevel(logging.WARNING)

@@ -33,7 +33,7 @@ from numba import njit, prange
 from .amg import Hierarchy
 from .csr import csr_matvec
 from .kernel import pair_weight, pair_weight_along
-from .operators import DUMMY, FLUID
+from .operators import FLUID
 
 
 @njit(cache=True, parallel=True)

@@ -270,8 +270,8 @@ class MPSSolver:
         grad = ops.pressure_gradient(pos, pressure, nbr, count, p.re, self.n0, self.kind, p.gradient == "min")
         correct(pos, vel, grad, self.kind, dt, p.density)
         if self._struct_idx.size:  # the structure's share of that correction, before any reordering
-            self._reaction = ops.solid_reaction(pos, pressure, nbr, count, p.re, self.n0, self.kind, p.gradient == "min",
-                                                p.spacing ** self.dim, self._struct_idx)
+            self._reaction = ops.solid_reaction(pos, pressure, nbr, count, p.re, self.n0, self.kind,
+                                                p.gradient == "min", p.spacing ** self.dim, self._struct_idx)
         self.vel = vel
         self.pos = pos
         self.pressure = pressure

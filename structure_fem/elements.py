@@ -30,8 +30,9 @@ Co-rotational element (large rotations, small strains)
 ------------------------------------------------------
 Crisfield (1991), *Non-linear Finite Element Analysis of Solids and Structures*, vol. 1,
 ch. 7 (the 2D co-rotational Euler-Bernoulli beam with its consistent tangent); the same
-element in Battini (2002, PhD thesis KTH, ch. 2).  Equation labels below are ours.  With the current chord ``x_b + u_b - x_a - u_a = l_n (c, s)`` at angle
-``beta``, undeformed length ``L0`` and angle ``beta0``, the local deformations are::
+element in Battini (2002, PhD thesis KTH, ch. 2).  Equation labels below are ours.  With the
+current chord ``x_b + u_b - x_a - u_a = l_n (c, s)`` at angle ``beta``, undeformed length
+``L0`` and angle ``beta0``, the local deformations are::
 
     u_l      = l_n - L0 = (l_n^2 - L0^2) / (l_n + L0)                 (C1)
     theta_la = theta_a - (beta - beta0),  theta_lb = theta_b - (beta - beta0)

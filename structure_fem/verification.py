@@ -20,7 +20,7 @@ import math
 import numpy as np
 
 from .beam import Beam
-from .loads import (FacePressure, TipForce, TipMoment, UniformPressure,
+from .loads import (TipForce, TipMoment, UniformPressure,
                     pressure_nodal_forces, resultant)
 from .modal import cantilever_beta_L, damping_ratio, natural_frequencies
 from .newmark import BeamSolver

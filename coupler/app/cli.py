@@ -161,7 +161,7 @@ def _main(argv=None) -> int:
         if args.command in ("fluid", "structure"):
             return _peer(args)
         if args.command == "keygen":
-            from coupler.wire.transport import generate_keypair
+            from coupler.wire.keys import generate_keypair
 
             pub, sec = generate_keypair(args.dir, args.name)
             print(f"wrote {pub} and {sec}")
@@ -235,7 +235,7 @@ def _coupler(args) -> int:
     if curve is None and sc["coupling"]["curve_keys"]:
         curve = coupled_run.curve_server(sc["coupling"]["curve_keys"])
     _check_bind(args.bind, curve is not None, args.insecure)
-    from coupler.wire.transport import TOKEN_ENV
+    from coupler.wire.endpoint import TOKEN_ENV
 
     check_out_folder(out)
     res = coupled_run.run_coupler(sc, out, args.bind, quiet=args.quiet, curve=curve, restart=restart,
@@ -247,7 +247,7 @@ def _coupler(args) -> int:
 
 def _coupler_curve(args):
     """The coupler's CurveServer from --curve-secret/--curve-authorized (both or neither)."""
-    from coupler.wire.transport import CurveServer, load_authorized_roles
+    from coupler.wire.keys import CurveServer, load_authorized_roles
 
     given = _curve_files(args, "--curve-authorized", "the folder of the peers' *.key files", "the coupler's",
                          load_authorized_roles)
@@ -275,7 +275,7 @@ def _curve_files(args, flag: str, what: str, whose: str, load):
 
 def _secret_pair(path):
     """(public, secret) of a *.key_secret file given with --curve-secret."""
-    from coupler.wire.transport import load_keypair
+    from coupler.wire.keys import load_keypair
 
     try:
         public, secret = load_keypair(path)
@@ -316,7 +316,7 @@ def _check_bind(bind: str, curve: bool, insecure: bool) -> None:
 def _peer(args) -> int:
     from coupler.runtime.peer import serve
 
-    from coupler.wire.transport import CurveClient, load_keypair
+    from coupler.wire.keys import CurveClient, load_keypair
 
     given = _curve_files(args, "--curve-server", "the coupler's public *.key file", "this peer's",
                          lambda path: load_keypair(path)[0])

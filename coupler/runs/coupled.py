@@ -3,7 +3,7 @@
 * :func:`run_coupled` runs the schedule (coupler/schemes/coupling.py) in this process
   with the participants as objects (``mpsfem run SCENE --single-process``).
 * :func:`run_coupler` is the coupler process (``mpsfem coupler SCENE --bind EP``):
-  it binds a :class:`~coupler.wire.transport.Hub`, waits for the peers "fluid" and
+  it binds a :class:`~coupler.wire.hub.Hub`, waits for the peers "fluid" and
   "structure" (any order, any machine), sends each its part of the scene,
   runs the schedule and writes results.h5 (fluid frames, probes,
   /structure/<name>/..., /coupling/windows).
@@ -309,7 +309,7 @@ def _drive(sc, out, fluid, structure, quiet, mode, traffic=None, restart=None) -
         status, message = stop_status(exc, sig, coupling.time)
     except Exception as exc:
         from adapters.base import AdapterError
-        from coupler.wire.transport import PeerLost, RemoteError, TransportError
+        from coupler.wire.errors import PeerLost, RemoteError, TransportError
 
         if sig.received is not None:
             from coupler.runs.fluid import stop_status
@@ -418,7 +418,8 @@ def restart_scene(out) -> tuple[dict, Path]:
 def run_coupler(sc: dict, out, bind: str, quiet: bool = False, curve=None, ready_file=None,
                 restart=None, token=None) -> RunResult:
     """The coupler process: bind, wait for both peers, run the schedule, write results."""
-    from coupler.wire.transport import Hub, PeerLost, TransportTimeout
+    from coupler.wire.errors import PeerLost, TransportTimeout
+    from coupler.wire.hub import Hub
 
     out = Path(out)
     setup_logging(out, quiet, append=restart is not None)
@@ -448,7 +449,7 @@ def run_coupler(sc: dict, out, bind: str, quiet: bool = False, curve=None, ready
 def curve_server(folder):
     """CurveServer of the coupler from ``folder``: its own pair, authorising fluid.key and structure.key."""
     from adapters.base import SceneError
-    from coupler.wire.transport import CurveServer, load_keypair
+    from coupler.wire.keys import CurveServer, load_keypair
 
     d = Path(folder)
     try:
@@ -520,7 +521,7 @@ def launch(scene: str, overrides, sc: dict, out, quiet: bool = False, stream=sys
     # structure, CURVE or not); external programs also get their CURVE key files here
     import secrets
 
-    from coupler.wire.transport import TOKEN_ENV
+    from coupler.wire.endpoint import TOKEN_ENV
     env[TOKEN_ENV] = secrets.token_hex(16)
     envs = {}
     for role in ("fluid", "structure"):

@@ -30,14 +30,15 @@ class ExternalAdapter(Participant):
         self.proc = None
 
     def initialize(self, config):
-        from coupler.wire.transport import Hub, PeerLost, TransportError
+        from coupler.wire.errors import PeerLost, TransportError
+        from coupler.wire.hub import Hub
 
         command = list(config.get("command") or [])
         if not command:
             raise AdapterError(f"{self.role}: adapter \"external\" needs a command", "bad_config")
         import secrets
 
-        from coupler.wire.transport import TOKEN_ENV
+        from coupler.wire.endpoint import TOKEN_ENV
 
         timeout = float(config.get("heartbeat_timeout", 5.0))
         token = secrets.token_hex(16)  # only the program started here may say hello
@@ -58,7 +59,7 @@ class ExternalAdapter(Participant):
     def _call(self, kind, body, window=0, t=0.0, timeout=None):
         import time
 
-        from coupler.wire.transport import RemoteError, TransportError, TransportTimeout
+        from coupler.wire.errors import RemoteError, TransportError, TransportTimeout
 
         slowest = getattr(self, "_slowest", None)
         if timeout is None:

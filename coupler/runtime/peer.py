@@ -1,6 +1,6 @@
 """A participant as a process: ``mpsfem fluid|structure --connect ENDPOINT``.
 
-The peer connects a :class:`coupler.wire.transport.PeerLink` named after its role,
+The peer connects a :class:`coupler.wire.link.PeerLink` named after its role,
 says hello, and then answers the coupler's requests one at a time
 (docs/protocol.md, section 5):
 
@@ -43,7 +43,9 @@ EXIT_REFUSED = 2
 
 def serve(endpoint: str, role: str, *, timeout: float = 5.0, curve=None, stream=sys.stderr) -> int:
     from coupler.wire.protocol import error_body
-    from coupler.wire.transport import TOKEN_ENV, HandshakeError, PeerLink, PeerLost, RemoteError, TransportTimeout
+    from coupler.wire.endpoint import TOKEN_ENV
+    from coupler.wire.errors import HandshakeError, PeerLost, RemoteError, TransportTimeout
+    from coupler.wire.link import PeerLink
 
     _warm_up(role)
     link = PeerLink(endpoint, role, hub_timeout=timeout, curve=curve)

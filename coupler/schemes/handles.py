@@ -56,7 +56,7 @@ class LocalHandle:
 class RemoteHandle:
     """A participant behind the hub (another process, maybe another machine).
 
-    Every reply must name its request (window and ``ref_seq``; transport.ReplyMismatch
+    Every reply must name its request (window and ``ref_seq``; errors.ReplyMismatch
     otherwise). A peer that stays alive (heartbeats) but does not answer is reported by name
     (PeerLost) once a request has waited ``factor`` times the slowest answer so far, at least
     ``floor`` seconds (``first`` before anything was measured)."""
@@ -74,7 +74,7 @@ class RemoteHandle:
         return self.first if self.slowest is None else max(self.floor, self.factor * self.slowest)
 
     def _wait(self, kind, window, seq, t0):
-        from coupler.wire.transport import PeerLost, TransportTimeout
+        from coupler.wire.errors import PeerLost, TransportTimeout
 
         limit = self.bound()
         try:
@@ -89,7 +89,7 @@ class RemoteHandle:
         return msg
 
     def _request(self, kind, body, window=0, t=0.0):
-        from coupler.wire.transport import REPLY_KIND
+        from coupler.wire.errors import REPLY_KIND
 
         t0 = time.perf_counter()
         seq = self.hub.send(self.name, kind, body, window=window, time=float(t))
@@ -98,7 +98,7 @@ class RemoteHandle:
     def initialize(self, config):
         t0 = time.perf_counter()
         seq = self.hub.send(self.name, "config", {"config": config})
-        from coupler.wire.transport import PeerLost, TransportTimeout
+        from coupler.wire.errors import PeerLost, TransportTimeout
 
         try:  # building the solver is not a step: it only gets the first-answer bound
             return self.hub.recv_reply(self.name, "config", 0, seq, self.first).body.get("interface", {})
@@ -129,7 +129,7 @@ class RemoteHandle:
     def finalize(self, timeout=60.0):
         """Stop the peer. The answer of a request still in flight (a run interrupted during a
         window) may come before the peer's "bye": it is skipped, not taken for a protocol error."""
-        from coupler.wire.transport import TransportTimeout, _check_reply
+        from coupler.wire.errors import TransportTimeout, check_reply
 
         end = time.perf_counter() + timeout
         seq = self.hub.send(self.name, "finalize", {})
@@ -140,7 +140,7 @@ class RemoteHandle:
             msg = self.hub.recv(self.name, left)
             if msg.kind != "error" and msg.body.get("ref_seq") != seq:
                 continue  # the reply to an earlier request
-            return _check_reply(self.name, msg, "bye", 0, seq).body.get("stats", {})
+            return check_reply(self.name, msg, "bye", 0, seq).body.get("stats", {})
 
     def take_bytes(self):
         return 0  # counted by the hub as a whole, see Coupling.traffic
@@ -159,7 +159,7 @@ def _is_participant_failure(exc) -> bool:
     if isinstance(exc, AdapterError):
         return exc.code == "diverged"
     try:
-        from coupler.wire.transport import RemoteError
+        from coupler.wire.errors import RemoteError
     except ImportError:  # pragma: no cover
         return False
     return isinstance(exc, RemoteError) and exc.code == "diverged"

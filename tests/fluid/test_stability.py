@@ -296,7 +296,7 @@ def test_fluid_only_run_loads_no_coupler_transport_or_structure_code(tmp_path):
     """In a fresh interpreter: `mpsfem run dam_break` imports neither ZeroMQ, nor the coupler's
     schedule, runner or transport, nor a participant adapter (only the fluid builder of
     adapters/fluid_setup.py), nor structure_fem."""
-    never = ["zmq", "msgpack", "coupler.runs.coupled", "coupler.schemes.coupling", "coupler.wire.transport",
+    never = ["zmq", "msgpack", "coupler.runs.coupled", "coupler.schemes.coupling", "coupler.wire.endpoint",
              "adapters.mps", "adapters.beam", "adapters.skfem", "adapters.structure_setup",
              "structure_fem", "coupler.runs.structure"]
     got = _fresh_run(never + ["fluid_mps"], "run", "dam_break", "--out", str(tmp_path), "--quiet",
@@ -309,7 +309,7 @@ def test_structure_only_run_loads_no_coupler_transport_or_ppe_solver(tmp_path):
     """`mpsfem run cantilever_elastica` imports no ZeroMQ, coupler runner or adapters, and not
     pyamg (the PPE solver). (fluid_mps itself is imported, 0.04 s, because coupler/runs/structure.py
     takes RunResult and setup_logging from coupler/runs/fluid.py; no fluid object is built, see below.)"""
-    never = ["zmq", "msgpack", "coupler.runs.coupled", "coupler.schemes.coupling", "coupler.wire.transport",
+    never = ["zmq", "msgpack", "coupler.runs.coupled", "coupler.schemes.coupling", "coupler.wire.endpoint",
              "adapters.mps", "adapters.beam", "adapters.skfem", "pyamg"]
     got = _fresh_run(never + ["structure_fem"], "run", "cantilever_elastica", "--out", str(tmp_path), "--quiet")
     assert got["rc"] == 0
