@@ -52,8 +52,10 @@ def case_operators():
     lap = ops.velocity_laplacian(pos, quad, nbr, count, re, ref.n0, ref.lam, kind)[:, 0]
     nd = ops.number_density(pos, nbr, count, re)
     rows = [
-        row("operators", "gradient of 3x - 2y + 1, x-component (eq. 3)", 3.0, np.max(np.abs(grad[inner, 0] - 3)) + 3, 1e-9),
-        row("operators", "gradient of 3x - 2y + 1, y-component (eq. 3)", -2.0, -2 - np.max(np.abs(grad[inner, 1] + 2)), 1e-9),
+        row("operators", "gradient of 3x - 2y + 1, x-component (eq. 3)", 3.0,
+            np.max(np.abs(grad[inner, 0] - 3)) + 3, 1e-9),
+        row("operators", "gradient of 3x - 2y + 1, y-component (eq. 3)", -2.0,
+            -2 - np.max(np.abs(grad[inner, 1] + 2)), 1e-9),
         row("operators", "divergence of (2x, -y/2) (eq. 4)", 1.5, 1.5 + np.max(np.abs(div[inner] - 1.5)), 1e-9),
         row("operators", "Laplacian of x^2 + y^2 (eqs. 5-6)", 4.0, 4 + np.max(np.abs(lap[inner] - 4)), 1e-9),
         row("operators", "interior number density / n0 (eq. 7)", 1.0, np.max(nd[inner]) / ref.n0, 1e-12),
@@ -171,7 +173,8 @@ def case_structure():
 
 
 def case_cantilever_elastica():
-    """Built-in scene cantilever_elastica through `mpsfem run`: tip w/L, u/L at k = 1, 2, 5, 10 vs the elastica table."""
+    """Built-in scene cantilever_elastica through `mpsfem run`: tip w/L, u/L at k = 1, 2, 5, 10 vs the
+    elastica table."""
     from structure_fem.verification import elastica_table
 
     sc, path, res = _run_structure_scene("cantilever_elastica")
@@ -212,7 +215,8 @@ def _crossing_frequency(t, x):
 
 
 def case_plate_vibration():
-    """Built-in scene plate_vibration: f1 of the seed plate from the tip history; with alpha2 = 0.025 its damping ratio."""
+    """Built-in scene plate_vibration: f1 of the seed plate from the tip history; with alpha2 = 0.025
+    its damping ratio."""
     import structure_fem as sf
     from structure_fem.verification import peak_damping_ratio
 
@@ -227,7 +231,8 @@ def case_plate_vibration():
     beam = build_beam(st, 0)
     f_eb = float(sf.cantilever_frequencies(beam, 1)[0])
     rows = [
-        row("plate_vibration", f"f1 [Hz] from tip zero crossings vs Euler-Bernoulli (status {res.status})", f_eb, f_sim, 0.01),
+        row("plate_vibration", f"f1 [Hz] from tip zero crossings vs Euler-Bernoulli (status {res.status})", f_eb,
+            f_sim, 0.01),
         row("plate_vibration", "f1 [Hz] vs 1.64 Hz (Euler-Bernoulli, 3 digits)", 1.64, f_sim, 0.02),
     ]
     a2 = 0.025
@@ -243,7 +248,8 @@ def case_plate_vibration():
 
 STRUCTURE_CASES = {
     "structure": (case_structure, "beam library: statics, frequencies, elastica, end moment, energy, damping"),
-    "cantilever_elastica": (case_cantilever_elastica, "scene cantilever_elastica: tip load up to k = 10 vs elastica table"),
+    "cantilever_elastica": (case_cantilever_elastica,
+                            "scene cantilever_elastica: tip load up to k = 10 vs elastica table"),
     "plate_vibration": (case_plate_vibration, "scene plate_vibration: seed plate f1 = 1.64 Hz, Rayleigh damping ratio"),
 }
 CASES.update(STRUCTURE_CASES)

@@ -36,7 +36,8 @@ def top_left_corner(nodes, thickness):
 
 
 def case_walhorn_obstacle(overrides=()):
-    """Walhorn et al. (2005) dam break on an elastic obstacle, coupled: first displacement peak vs the Meduri/Ryzhakov band."""
+    """Walhorn et al. (2005) dam break on an elastic obstacle, coupled: first displacement peak vs the
+    Meduri/Ryzhakov band."""
     import h5py
 
     from coupler.runs.coupled import run_coupled
@@ -73,6 +74,7 @@ def case_walhorn_obstacle(overrides=()):
 
 
 # --------------------------------------------------------------------------- one-sided plate
+# A scene as TOML text: its keys repeat those of the test scenes' TOML (duplicates pairs them; data, not logic).
 ONE_SIDED_PLATE = """
 [scene]
 name = "one_sided_plate"
@@ -194,6 +196,8 @@ def case_one_sided_plate(overrides=()):
 
 
 COUPLED_CASES = {
-    "walhorn_obstacle": (case_walhorn_obstacle, "Walhorn et al. (2005) elastic obstacle, coupled: displacement vs Meduri/Ryzhakov band"),
-    "one_sided_plate": (case_one_sided_plate, "Plate wet on one side (3 layers, implicit): hydrostatic load, Euler-Bernoulli tip"),
+    "walhorn_obstacle": (case_walhorn_obstacle,
+                         "Walhorn et al. (2005) elastic obstacle, coupled: displacement vs Meduri/Ryzhakov band"),
+    "one_sided_plate": (case_one_sided_plate,
+                        "Plate wet on one side (3 layers, implicit): hydrostatic load, Euler-Bernoulli tip"),
 }
