@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import zmq
 
-import coupler.wire.transport as T
+import coupler.wire.hub as T
 from coupler.wire.protocol import Message, decode, encode
 
 ROOT = Path(__file__).resolve().parents[2]

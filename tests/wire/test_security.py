@@ -22,8 +22,10 @@ from adapters.base import AdapterError
 from adapters.statecodec import StateError, check_like, dumps, loads
 from coupler.runs.coupled import participant_configs
 from coupler.app.scene import load_scene
-from coupler.wire.transport import (CurveClient, CurveServer, Hub, PeerLink, PeerLost, RemoteError,
-                               ReplyMismatch, generate_keypair)
+from coupler.wire.errors import PeerLost, RemoteError, ReplyMismatch
+from coupler.wire.hub import Hub
+from coupler.wire.keys import CurveClient, CurveServer, generate_keypair
+from coupler.wire.link import PeerLink
 
 ROOT = Path(__file__).resolve().parents[2]
 MPSFEM = [sys.executable, "-m", "coupler.app.cli"]
@@ -498,7 +500,7 @@ def test_refused_message_log_is_rate_limited(tmp_path, closing, caplog):
     closing(type("C", (), {"close": lambda self: ctx.destroy(linger=0)})())
     s = ctx.socket(zmq.DEALER)
     s.connect(ep)
-    caplog.set_level(logging.WARNING, logger="coupler.wire.transport")
+    caplog.set_level(logging.WARNING, logger="coupler.wire")
     for i in range(500):
         s.send(b"\xc1garbage %d" % i)
     got = 0

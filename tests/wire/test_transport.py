@@ -1,4 +1,4 @@
-"""Tests of coupler.wire.transport on loopback (tcp://127.0.0.1 and ipc in a tmp dir).
+"""Tests of the transport (coupler/wire/hub.py, link.py, endpoint.py, keys.py) on loopback (tcp://127.0.0.1 and ipc in a tmp dir).
 
 Timeouts are short (heartbeat 0.1 s, timeout 1 s) except in the SIGKILL
 test, which uses the defaults (1 s / 5 s) to check the documented bound.
@@ -20,19 +20,10 @@ import zmq
 import zmq.auth as zmq_auth
 
 from coupler.wire.protocol import Message, ProtocolError, decode, encode
-from coupler.wire.transport import (
-    CurveClient,
-    CurveServer,
-    HandshakeError,
-    Hub,
-    PeerLink,
-    PeerLost,
-    RemoteError,
-    TransportTimeout,
-    generate_keypair,
-    load_authorized_keys,
-    load_keypair,
-)
+from coupler.wire.errors import HandshakeError, PeerLost, RemoteError, TransportTimeout
+from coupler.wire.hub import Hub
+from coupler.wire.keys import CurveClient, CurveServer, generate_keypair, load_authorized_keys, load_keypair
+from coupler.wire.link import PeerLink
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 FAST = dict(heartbeat_interval=0.1)
@@ -198,7 +189,7 @@ PEER_SCRIPT = textwrap.dedent(
     """
     import sys, time
     sys.path.insert(0, {repo!r})
-    from coupler.wire.transport import PeerLink
+    from coupler.wire.link import PeerLink
     link = PeerLink({endpoint!r}, "fluid")
     link.hello(timeout=20)
     print("ready", flush=True)
