@@ -25,7 +25,7 @@ from coupler.wire.hub import Hub
 from coupler.wire.keys import CurveClient, CurveServer, generate_keypair, load_authorized_keys, load_keypair
 from coupler.wire.link import PeerLink
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # tests/wire/ -> the root
 FAST = dict(heartbeat_interval=0.1)
 PEERS = ("fluid", "structure")
 
