@@ -283,6 +283,8 @@ class MPSSolver:
         self.steps += 1
         self._check(dt)
         removed = self._remove_escaped()
+        # the cell reordering shares the AMG interval: renumbering drops the hierarchy (PPESolver.invalidate),
+        # so one rebuild an interval serves both; PPESolver._reuse's age rule serves a PPESolver used alone
         if self.steps % p.amg_rebuild_interval == 0 and not removed:
             self._reorder()
         tm["correction"] = time.perf_counter() - t5
