@@ -165,13 +165,20 @@ class MPSSolver:
         """Number of non-dummy particles: they come first and form the PPE system."""
         return self._m
 
+    # the per-particle arrays, permuted or thinned together
+    _PER_PARTICLE = ("pos", "vel", "kind", "ids", "pressure", "pressure_raw", "surface", "number_density",
+                     "_parent_id", "dry")
+
+    def _take(self, index):
+        """Keep the particles ``index`` (a permutation or a mask) in every per-particle array."""
+        for name in self._PER_PARTICLE:
+            setattr(self, name, np.ascontiguousarray(getattr(self, name)[index]))
+
     def _reorder(self):
         """Sort particles by (is dummy, cell) for cache-friendly gathers."""
         group = (self.kind == ops.DUMMY).astype(np.int64)
         perm = cell_order(self.pos, self.grid, group)
-        for name in ("pos", "vel", "kind", "ids", "pressure", "pressure_raw", "surface", "number_density", "_parent_id",
-                     "dry"):
-            setattr(self, name, np.ascontiguousarray(getattr(self, name)[perm]))
+        self._take(perm)
         self._m = int(np.count_nonzero(self.kind != ops.DUMMY))
         # map parent ids to current indices
         inv = np.full(self.ids.max() + 1 if len(self.ids) else 1, -1, np.int64)
@@ -313,10 +320,7 @@ class MPSSolver:
     def _remove_escaped(self) -> int:
         out, k = outside(self.pos, self.kind, self.domain[0], self.domain[1])
         if k:
-            keep = ~out
-            for name in ("pos", "vel", "kind", "ids", "pressure", "pressure_raw", "surface", "number_density",
-                         "_parent_id", "dry"):
-                setattr(self, name, np.ascontiguousarray(getattr(self, name)[keep]))
+            self._take(~out)
             self.removed_total += k
             self._reorder()
         return k
