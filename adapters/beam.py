@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from .base import AdapterError, Participant, SceneError, structure_settings
+from .base import Adapter, AdapterError, ErrorCode, SceneError, structure_settings
 from .structure_setup import build_beam, build_load, build_solver
 
 
@@ -44,7 +44,7 @@ def interface_entry(st: dict, nodes_ref) -> dict:
             "density": float(st["density"]), "nodes": np.asarray(nodes_ref, float)}
 
 
-class BeamAdapter(Participant):
+class BeamAdapter(Adapter):
     role = "structure"
     name = "beam"
 
@@ -65,7 +65,7 @@ class BeamAdapter(Participant):
             raise AdapterError(f"structure: {exc}", "bad_config") from None
         self.steps = 0
         return {"structures": [interface_entry(st, self.solvers[st["name"]].node_positions()) for st in entries],
-                "kinematics": self.kinematics(), "output": self.output()}
+                "kinematics": self.kinematics(), "output": self.samples()}
 
     def kinematics(self) -> dict:
         out = {}
@@ -75,7 +75,8 @@ class BeamAdapter(Participant):
                          "omega": s.node_angular_velocities(), "a": acc[:, :2].copy(), "alpha": acc[:, 2].copy()}
         return out
 
-    def output(self) -> dict:
+    def samples(self) -> dict:
+        """Per structure: what results.h5 records of it (time, nodes, tip, R, theta, energy)."""
         out = {}
         for name, s in self.solvers.items():
             R, th = s.root_to_tip()
@@ -96,7 +97,7 @@ class BeamAdapter(Participant):
             F = np.zeros(s.beam.ndof) if F is None else np.asarray(F, float).reshape(-1)
             if not np.all(np.isfinite(F)):
                 raise AdapterError(f"structure {name!r}: non-finite interface load in window {window}",
-                                   "bad_load")
+                                   ErrorCode.BAD_LOAD)
             load = sf.NodalForces(F)
             if self.scene_loads.get(name) is not None:
                 load = load + self.scene_loads[name]
@@ -104,11 +105,12 @@ class BeamAdapter(Participant):
                 try:
                     info = s.advance(h, load)
                 except sf.NewtonDivergence as exc:
-                    raise AdapterError(f"structure {name!r}: {exc}", "diverged") from None
+                    raise AdapterError(f"structure {name!r}: {exc}", ErrorCode.DIVERGED) from None
                 iters += info.iterations
         self.steps += n_sub
-        return {"kinematics": self.kinematics(), "output": self.output(),
-                "stats": {"steps": n_sub, "iterations": iters, "wall": time.perf_counter() - t0}}
+        self.last_output = {"output": self.samples(),
+                            "stats": {"steps": n_sub, "iterations": iters, "wall": time.perf_counter() - t0}}
+        return {"kinematics": self.kinematics()}
 
     def state_classes(self) -> tuple:
         from structure_fem.newmark import BeamState

@@ -21,12 +21,12 @@ import time
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .base import AdapterError, Participant
+from .base import Adapter, AdapterError, ErrorCode
 from .fluid_setup import build_particles, fluid_parameters
 from .mapping import BeamInterface, MappingError, extrapolate, interpolate
 
 
-class MPSAdapter(Participant):
+class MPSAdapter(Adapter):
     role = "fluid"
     name = "mps"
 
@@ -162,7 +162,7 @@ class MPSAdapter(Participant):
                     self.next_frame += self.interval * math.floor(
                         (self.solver.time - self.next_frame) / self.interval + 1 + 1e-9)
         except Divergence as exc:
-            raise AdapterError(f"fluid diverged: {exc}", "diverged") from None
+            raise AdapterError(f"fluid diverged: {exc}", ErrorCode.DIVERGED) from None
         self.kin = states
         loads = {n: F / n_steps for n, F in total.items()}
         d = self.solver.dim
@@ -171,15 +171,18 @@ class MPSAdapter(Participant):
         interface = {n: {"force_fluid": B[:d] / n_steps, "force_face": B[d:] / n_steps}
                      for n, B in balance.items()}
         predicted = {n: {"x": np.asarray(s["x"]), "theta": np.asarray(s["theta"])} for n, s in states.items()}
-        return {"loads": loads, "predicted": predicted, "frames": frames, "interface": interface,
-                "probes": {"time": np.asarray(probe_t, float),
-                           "values": np.asarray(probe_v, float).reshape(len(probe_t), len(self.probes))},
-                "stats": {"steps": n_steps, "ppe_iterations": ppe_iters, "wall": time.perf_counter() - t0,
-                          "checkpoint_exact": self.checkpoint_exact(),
-                          "removed": self.solver.removed_total, "time": self.solver.time,
-                          # PPE solves of the run so far that missed ppe_tolerance / failed (fluid_mps.solver)
-                          "ppe_missed": self.solver.ppe_missed, "ppe_failed": self.solver.ppe_failed,
-                          "ppe_worst": float(self.solver.ppe_worst)}}
+        # output(): what this window produced for the results (never sent to the structure)
+        self.last_output = {
+            "predicted": predicted, "frames": frames, "interface": interface,
+            "probes": {"time": np.asarray(probe_t, float),
+                       "values": np.asarray(probe_v, float).reshape(len(probe_t), len(self.probes))},
+            "stats": {"steps": n_steps, "ppe_iterations": ppe_iters, "wall": time.perf_counter() - t0,
+                      "checkpoint_exact": self.checkpoint_exact(),
+                      "removed": self.solver.removed_total, "time": self.solver.time,
+                      # PPE solves of the run so far that missed ppe_tolerance / failed (fluid_mps.solver)
+                      "ppe_missed": self.solver.ppe_missed, "ppe_failed": self.solver.ppe_failed,
+                      "ppe_worst": float(self.solver.ppe_worst)}}
+        return {"loads": loads}
 
     def _state(self):
         return {"solver": self.solver, "kin": self.kin, "next_frame": self.next_frame,

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from importlib import import_module, metadata
 
-from .base import AdapterError, Participant
+from .base import AdapterError, ErrorCode, Participant
 
 GROUP = "mpsfem.adapters"
 ROLES = ("fluid", "structure")
@@ -61,16 +61,16 @@ def load(target: str):
     try:
         return getattr(import_module(module), attr)
     except (ImportError, AttributeError) as exc:
-        raise AdapterError(f"cannot load adapter {target!r}: {exc}", "bad_config") from None
+        raise AdapterError(f"cannot load adapter {target!r}: {exc}", ErrorCode.BAD_CONFIG) from None
 
 
 def create(role: str, adapter: str) -> Participant:
     """A new participant of ``role`` ("fluid" | "structure") of the named adapter."""
     if role not in ROLES:
-        raise AdapterError(f"unknown participant role {role!r}", "bad_config")
+        raise AdapterError(f"unknown participant role {role!r}", ErrorCode.BAD_CONFIG)
     known = adapters()[role]
     if adapter not in known:
-        raise AdapterError(f"unknown {role} adapter {adapter!r} (known: {', '.join(known)})", "bad_config")
+        raise AdapterError(f"unknown {role} adapter {adapter!r} (known: {', '.join(known)})", ErrorCode.BAD_CONFIG)
     cls = load(known[adapter])
     obj = cls() if adapter != "external" else cls(role)
     obj.role = role

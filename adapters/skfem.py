@@ -26,7 +26,7 @@ import time
 
 import numpy as np
 
-from .base import AdapterError, Participant, structure_settings
+from .base import Adapter, AdapterError, structure_settings
 from .beam import interface_entry
 
 
@@ -96,7 +96,7 @@ class _Plate:
                 "energy": p.kinetic_energy()}
 
 
-class SkfemAdapter(Participant):
+class SkfemAdapter(Adapter):
     role = "structure"
     name = "skfem"
 
@@ -109,12 +109,13 @@ class SkfemAdapter(Participant):
         except (StructureInputError, ImportError) as exc:
             raise AdapterError(f"structure (skfem): {exc}", "bad_config") from None
         return {"structures": [interface_entry(st, self.plates[st["name"]].kinematics()["x"]) for st in entries],
-                "kinematics": self.kinematics(), "output": self.output()}
+                "kinematics": self.kinematics(), "output": self.samples()}
 
     def kinematics(self):
         return {n: p.kinematics() for n, p in self.plates.items()}
 
-    def output(self):
+    def samples(self):
+        """Per structure: what results.h5 records of it (time, nodes, tip, R, theta, energy)."""
         return {n: p.output() for n, p in self.plates.items()}
 
     def advance(self, window, t, dt, data_in):
@@ -127,8 +128,9 @@ class SkfemAdapter(Participant):
             for _ in range(n_sub):
                 pl.a_prev = pl.plate.a.copy()
                 iters += int(pl.plate.advance(dt / n_sub, f))
-        return {"kinematics": self.kinematics(), "output": self.output(),
-                "stats": {"steps": n_sub, "iterations": iters, "wall": time.perf_counter() - t0}}
+        self.last_output = {"output": self.samples(),
+                            "stats": {"steps": n_sub, "iterations": iters, "wall": time.perf_counter() - t0}}
+        return {"kinematics": self.kinematics()}
 
     def _state(self):
         return {n: dict(p.plate.state(), a_prev=p.a_prev.copy()) for n, p in self.plates.items()}

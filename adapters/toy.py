@@ -18,10 +18,10 @@ import time
 
 import numpy as np
 
-from .base import Participant
+from .base import Adapter
 
 
-class AddedMassFluid(Participant):
+class AddedMassFluid(Adapter):
     role = "fluid"
     name = "added_mass"
 
@@ -58,7 +58,8 @@ class AddedMassFluid(Participant):
             F[:, :2] = w[:, None] * (self.p * n0[None, :] - self.m_a * a)
             loads[name] = F
         self.steps += 1
-        return {"loads": loads, "frames": [], "stats": {"steps": 1, "wall": time.perf_counter() - t0}}
+        self.last_output = {"frames": [], "stats": {"steps": 1, "wall": time.perf_counter() - t0}}
+        return {"loads": loads}
 
     def _state(self):
         return {"steps": self.steps}

@@ -41,8 +41,8 @@ def main(argv=None):
             start = self.kin
 
             def fs(d):
-                self.fluid.restore()
-                self.structure.restore()
+                self.fluid.restore_state()
+                self.structure.restore_state()
                 fo = self.fluid.advance(w, t, dt, {"kinematics": start, "end": S._unpack(d, self.names, self.sizes,
                                                                                             self.scale)})
                 so = self.structure.advance(w, t, dt, {"loads": fo["loads"]})

@@ -3,10 +3,11 @@
 ``[structure] adapter = "external"`` with ``command = ["prog", "arg", ...]`` (or the
 same under ``[fluid]``). In a three-process run the launcher starts that command in
 place of ``mpsfem structure`` and the program connects to the coupler itself. In
-``--single-process`` runs (and wherever a :class:`Participant` object is needed)
+``--single-process`` runs (and wherever a participant object is needed)
 this adapter stands in for it: it binds a private hub on a loopback endpoint,
 starts ``command + [endpoint]``, and forwards each call as the request of
-docs/protocol.md (config, advance/result, save, restore, finalize/bye). The
+docs/protocol.md (config, advance/result, save, restore, finalize/bye); the program's
+``result`` is split into the interface data (``advance``) and the output (``output()``). The
 program must connect a DEALER socket to the endpoint given as its last argument
 and introduce itself with the name of its role ("structure" or "fluid"); see
 ``examples/external_beam.py``.
@@ -15,13 +16,11 @@ from __future__ import annotations
 
 import os
 import subprocess
-import sys
-import tempfile
 
-from adapters.base import AdapterError, Participant
+from adapters.base import Adapter, AdapterError, ErrorCode, split_result
 
 
-class ExternalAdapter(Participant):
+class ExternalAdapter(Adapter):
     name = "external"
 
     def __init__(self, role="structure"):
@@ -35,7 +34,7 @@ class ExternalAdapter(Participant):
 
         command = list(config.get("command") or [])
         if not command:
-            raise AdapterError(f"{self.role}: adapter \"external\" needs a command", "bad_config")
+            raise AdapterError(f"{self.role}: adapter \"external\" needs a command", ErrorCode.BAD_CONFIG)
         import secrets
 
         from coupler.wire.endpoint import TOKEN_ENV
@@ -50,7 +49,8 @@ class ExternalAdapter(Participant):
             reply = self.hub.request(self.role, "config", {"config": config}, timeout=600.0)
         except (TransportError, PeerLost) as exc:
             self._kill()
-            raise AdapterError(f"{self.role}: external program {command[0]!r}: {exc}", "peer_failed") from None
+            raise AdapterError(f"{self.role}: external program {command[0]!r}: {exc}",
+                               ErrorCode.PEER_FAILED) from None
         return reply.body.get("interface", {})
 
     #: a request may wait FACTOR x the slowest answer so far, at least FLOOR s (FIRST before any)
@@ -68,18 +68,20 @@ class ExternalAdapter(Participant):
         try:
             reply = self.hub.request(self.role, kind, body, window=window, time=t, timeout=timeout).body
         except RemoteError as exc:
-            raise AdapterError(f"{self.role} (external): {exc}", getattr(exc, "code", "solver_error")) from None
+            raise AdapterError(f"{self.role} (external): {exc}", exc.code) from None
         except TransportTimeout:  # alive (heartbeats) but its solver does not answer
             raise AdapterError(f"{self.role} (external): alive but no answer to {kind} of window {window} "
-                               f"after {timeout:.3g} s", "peer_failed") from None
+                               f"after {timeout:.3g} s", ErrorCode.PEER_FAILED) from None
         except TransportError as exc:
-            raise AdapterError(f"{self.role} (external): {exc}", "peer_failed") from None
+            raise AdapterError(f"{self.role} (external): {exc}", ErrorCode.PEER_FAILED) from None
         took = time.perf_counter() - t0
         self._slowest = took if slowest is None else max(slowest, took)
         return reply
 
     def advance(self, window, t, dt, data_in):
-        return self._call("advance", {"dt": float(dt), "data": data_in}, window, t).get("data", {})
+        data, self.last_output = split_result(self._call("advance", {"dt": float(dt), "data": data_in},
+                                                         window, t).get("data", {}))
+        return data
 
     def save_state(self, tag="window"):
         self._call("save", {"tag": tag})

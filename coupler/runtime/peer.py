@@ -7,15 +7,17 @@ says hello, and then answers the coupler's requests one at a time
 * ``config {"config": {...}}`` -> builds the adapter named by ``config["adapter"]``
   from its part of the scene (sent by the coupler: no shared files needed) and
   answers ``config {"interface": ...}``;
-* ``advance {"dt", "data"}`` -> ``result {"data": ...}``;
+* ``advance {"dt", "data"}`` -> ``result {"data": ...}``: the adapter's ``advance`` (the interface
+  data) and its ``output()`` (stats, frames, probes, ...) in one map (adapters.base.merge_result);
 * ``save`` / ``restore {"tag"}`` -> the same kind back; ``save {"export": true}``
   answers with the state as bytes (``"state"``, a checkpoint) and ``restore {"state"}``
   loads such bytes (a restart);
 * ``finalize`` -> ``bye {"stats"}``, then the process exits 0.
 
 A request the adapter cannot do is answered with ``error`` (code from the
-adapter, e.g. "diverged", and its message); the peer then waits for the next
-request (the coupler decides to stop). If the coupler goes silent for longer
+adapter, an :class:`adapters.base.ErrorCode` such as "diverged" or "out_of_order" for a call its
+phase guard refuses, and its message); the peer then waits for the next request (the coupler
+decides to stop). If the coupler goes silent for longer
 than the heartbeat timeout the peer exits with status 4, naming it. A hello
 the coupler refuses (a CURVE key it does not authorise, a wrong run token) is
 one line and exit status 2.
@@ -32,7 +34,7 @@ import os
 import sys
 import time
 
-from adapters.base import AdapterError
+from adapters.base import AdapterError, ErrorCode, merge_result
 from adapters.registry import create
 
 log = logging.getLogger("mpsfem.peer")
@@ -87,9 +89,10 @@ def serve(endpoint: str, role: str, *, timeout: float = 5.0, curve=None, stream=
                 elif kind == "advance":
                     _need(adapter, role)
                     t0 = time.perf_counter()
-                    out = adapter.advance(msg.window, msg.time, float(body["dt"]), body.get("data", {}))
+                    data = adapter.advance(msg.window, msg.time, float(body["dt"]), body.get("data", {}))
+                    out = adapter.output()
                     out.setdefault("stats", {}).setdefault("wall", time.perf_counter() - t0)
-                    link.reply(msg, "result", {"data": out})
+                    link.reply(msg, "result", {"data": merge_result(data, out)})
                 elif kind == "save":
                     _need(adapter, role)
                     tag = body.get("tag", "window")
@@ -112,7 +115,8 @@ def serve(endpoint: str, role: str, *, timeout: float = 5.0, curve=None, stream=
                     time.sleep(0.05)
                     return 0
                 else:
-                    link.reply(msg, "error", error_body("unknown_kind", f"{role} does not handle {kind!r}", msg))
+                    link.reply(msg, "error",
+                               error_body(ErrorCode.UNKNOWN_KIND, f"{role} does not handle {kind!r}", msg))
             except AdapterError as exc:
                 log.error("%s: %s", role, exc)
                 link.reply(msg, "error", error_body(exc.code, str(exc), msg))
@@ -124,10 +128,11 @@ def serve(endpoint: str, role: str, *, timeout: float = 5.0, curve=None, stream=
                 if sig is not None:  # a signal that surfaced inside compiled code (numba's SystemError): stop
                     raise KeyboardInterrupt(str(sig)) from exc
                 log.exception("%s failed on %s", role, kind)
-                link.reply(msg, "error", error_body("solver_error", f"{role}: {type(exc).__name__}: {exc}", msg))
+                link.reply(msg, "error",
+                           error_body(ErrorCode.SOLVER_ERROR, f"{role}: {type(exc).__name__}: {exc}", msg))
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM/SIGHUP (coupler/runtime/signals.py): tell the coupler
         try:
-            link.send("error", error_body("interrupted", f"the {role} process was stopped ({exc or 'SIGINT'})"))
+            link.send("error", error_body(ErrorCode.INTERRUPTED, f"the {role} process was stopped ({exc or 'SIGINT'})"))
             time.sleep(0.1)
         except Exception:
             pass
@@ -161,4 +166,4 @@ def _warm_up(role):
 
 def _need(adapter, role):
     if adapter is None:
-        raise AdapterError(f"{role}: request before config", "not_configured")
+        raise AdapterError(f"{role}: request before config", ErrorCode.NOT_CONFIGURED)

@@ -18,11 +18,12 @@ One coupling window is one structure step ``dt_s = k dt_f`` (k integer).
   IQN-ILS (Degroote, Bathe & Vierendeels 2009) until
   ||r|| <= tolerance * max(||d~ - d_n||, tiny).
 
-The schedule talks to two *handles* with the same five calls whether the
-participants live in this process (:class:`LocalHandle`) or in other processes
-behind the ZeroMQ hub (:class:`RemoteHandle`). Every window leaves a record
-(window, t, fluid steps, structure steps, iterations, residual, wall time of
-each side, bytes exchanged) for ``/coupling/windows`` in results.h5.
+The schedule talks to two *handles* with the calls of :class:`adapters.base.Participant`
+whether the participants live in this process (``LocalHandle``) or in other processes behind
+the ZeroMQ hub (``RemoteHandle``, coupler/schemes/handles.py): ``advance`` hands over the
+interface data, ``output()`` what the window produced for the results (stats, frames, probes).
+Every window leaves a record (window, t, fluid steps, structure steps, iterations, residual,
+wall time of each side, bytes exchanged) for ``/coupling/windows`` in results.h5.
 
 Added-mass instability (explicit schemes): the residual of an explicit window is
 how far the structure's solution lands from where eq. (16) moved the boundary
@@ -56,6 +57,8 @@ import time
 
 import numpy as np
 
+from adapters.base import merge_result
+
 from .accelerators import IQNILS, Aitken, Constant
 from .handles import _is_participant_failure
 from .records import WindowRecord
@@ -84,8 +87,9 @@ def _unpack(d: np.ndarray, names, sizes, scale) -> dict:
 class Coupling:
     """Runs the windows of a coupled scene between a fluid and a structure handle.
 
-    ``on_window(record, fluid_out, structure_out)`` is called after every accepted
-    window (the recorder writes frames, probes, structure output and the record);
+    ``on_window(record, fluid_out, structure_out)`` is called after every accepted window (the
+    recorder writes frames, probes, structure output and the record), each ``*_out`` the side's
+    interface data and its ``output()`` in one map (:meth:`_result`);
     ``traffic()`` returns the bytes exchanged since the last call (0 in one process).
     """
 
@@ -174,6 +178,12 @@ class Coupling:
         return w * h, min(h, self.s.t_end - w * h)
 
     # --------------------------------------------------------------- windows
+    @staticmethod
+    def _result(handle, w, t, dt, data_in) -> dict:
+        """One side's window: ``advance`` (the interface data) and the ``output()`` it produced,
+        in one map (the view of the window records and ``on_window``)."""
+        return merge_result(handle.advance(w, t, dt, data_in), handle.output())
+
     def run(self, progress=None):
         while self.window < self.n_windows:
             self.step_window()
@@ -187,15 +197,15 @@ class Coupling:
         t, dt = self.window_span(w)
         t0 = time.perf_counter()
         if s.scheme == "serial-explicit":
-            fo = self.fluid.advance(w, t, dt, {"kinematics": self.kin})
-            so = self.structure.advance(w, t, dt, {"loads": fo["loads"]})
+            fo = self._result(self.fluid, w, t, dt, {"kinematics": self.kin})
+            so = self._result(self.structure, w, t, dt, {"loads": fo["loads"]})
             iters, res = 1, self._explicit_residual(self.kin, dt, so)
             wf, ws = fo["stats"].get("wall", 0.0), so["stats"].get("wall", 0.0)
         elif s.scheme == "parallel-explicit":
             self.fluid.start(w, t, dt, {"kinematics": self.kin})
             self.structure.start(w, t, dt, {"loads": self.last_loads})
-            fo = self.fluid.finish()
-            so = self.structure.finish()
+            fo = merge_result(self.fluid.finish(), self.fluid.output())
+            so = merge_result(self.structure.finish(), self.structure.output())
             iters, res = 1, self._explicit_residual(self.kin, dt, so)
             wf, ws = fo["stats"].get("wall", 0.0), so["stats"].get("wall", 0.0)
         else:
@@ -226,16 +236,16 @@ class Coupling:
     def export_state(self) -> dict:
         """Everything needed to continue this run exactly: the coupler's and both participants' state."""
         st = {k: getattr(self, k) for k in self.STATE}
-        st["fluid"] = self.fluid.export()
-        st["structure"] = self.structure.export()
+        st["fluid"] = self.fluid.export_state()
+        st["structure"] = self.structure.export_state()
         return st
 
     def import_state(self, st: dict) -> None:
         for k in self.STATE:
             setattr(self, k, st[k])
         self.nonconverged = sum(1 for r in self.records if not getattr(r, "converged", 1))
-        self.fluid.import_(st["fluid"])
-        self.structure.import_(st["structure"])
+        self.fluid.import_state(st["fluid"])
+        self.structure.import_state(st["structure"])
 
     def _relaxed(self, kin):
         """Kinematics for eq. (16) with the accelerations under-relaxed (explicit schemes):
@@ -349,8 +359,8 @@ class Coupling:
 
     def _implicit_window(self, w, t, dt):
         s = self.s
-        self.fluid.save()
-        self.structure.save()
+        self.fluid.save_state()
+        self.structure.save_state()
         start = self.kin
         # predictor: eq. (16) extrapolation over the window
         guess = {}
@@ -371,12 +381,12 @@ class Coupling:
         while it < s.max_iterations:
             it += 1
             if it > 1:
-                self.fluid.restore()
-                self.structure.restore()
+                self.fluid.restore_state()
+                self.structure.restore_state()
             end = _unpack(d, self.names, self.sizes, self.scale)
             try:
-                fo = self.fluid.advance(w, t, dt, {"kinematics": start, "end": end})
-                so = self.structure.advance(w, t, dt, {"loads": fo["loads"]})
+                fo = self._result(self.fluid, w, t, dt, {"kinematics": start, "end": end})
+                so = self._result(self.structure, w, t, dt, {"loads": fo["loads"]})
             except Exception as exc:
                 if not _is_participant_failure(exc) or last is None or fallbacks >= 3:
                     raise
@@ -403,11 +413,11 @@ class Coupling:
             d = self.acc.update(d, d_tilde)
         if s.on_nonconvergence != "stop" and best[0] < res:
             # the window will be accepted unconverged: accept its best iterate, not the last one
-            self.fluid.restore()
-            self.structure.restore()
-            fo = self.fluid.advance(w, t, dt, {"kinematics": start, "end": _unpack(best[1], self.names, self.sizes,
-                                                                                     self.scale)})
-            so = self.structure.advance(w, t, dt, {"loads": fo["loads"]})
+            self.fluid.restore_state()
+            self.structure.restore_state()
+            fo = self._result(self.fluid, w, t, dt, {"kinematics": start,
+                                                     "end": _unpack(best[1], self.names, self.sizes, self.scale)})
+            so = self._result(self.structure, w, t, dt, {"loads": fo["loads"]})
             wf += fo["stats"].get("wall", 0.0)
             ws += so["stats"].get("wall", 0.0)
             d_tilde = _pack(so["kinematics"], self.names, self.scale)

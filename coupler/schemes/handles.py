@@ -2,31 +2,45 @@
 
 :class:`LocalHandle` wraps a participant object in this process (``--single-process``),
 :class:`RemoteHandle` one behind the ZeroMQ hub (another process, maybe another machine; the
-requests of docs/protocol.md). Both offer the same calls, so a scheme does not know which it has.
+requests of docs/protocol.md). Both satisfy :class:`adapters.base.Participant` with the adapters'
+own names, so a scheme does not know which it has; ``start`` / ``finish`` split ``advance`` in two
+(the parallel-explicit scheme starts both sides before it waits for either).
+
+On the wire one ``result`` message carries a window's interface data and its output together;
+:class:`RemoteHandle` splits it (adapters.base.split_result): ``advance`` returns the interface
+data, ``output()`` the rest, as an adapter does.
 """
 from __future__ import annotations
 
 import time
 
+from adapters.base import AdapterError, ErrorCode, PhaseGuard, split_result
+
 
 class LocalHandle:
-    """A participant object in this process (``--single-process``)."""
+    """A participant object in this process (``--single-process``), its calls under a
+    :class:`~adapters.base.PhaseGuard` (for adapters that do not derive from ``Adapter``)."""
 
     def __init__(self, name, participant):
         self.name = name
         self.p = participant
+        self.guard = PhaseGuard(name)
         self._pending = None
+        self._wall = 0.0
 
     def initialize(self, config):
-        return self.p.initialize(config)
+        return self.guard.run("initialize", self.p.initialize, config)
 
     def start(self, window, t, dt, data):
+        """The first half of :meth:`advance` (in one process it does the whole window)."""
         t0 = time.perf_counter()
-        out = self.p.advance(window, t, dt, data)
-        out.setdefault("stats", {}).setdefault("wall", time.perf_counter() - t0)
-        self._pending = out
+        self._pending = self.guard.run("advance", self.p.advance, window, t, dt, data)
+        self._wall = time.perf_counter() - t0
 
     def finish(self):
+        """The interface data of the window :meth:`start` began."""
+        if self._pending is None:
+            raise AdapterError(f"{self.name}: finish called before start", ErrorCode.OUT_OF_ORDER)
         out, self._pending = self._pending, None
         return out
 
@@ -34,23 +48,26 @@ class LocalHandle:
         self.start(window, t, dt, data)
         return self.finish()
 
-    def save(self, tag="window"):
-        self.p.save_state(tag)
+    def output(self):
+        """The participant's output of the last advance; ``stats["wall"]`` measured here if it has none."""
+        out = self.guard.run("output", self.p.output)
+        out.setdefault("stats", {}).setdefault("wall", self._wall)
+        return out
 
-    def restore(self, tag="window"):
-        self.p.restore_state(tag)
+    def save_state(self, tag="window"):
+        self.guard.run("save_state", self.p.save_state, tag)
+
+    def restore_state(self, tag="window"):
+        self.guard.run("restore_state", self.p.restore_state, tag)
+
+    def export_state(self):
+        return self.guard.run("export_state", self.p.export_state)
+
+    def import_state(self, data):
+        self.guard.run("import_state", self.p.import_state, data)
 
     def finalize(self):
-        return self.p.finalize() or {}
-
-    def take_bytes(self):
-        return 0
-
-    def export(self):
-        return self.p.export_state()
-
-    def import_(self, data):
-        self.p.import_state(data)
+        return self.guard.run("finalize", self.p.finalize) or {}
 
 
 class RemoteHandle:
@@ -59,7 +76,9 @@ class RemoteHandle:
     Every reply must name its request (window and ``ref_seq``; errors.ReplyMismatch
     otherwise). A peer that stays alive (heartbeats) but does not answer is reported by name
     (PeerLost) once a request has waited ``factor`` times the slowest answer so far, at least
-    ``floor`` seconds (``first`` before anything was measured)."""
+    ``floor`` seconds (``first`` before anything was measured). The order of the calls is
+    guarded by the peer's adapter: a call out of order comes back as a RemoteError of code
+    ``out_of_order``."""
 
     def __init__(self, name, hub, floor=60.0, factor=20.0, first=600.0):
         self.name = name
@@ -68,6 +87,7 @@ class RemoteHandle:
         self.slowest = None
         self._window = (0, 0.0)
         self._pending = None
+        self._output = None
 
     def bound(self) -> float:
         """Seconds a request may wait for its answer."""
@@ -96,7 +116,6 @@ class RemoteHandle:
         return self._wait(REPLY_KIND[kind], window, seq, t0)
 
     def initialize(self, config):
-        t0 = time.perf_counter()
         seq = self.hub.send(self.name, "config", {"config": config})
         from coupler.wire.errors import PeerLost, TransportTimeout
 
@@ -112,18 +131,28 @@ class RemoteHandle:
         self._pending = (window, seq, t0)
 
     def finish(self):
+        if self._pending is None:
+            raise AdapterError(f"{self.name}: finish called before start", ErrorCode.OUT_OF_ORDER)
         window, seq, t0 = self._pending
         self._pending = None
-        return self._wait("result", window, seq, t0).body.get("data", {})
+        self._output = None
+        data, self._output = split_result(self._wait("result", window, seq, t0).body.get("data", {}))
+        return data
 
     def advance(self, window, t, dt, data):
         self.start(window, t, dt, data)
         return self.finish()
 
-    def save(self, tag="window"):
+    def output(self):
+        """The output part of the last ``result`` (its ``stats``, frames, probes, ...)."""
+        if self._output is None:
+            raise AdapterError(f"{self.name}: output called before advance", ErrorCode.OUT_OF_ORDER)
+        return self._output
+
+    def save_state(self, tag="window"):
         self._request("save", {"tag": tag}, *self._window)
 
-    def restore(self, tag="window"):
+    def restore_state(self, tag="window"):
         self._request("restore", {"tag": tag}, *self._window)
 
     def finalize(self, timeout=60.0):
@@ -142,24 +171,19 @@ class RemoteHandle:
                 continue  # the reply to an earlier request
             return check_reply(self.name, msg, "bye", 0, seq).body.get("stats", {})
 
-    def take_bytes(self):
-        return 0  # counted by the hub as a whole, see Coupling.traffic
-
-    def export(self):
+    def export_state(self):
         return self._request("save", {"tag": "checkpoint", "export": True}, *self._window).body.get("state")
 
-    def import_(self, data):
+    def import_state(self, data):
         self._request("restore", {"tag": "checkpoint", "state": data}, *self._window)
 
 
 def _is_participant_failure(exc) -> bool:
     """A participant answered a request with a failure (not a lost process or a bug here)."""
-    from adapters.base import AdapterError
-
     if isinstance(exc, AdapterError):
-        return exc.code == "diverged"
+        return exc.code == ErrorCode.DIVERGED
     try:
         from coupler.wire.errors import RemoteError
     except ImportError:  # pragma: no cover
         return False
-    return isinstance(exc, RemoteError) and exc.code == "diverged"
+    return isinstance(exc, RemoteError) and exc.code == ErrorCode.DIVERGED

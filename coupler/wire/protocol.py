@@ -37,6 +37,8 @@ from typing import Any, Hashable
 import msgpack
 import numpy as np
 
+from adapters.base import ErrorCode
+
 __all__ = [
     "PROTOCOL_VERSION",
     "KINDS",
@@ -122,7 +124,7 @@ class ProtocolError(Exception):
     "Error codes"); ``reason`` is a one-line human-readable explanation.
     """
 
-    def __init__(self, reason: str, code: str = "malformed"):
+    def __init__(self, reason: str, code: str = ErrorCode.MALFORMED):
         super().__init__(f"{code}: {reason}")
         self.reason = reason
         self.code = code
@@ -148,9 +150,10 @@ class Message:
 
 
 def error_body(code: str, reason: str, ref: Message | None = None) -> dict:
-    """The body of an "error" message answering ``ref`` (or nothing)."""
+    """The body of an "error" message answering ``ref`` (or nothing); ``code`` an
+    :class:`adapters.base.ErrorCode` (sent as its plain string)."""
     return {
-        "code": code,
+        "code": str(code),
         "reason": reason,
         "ref_kind": ref.kind if ref is not None else None,
         "ref_seq": ref.seq if ref is not None else None,
@@ -175,10 +178,10 @@ def _array_to_wire(arr: np.ndarray) -> dict:
     if key not in DTYPES:
         raise ProtocolError(
             f"array dtype {arr.dtype} not allowed (allowed: {', '.join(DTYPES)})",
-            "bad_array",
+            ErrorCode.BAD_ARRAY,
         )
     if arr.ndim > MAX_NDIM:
-        raise ProtocolError(f"array has {arr.ndim} dimensions (max {MAX_NDIM})", "bad_array")
+        raise ProtocolError(f"array has {arr.ndim} dimensions (max {MAX_NDIM})", ErrorCode.BAD_ARRAY)
     return {
         _ND_KEY: True,
         "dtype": key,
@@ -193,59 +196,59 @@ def _to_wire(obj: Any, depth: int) -> Any:
         return obj
     if _is_int(obj):
         if not (_INT64_MIN <= obj <= _UINT64_MAX):
-            raise ProtocolError(f"integer {obj} does not fit in 64 bits", "bad_field")
+            raise ProtocolError(f"integer {obj} does not fit in 64 bits", ErrorCode.BAD_FIELD)
         return obj
     if isinstance(obj, np.ndarray):
         return _array_to_wire(obj)
     if isinstance(obj, np.generic):  # numpy scalar: send the Python value
         if isinstance(obj, (np.bool_, np.integer, np.floating)):
             return _to_wire(obj.item(), depth)
-        raise ProtocolError(f"numpy scalar of type {obj.dtype} not allowed", "bad_field")
+        raise ProtocolError(f"numpy scalar of type {obj.dtype} not allowed", ErrorCode.BAD_FIELD)
     if isinstance(obj, (bytearray, memoryview)):
         return bytes(obj)
     if depth >= MAX_DEPTH:
-        raise ProtocolError(f"body nested deeper than {MAX_DEPTH} levels", "bad_field")
+        raise ProtocolError(f"body nested deeper than {MAX_DEPTH} levels", ErrorCode.BAD_FIELD)
     if isinstance(obj, dict):
         out = {}
         for k, v in obj.items():
             if not isinstance(k, str):
-                raise ProtocolError(f"map key {k!r} is not a str", "bad_field")
+                raise ProtocolError(f"map key {k!r} is not a str", ErrorCode.BAD_FIELD)
             if k == _ND_KEY:
-                raise ProtocolError(f"map key {_ND_KEY!r} is reserved for arrays", "bad_field")
+                raise ProtocolError(f"map key {_ND_KEY!r} is reserved for arrays", ErrorCode.BAD_FIELD)
             out[k] = _to_wire(v, depth + 1)
         return out
     if isinstance(obj, (list, tuple)):
         return [_to_wire(v, depth + 1) for v in obj]
-    raise ProtocolError(f"value of type {type(obj).__name__} cannot be sent", "bad_field")
+    raise ProtocolError(f"value of type {type(obj).__name__} cannot be sent", ErrorCode.BAD_FIELD)
 
 
 def _check_header(version, sender, kind, window, time, seq, body) -> None:
     """Type and range checks shared by encode and decode."""
     if not _is_int(version):
-        raise ProtocolError(f"version must be an int, got {type(version).__name__}", "bad_field")
+        raise ProtocolError(f"version must be an int, got {type(version).__name__}", ErrorCode.BAD_FIELD)
     if version != PROTOCOL_VERSION:
         raise ProtocolError(
             f"unsupported protocol version {version} (this side speaks {PROTOCOL_VERSION})",
-            "bad_version",
+            ErrorCode.BAD_VERSION,
         )
     if not isinstance(sender, str):
-        raise ProtocolError(f"sender must be a str, got {type(sender).__name__}", "bad_field")
+        raise ProtocolError(f"sender must be a str, got {type(sender).__name__}", ErrorCode.BAD_FIELD)
     if not valid_name(sender):
-        raise ProtocolError(f"invalid sender name {sender[:80]!r}", "bad_field")
+        raise ProtocolError(f"invalid sender name {sender[:80]!r}", ErrorCode.BAD_FIELD)
     if not isinstance(kind, str):
-        raise ProtocolError(f"kind must be a str, got {type(kind).__name__}", "bad_field")
+        raise ProtocolError(f"kind must be a str, got {type(kind).__name__}", ErrorCode.BAD_FIELD)
     if kind not in KINDS:
-        raise ProtocolError(f"unknown message kind {kind[:80]!r}", "unknown_kind")
+        raise ProtocolError(f"unknown message kind {kind[:80]!r}", ErrorCode.UNKNOWN_KIND)
     if not _is_int(window) or not (0 <= window <= _UINT64_MAX):
-        raise ProtocolError(f"window must be a non-negative int, got {window!r:.80}", "bad_field")
+        raise ProtocolError(f"window must be a non-negative int, got {window!r:.80}", ErrorCode.BAD_FIELD)
     if not isinstance(time, float):
-        raise ProtocolError(f"time must be a float, got {type(time).__name__}", "bad_field")
+        raise ProtocolError(f"time must be a float, got {type(time).__name__}", ErrorCode.BAD_FIELD)
     if not math.isfinite(time):
-        raise ProtocolError(f"time must be finite, got {time!r}", "bad_field")
+        raise ProtocolError(f"time must be finite, got {time!r}", ErrorCode.BAD_FIELD)
     if not _is_int(seq) or not (0 <= seq <= _UINT64_MAX):
-        raise ProtocolError(f"seq must be a non-negative int, got {seq!r:.80}", "bad_field")
+        raise ProtocolError(f"seq must be a non-negative int, got {seq!r:.80}", ErrorCode.BAD_FIELD)
     if not isinstance(body, dict):
-        raise ProtocolError(f"body must be a map, got {type(body).__name__}", "bad_field")
+        raise ProtocolError(f"body must be a map, got {type(body).__name__}", ErrorCode.BAD_FIELD)
 
 
 def encode(msg: Message, max_bytes: int = DEFAULT_MAX_BYTES) -> bytes:
@@ -271,10 +274,10 @@ def encode(msg: Message, max_bytes: int = DEFAULT_MAX_BYTES) -> bytes:
     try:
         data = msgpack.packb(wire, use_bin_type=True)
     except Exception as exc:  # should not happen after _to_wire
-        raise ProtocolError(f"msgpack could not pack the message: {exc}", "bad_field") from None
+        raise ProtocolError(f"msgpack could not pack the message: {exc}", ErrorCode.BAD_FIELD) from None
     if len(data) > max_bytes:
         raise ProtocolError(
-            f"encoded message is {len(data)} bytes (limit {max_bytes})", "too_large"
+            f"encoded message is {len(data)} bytes (limit {max_bytes})", ErrorCode.TOO_LARGE
         )
     return data
 
@@ -288,35 +291,35 @@ def _array_from_wire(m: dict) -> np.ndarray:
     if set(m) != _ND_KEYS:
         raise ProtocolError(
             f"array map must have exactly the keys {sorted(_ND_KEYS)}, got {sorted(map(str, m))}",
-            "bad_array",
+            ErrorCode.BAD_ARRAY,
         )
     if m[_ND_KEY] is not True:
-        raise ProtocolError(f"array tag {_ND_KEY!r} must be true", "bad_array")
+        raise ProtocolError(f"array tag {_ND_KEY!r} must be true", ErrorCode.BAD_ARRAY)
     dtype, shape, data = m["dtype"], m["shape"], m["data"]
     if not isinstance(dtype, str) or dtype not in DTYPES:
         raise ProtocolError(
-            f"array dtype {dtype!r:.40} not allowed (allowed: {', '.join(DTYPES)})", "bad_array"
+            f"array dtype {dtype!r:.40} not allowed (allowed: {', '.join(DTYPES)})", ErrorCode.BAD_ARRAY
         )
     if not isinstance(shape, list):
-        raise ProtocolError("array shape must be a list", "bad_array")
+        raise ProtocolError("array shape must be a list", ErrorCode.BAD_ARRAY)
     if len(shape) > MAX_NDIM:
-        raise ProtocolError(f"array has {len(shape)} dimensions (max {MAX_NDIM})", "bad_array")
+        raise ProtocolError(f"array has {len(shape)} dimensions (max {MAX_NDIM})", ErrorCode.BAD_ARRAY)
     count = 1
     for n in shape:
         if not _is_int(n) or n < 0:
-            raise ProtocolError(f"array shape entries must be ints >= 0, got {n!r:.40}", "bad_array")
+            raise ProtocolError(f"array shape entries must be ints >= 0, got {n!r:.40}", ErrorCode.BAD_ARRAY)
         count *= n
     if not isinstance(data, bytes):
-        raise ProtocolError("array data must be msgpack bin", "bad_array")
+        raise ProtocolError("array data must be msgpack bin", ErrorCode.BAD_ARRAY)
     dt = DTYPES[dtype]
     if count * dt.itemsize != len(data):
         raise ProtocolError(
             f"array data is {len(data)} bytes but shape {shape} of {dtype} needs "
             f"{count * dt.itemsize}",
-            "bad_array",
+            ErrorCode.BAD_ARRAY,
         )
     if dt.kind == "b" and data.strip(b"\x00\x01"):
-        raise ProtocolError("bool array data must contain only bytes 0 and 1", "bad_array")
+        raise ProtocolError("bool array data must contain only bytes 0 and 1", ErrorCode.BAD_ARRAY)
     return np.frombuffer(data, dtype=dt).reshape(tuple(shape)).copy()
 
 
@@ -325,20 +328,20 @@ def _from_wire(obj: Any, depth: int) -> Any:
     if obj is None or isinstance(obj, (bool, int, float, str, bytes)):
         return obj
     if depth >= MAX_DEPTH and isinstance(obj, (dict, list)):
-        raise ProtocolError(f"body nested deeper than {MAX_DEPTH} levels", "bad_field")
+        raise ProtocolError(f"body nested deeper than {MAX_DEPTH} levels", ErrorCode.BAD_FIELD)
     if isinstance(obj, dict):
         if _ND_KEY in obj:
             return _array_from_wire(obj)
         out = {}
         for k, v in obj.items():
             if not isinstance(k, str):
-                raise ProtocolError(f"map key {k!r:.40} is not a str", "bad_field")
+                raise ProtocolError(f"map key {k!r:.40} is not a str", ErrorCode.BAD_FIELD)
             out[k] = _from_wire(v, depth + 1)
         return out
     if isinstance(obj, list):
         return [_from_wire(v, depth + 1) for v in obj]
     # msgpack.ExtType, msgpack.Timestamp, ...
-    raise ProtocolError(f"msgpack value of type {type(obj).__name__} not allowed", "bad_field")
+    raise ProtocolError(f"msgpack value of type {type(obj).__name__} not allowed", ErrorCode.BAD_FIELD)
 
 
 def _unpack_stream(data, size: int, limits: dict):
@@ -366,36 +369,36 @@ def _unpack_stream(data, size: int, limits: dict):
 
 def _decode(data: Any, max_bytes: int) -> Message:
     if not isinstance(data, (bytes, bytearray, memoryview)):
-        raise ProtocolError(f"expected bytes, got {type(data).__name__}", "malformed")
+        raise ProtocolError(f"expected bytes, got {type(data).__name__}", ErrorCode.MALFORMED)
     size = memoryview(data).nbytes
     if size > max_bytes:
-        raise ProtocolError(f"message is {size} bytes (limit {max_bytes})", "too_large")
+        raise ProtocolError(f"message is {size} bytes (limit {max_bytes})", ErrorCode.TOO_LARGE)
     if size == 0:
-        raise ProtocolError("empty message", "malformed")
+        raise ProtocolError("empty message", ErrorCode.MALFORMED)
     limits = dict(raw=False, strict_map_key=True, use_list=True, max_str_len=size, max_bin_len=size,
                   max_map_len=min(MAX_MAP_LEN, size), max_array_len=min(MAX_ARRAY_LEN, size))
     try:
         obj = msgpack.unpackb(data, **limits) if size <= STREAM_BYTES else _unpack_stream(data, size, limits)
     except Exception as exc:
         raise ProtocolError(
-            f"not a valid msgpack object ({type(exc).__name__}: {str(exc)[:80]})", "malformed"
+            f"not a valid msgpack object ({type(exc).__name__}: {str(exc)[:80]})", ErrorCode.MALFORMED
         ) from None
     if not isinstance(obj, dict):
-        raise ProtocolError(f"message must be a msgpack map, got {type(obj).__name__}", "malformed")
+        raise ProtocolError(f"message must be a msgpack map, got {type(obj).__name__}", ErrorCode.MALFORMED)
     if "version" not in obj:
-        raise ProtocolError("header field 'version' missing", "bad_field")
+        raise ProtocolError("header field 'version' missing", ErrorCode.BAD_FIELD)
     version = obj["version"]
     if _is_int(version) and version != PROTOCOL_VERSION:
         # refuse foreign versions before looking at any other field
         raise ProtocolError(
             f"unsupported protocol version {version} (this side speaks {PROTOCOL_VERSION})",
-            "bad_version",
+            ErrorCode.BAD_VERSION,
         )
     keys = set(obj)
     if keys != set(HEADER_KEYS):
         missing = sorted(set(HEADER_KEYS) - keys)
         extra = sorted(repr(k)[:40] for k in keys - set(HEADER_KEYS))
-        raise ProtocolError(f"header fields missing {missing}, unexpected {extra}", "bad_field")
+        raise ProtocolError(f"header fields missing {missing}, unexpected {extra}", ErrorCode.BAD_FIELD)
     _check_header(*(obj[k] for k in HEADER_KEYS))
     body = _from_wire(obj["body"], 1)
     return Message(
@@ -417,7 +420,7 @@ def decode(data: bytes, max_bytes: int = DEFAULT_MAX_BYTES) -> Message:
         raise
     except Exception as exc:  # defensive: no other exception type may escape
         raise ProtocolError(
-            f"undecodable message ({type(exc).__name__}: {str(exc)[:80]})", "malformed"
+            f"undecodable message ({type(exc).__name__}: {str(exc)[:80]})", ErrorCode.MALFORMED
         ) from None
 
 
@@ -451,13 +454,13 @@ class SequenceChecker:
         if seq <= last:
             raise ProtocolError(
                 f"seq {seq} from {sender!r} is not after the last accepted seq {last}",
-                "out_of_sequence",
+                ErrorCode.OUT_OF_SEQUENCE,
             )
         self._last[sender] = seq
         if seq != last + 1 and not self.allow_gaps:
             raise ProtocolError(
                 f"seq {seq} from {sender!r} skips {seq - last - 1} message(s) after {last}",
-                "out_of_sequence",
+                ErrorCode.OUT_OF_SEQUENCE,
             )
 
     def last(self, sender: Hashable) -> int | None:

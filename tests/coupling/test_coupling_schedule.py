@@ -13,6 +13,7 @@ from coupler.schemes.coupling import Coupling, _pack, _unpack
 from coupler.schemes.handles import LocalHandle
 from coupler.schemes.records import WindowRecord
 from coupler.schemes.settings import AddedMassInstability, CouplingError, Settings
+from coupler.app.scene import resolve  # the schema fills in every default
 
 import h5py
 
@@ -30,7 +31,8 @@ def _toy(ratio, scheme, accelerator="iqn-ils", t_end=0.3, tol=1e-6, k=5):
     c = Coupling(s, LocalHandle("fluid", create("fluid", "added_mass")),
                  LocalHandle("structure", create("structure", "beam")))
     c.initialize({"options": {"added_mass": ratio * m_s, "pressure": 100.0}},
-                 {"scene": {"structure": {"dt": k * 0.002}, "structures": [BEAM]}, "dt": k * 0.002})
+                 {"scene": resolve({"scene": {"name": "toy", "t_end": 1.0},
+                                   "structure": {"dt": k * 0.002}, "structures": [BEAM]}), "dt": k * 0.002})
     return c
 
 
@@ -65,7 +67,7 @@ def test_window_load_is_mean_of_k_step_loads(monkeypatch):
 
     monkeypatch.setattr(fl, "_loads", fake_loads)
     out = fl.advance(0, 0.0, 0.01, {"kinematics": desc["kinematics"]})
-    assert len(calls) == 10 and out["stats"]["steps"] == 10
+    assert len(calls) == 10 and fl.output()["stats"]["steps"] == 10 and set(out) == {"loads"}
     assert np.allclose(out["loads"]["plate"], 5.5)  # (1 + ... + 10) / 10
 
 
@@ -119,14 +121,14 @@ def _reference_tip(ratio, t_end=0.3, k=5):
     dt = k * 0.002
     tips = []
     for w in range(c.n_windows):
-        c.fluid.save()
-        c.structure.save()
+        c.fluid.save_state()
+        c.structure.save_state()
         start = c.kin
         d0 = _pack(start, c.names, c.scale)
 
         def fs(d):
-            c.fluid.restore()
-            c.structure.restore()
+            c.fluid.restore_state()
+            c.structure.restore_state()
             fo = c.fluid.advance(w, w * dt, dt, {"kinematics": start, "end": _unpack(d, c.names, c.sizes, c.scale)})
             so = c.structure.advance(w, w * dt, dt, {"loads": fo["loads"]})
             return _pack(so["kinematics"], c.names, c.scale), so
