@@ -153,21 +153,31 @@ class Participant(Protocol):
 
     name: str
 
-    def initialize(self, config: dict) -> dict: ...
+    def initialize(self, config: dict) -> dict:
+        """pre: created. Build the solver; post: initialized; returns the interface description."""
 
-    def advance(self, window: int, t: float, dt: float, data_in: dict) -> dict: ...
+    def advance(self, window: int, t: float, dt: float, data_in: dict) -> dict:
+        """pre: initialized or advanced. One window t -> t + dt; post: advanced; returns the
+        interface data only (:data:`INTERFACE_KEYS`). On failure the phase is initialized."""
 
-    def output(self) -> dict: ...
+    def output(self) -> dict:
+        """pre: advanced. What the last advance produced for the results (:data:`OUTPUT_KEYS`)."""
 
-    def save_state(self, tag: str = "window") -> None: ...
+    def save_state(self, tag: str = "window") -> None:
+        """pre: initialized or advanced. Keep a copy of the state under ``tag``; phase unchanged."""
 
-    def restore_state(self, tag: str = "window") -> None: ...
+    def restore_state(self, tag: str = "window") -> None:
+        """pre: initialized or advanced, ``tag`` saved (else no_state). post: initialized."""
 
-    def export_state(self) -> bytes: ...
+    def export_state(self) -> bytes:
+        """pre: initialized or advanced. The state as data-only bytes (a checkpoint); phase unchanged."""
 
-    def import_state(self, data: bytes) -> None: ...
+    def import_state(self, data: bytes) -> None:
+        """pre: initialized or advanced, ``data`` from export_state of the same scene (else
+        bad_state). post: initialized."""
 
-    def finalize(self) -> dict: ...
+    def finalize(self) -> dict:
+        """pre: not finalized. Release resources; post: finalized; returns statistics."""
 
 
 CALLS = ("initialize", "advance", "output", "save_state", "restore_state", "export_state", "import_state",
@@ -277,7 +287,6 @@ class Adapter(Guarded):
 
     role = ""
     name = ""
-    last_output: dict = {}
 
     def initialize(self, config: dict) -> dict:  # pragma: no cover - interface
         raise NotImplementedError
@@ -287,7 +296,7 @@ class Adapter(Guarded):
 
     def output(self) -> dict:
         """What the last advance produced (``stats``, frames, probes, ...): see the module docstring."""
-        return self.last_output
+        return self.__dict__.get("last_output", {})
 
     # default save/restore: a deep copy of what ``_state()`` returns
     def _state(self):
