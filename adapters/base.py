@@ -348,18 +348,3 @@ class Adapter(Guarded):
 
     def finalize(self) -> dict:
         return {}
-
-
-def structure_settings(config: dict):
-    """(the scene's [structure] table, the structure dt, its [[structures]]) of an initialize config.
-
-    The dt the coupler sends (k fluid steps) wins over ``structure.dt``; a scene without
-    structures is a configuration error.
-    """
-    sc = config["scene"]
-    settings = dict(sc.get("structure", {}))
-    dt = float(config.get("dt") or settings.get("dt", 0.002))
-    entries = sc.get("structures", [])
-    if not entries:
-        raise AdapterError("the scene has no [[structures]]", ErrorCode.BAD_CONFIG)
-    return settings, dt, entries

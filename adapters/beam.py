@@ -13,35 +13,15 @@ import time
 
 import numpy as np
 
-from .base import Adapter, AdapterError, ErrorCode, SceneError, structure_settings
-from .structure_setup import build_beam, build_load, build_solver
+from .base import Adapter, AdapterError, ErrorCode, SceneError
+from .structure_setup import build_beam, build_load, build_solver, structure_config
 
 
-def beam_from_entry(st: dict, i: int = 0):
-    """The Beam of a ``[[structures]]`` entry (adapters.structure_setup's builder, same errors)."""
-    return build_beam(_defaults(st), i)
-
-
-def _defaults(st: dict) -> dict:
-    st = dict(st)
-    for k, v in (("poisson_ratio", 0.3), ("rayleigh", [0.0, 0.0]), ("geometry", "corotational"),
-                 ("plane_strain", False), ("damping_stiffness", "material"), ("loads", [])):
-        st.setdefault(k, v)
-    return st
-
-
-def solver_from_settings(beam, ss: dict, i: int = 0):
-    full = {"integrator": "newmark", "beta": 0.25, "gamma": 0.5, "rho_inf": 0.9, "hht_alpha": -0.05,
-            "newton_tolerance": 1e-8, "newton_max_iterations": 30}
-    full.update(ss)
-    return build_solver({}, i, beam, full)
-
-
-def interface_entry(st: dict, nodes_ref) -> dict:
-    return {"name": st["name"], "root": list(map(float, st["root"])),
-            "direction": list(map(float, st["direction"])), "length": float(st["length"]),
-            "thickness": float(st["thickness"]), "n_elements": int(st["elements"]),
-            "density": float(st["density"]), "nodes": np.asarray(nodes_ref, float)}
+def interface_entry(st, nodes_ref) -> dict:
+    """The interface description of one structure (:class:`~adapters.spec.StructureSpec`) for the fluid."""
+    return {"name": st.name, "root": list(map(float, st.root)), "direction": list(map(float, st.direction)),
+            "length": float(st.length), "thickness": float(st.thickness), "n_elements": int(st.elements),
+            "density": float(st.density), "nodes": np.asarray(nodes_ref, float)}
 
 
 class BeamAdapter(Adapter):
@@ -51,20 +31,19 @@ class BeamAdapter(Adapter):
     def initialize(self, config: dict) -> dict:
         import structure_fem as sf
 
-        self.settings, self.dt, entries = structure_settings(config)
+        self.settings, self.dt, entries = structure_config(config)
         self.entries = entries
 
         self.solvers = {}
         self.scene_loads = {}
         try:
             for i, st in enumerate(entries):
-                beam = beam_from_entry(st, i)
-                self.solvers[st["name"]] = solver_from_settings(beam, self.settings, i)
-                self.scene_loads[st["name"]] = build_load(_defaults(st), i)
+                self.solvers[st.name] = build_solver(self.settings, build_beam(st, i))
+                self.scene_loads[st.name] = build_load(st, i)
         except (sf.StructureInputError, SceneError) as exc:
             raise AdapterError(f"structure: {exc}", "bad_config") from None
         self.steps = 0
-        return {"structures": [interface_entry(st, self.solvers[st["name"]].node_positions()) for st in entries],
+        return {"structures": [interface_entry(st, self.solvers[st.name].node_positions()) for st in entries],
                 "kinematics": self.kinematics(), "output": self.samples()}
 
     def kinematics(self) -> dict:

@@ -1,43 +1,46 @@
 """A scene's fluid sections -> the MPS solver's inputs (particles and parameters).
 
-``build_particles`` lays out the tank, walls and fluid regions of a resolved scene
-(:mod:`fluid_mps.geometry`); ``fluid_parameters`` turns ``[fluid]`` into
-:class:`fluid_mps.MPSParameters`. Used by the fluid-only run and by the ``mps`` adapter alike,
-so the two build the same particles from the same scene.
+``build_particles`` lays out the tank, walls and fluid regions of a scene
+(:mod:`fluid_mps.geometry`); ``fluid_parameters`` turns its :class:`~adapters.spec.FluidSpec`
+into :class:`fluid_mps.MPSParameters`. Used by the fluid-only run and by the ``mps`` adapter
+alike, so the two build the same particles from the same scene.
 """
 from __future__ import annotations
+
+from dataclasses import fields
 
 import numpy as np
 
 from fluid_mps import MPSParameters
 from fluid_mps import geometry
 
-PARAM_KEYS = ("spacing", "density", "viscosity", "gravity", "re_ratio", "gamma", "surface_threshold",
-              "surface_beta", "surface_beta_low", "gradient", "negative_pressure", "compressibility",
-              "wall_neumann", "collision", "collision_distance", "restitution", "ppe_method",
-              "ppe_tolerance", "ppe_maxiter", "ppe_residual_limit", "on_ppe_nonconvergence", "warm_start", "amg_rebuild_interval", "velocity_limit", "threads")
+from .spec import Scene
+
+# the [fluid] keys that are MPS parameters: every field of MPSParameters but the dimension
+PARAM_KEYS = tuple(f.name for f in fields(MPSParameters) if f.name != "dim")
 
 
-def fluid_parameters(sc: dict) -> MPSParameters:
-    fl = sc["fluid"]
-    kw = {k: fl[k] for k in PARAM_KEYS}
-    kw["gravity"] = tuple(fl["gravity"])
-    return MPSParameters(dim=sc["scene"]["dim"], **kw)
+def fluid_parameters(scene: Scene) -> MPSParameters:
+    """The MPS parameters of the scene's ``[fluid]`` (every value from the scene, none defaulted here)."""
+    scene = Scene.coerce(scene)
+    fl = scene.fluid
+    return MPSParameters(dim=scene.dim, **{k: getattr(fl, k) for k in PARAM_KEYS})
 
 
-def build_particles(sc: dict):
-    """Initial (pos, vel, kind, parent) of a resolved scene."""
-    fl = sc["fluid"]
-    l0 = fl["spacing"]
-    layers = geometry.solid_layers(fl["re_ratio"])
-    tlo, thi = (np.asarray(c, float) for c in sc["tank"]["interior"])
-    boxes = geometry.tank_boxes((tlo, thi), sc["tank"]["open_top"], layers * l0)
-    boxes += [(np.asarray(w["box"][0], float), np.asarray(w["box"][1], float)) for w in sc["walls"]]
+def build_particles(scene: Scene):
+    """Initial (pos, vel, kind, parent) of a scene."""
+    scene = Scene.coerce(scene)
+    fl, tank = scene.fluid, scene.tank
+    l0 = fl.spacing
+    layers = geometry.solid_layers(fl.re_ratio)
+    tlo, thi = (np.asarray(c, float) for c in tank.interior)
+    boxes = geometry.tank_boxes((tlo, thi), tank.open_top, layers * l0)
+    boxes += [(np.asarray(w.box[0], float), np.asarray(w.box[1], float)) for w in scene.walls]
     space_hi = thi.copy()
-    if sc["tank"]["open_top"]:
+    if tank.open_top:
         space_hi[-1] = np.inf
     spos, skind = geometry.build_solids(boxes, l0, layers, tlo, space_hi)
-    regions = [(np.asarray(r["box"][0], float), np.asarray(r["box"][1], float)) for r in fl["regions"]]
+    regions = [(np.asarray(r.box[0], float), np.asarray(r.box[1], float)) for r in fl.regions]
     fpos = geometry.build_fluid(regions, l0, boxes)
     pos, vel, kind = geometry.assemble(fpos, spos, skind)
     parent = geometry.dummy_parents(pos, kind)

@@ -21,8 +21,9 @@ import time
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .base import Adapter, AdapterError, ErrorCode
+from .base import Adapter, AdapterError, ErrorCode, SceneError
 from .fluid_setup import build_particles, fluid_parameters
+from .spec import scene_of
 from .mapping import BeamInterface, MappingError, extrapolate, interpolate
 
 
@@ -34,16 +35,21 @@ class MPSAdapter(Adapter):
         from fluid_mps import MPSSolver, STRUCTURE, FLUID
         from fluid_mps import geometry
 
-        sc = config["scene"]
-        fl = sc["fluid"]
-        self.sc = sc
+        try:
+            scene = scene_of(config)
+        except SceneError as exc:
+            raise AdapterError(f"fluid: {exc}", ErrorCode.BAD_CONFIG) from None
+        if scene.fluid is None or scene.tank is None or scene.output is None:
+            raise AdapterError("fluid: the scene has no [fluid], [tank] or [output]", ErrorCode.BAD_CONFIG)
+        fl = scene.fluid
+        self.scene = scene
         # with ppe_method = "pyamg" the spectral-radius estimate starts from np.random: seed it, and
         # keep its state in saved states, so that runs, implicit iterations and restarts repeat bit for bit
         np.random.seed(int(config.get("seed", 0)))
         self.dt = float(config["dt"])
-        self.interface_load = fl.get("interface_load", "reaction")
-        l0 = fl["spacing"]
-        pos, vel, kind, _ = build_particles(sc)
+        self.interface_load = fl.interface_load
+        l0 = fl.spacing
+        pos, vel, kind, _ = build_particles(scene)
         self.interfaces = []
         self.offsets = []
         extra = []
@@ -69,15 +75,15 @@ class MPSAdapter(Adapter):
             vel = np.concatenate([vel, np.zeros_like(sp)])
             kind = np.concatenate([kind, np.full(len(sp), STRUCTURE, np.int8)])
         parent = geometry.dummy_parents(pos, kind)
-        dom = fl["domain"]
-        self.solver = MPSSolver(pos, vel, kind, fluid_parameters(sc), (dom[0], dom[1]), parent)
+        dom = fl.domain
+        self.solver = MPSSolver(pos, vel, kind, fluid_parameters(scene), (dom[0], dom[1]), parent)
         self.kin = {bi.name: {k: np.asarray(v, float) for k, v in config["kinematics"][bi.name].items()}
                     for bi in self.interfaces} if self.interfaces else {}
         self._place(self.kin)
-        self.probes = sc.get("probes", [])
-        self.probe_pos = np.array([p["position"] for p in self.probes], float).reshape(-1, sc["scene"]["dim"])
-        self.interval = sc["scene"]["output_interval"]
-        self.frames_on = sc.get("output", {}).get("frames", True)
+        self.probes = scene.probes or ()
+        self.probe_pos = np.array([p.position for p in self.probes], float).reshape(-1, scene.dim)
+        self.interval = scene.scene.output_interval
+        self.frames_on = scene.output.frames
         self.next_frame = self.interval
         frames = [self._frame()] if self.frames_on else []
         return {"n_particles": len(self.solver.pos), "n_fluid": self.solver.n_fluid,

@@ -26,19 +26,20 @@ import time
 
 import numpy as np
 
-from .base import Adapter, AdapterError, structure_settings
+from .base import Adapter, AdapterError
 from .beam import interface_entry
+from .structure_setup import structure_config
 
 
 class _Plate:
     def __init__(self, st, ss):
+        """``st``: the :class:`~adapters.spec.StructureSpec`, ``ss``: the ``[structure]`` settings."""
         from structure_fem.continuum_skfem import ContinuumPlate
 
-        self.plate = ContinuumPlate(root=tuple(st["root"]), direction=tuple(st["direction"]), length=st["length"],
-                                    thickness=st["thickness"], density=st["density"], E=st["youngs_modulus"],
-                                    nu=st.get("poisson_ratio", 0.3), nx=st["elements"], ny=2, order=2,
-                                    rayleigh=tuple(st.get("rayleigh", (0.0, 0.0))), formulation="linear",
-                                    beta=ss.get("beta", 0.25), gamma=ss.get("gamma", 0.5))
+        self.plate = ContinuumPlate(root=tuple(st.root), direction=tuple(st.direction), length=st.length,
+                                    thickness=st.thickness, density=st.density, E=st.youngs_modulus,
+                                    nu=st.poisson_ratio, nx=st.elements, ny=2, order=2,
+                                    rayleigh=tuple(st.rayleigh), formulation="linear", beta=ss.beta, gamma=ss.gamma)
         p = self.plate
         self.left = p.face_vertices["left"]
         self.right = p.face_vertices["right"]
@@ -103,12 +104,12 @@ class SkfemAdapter(Adapter):
     def initialize(self, config):
         from structure_fem import StructureInputError
 
-        self.settings, self.dt, entries = structure_settings(config)
+        self.settings, self.dt, entries = structure_config(config)
         try:
-            self.plates = {st["name"]: _Plate(st, self.settings) for st in entries}
+            self.plates = {st.name: _Plate(st, self.settings) for st in entries}
         except (StructureInputError, ImportError) as exc:
             raise AdapterError(f"structure (skfem): {exc}", "bad_config") from None
-        return {"structures": [interface_entry(st, self.plates[st["name"]].kinematics()["x"]) for st in entries],
+        return {"structures": [interface_entry(st, self.plates[st.name].kinematics()["x"]) for st in entries],
                 "kinematics": self.kinematics(), "output": self.samples()}
 
     def kinematics(self):

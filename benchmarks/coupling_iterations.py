@@ -22,6 +22,7 @@ from coupler.schemes.accelerators import IQNILS, Aitken
 from coupler.schemes.coupling import Coupling
 from coupler.schemes.handles import LocalHandle
 from coupler.schemes.settings import Settings
+from coupler.app.scene import resolve  # the schema fills in every default
 
 BEAM = {"name": "plate", "root": [0.0, 0.0], "direction": [0.0, 1.0], "length": 1.0, "thickness": 0.05,
         "elements": 10, "density": 1000.0, "youngs_modulus": 1e7, "rayleigh": [0.0, 0.0], "geometry": "linear"}
@@ -36,7 +37,8 @@ def toy(ratio, accelerator, tolerance, max_iterations, k=5, t_end=0.3):
                  LocalHandle("structure", create("structure", "beam")))
     m_s = BEAM["density"] * BEAM["thickness"]
     c.initialize({"options": {"added_mass": ratio * m_s, "pressure": 100.0}},
-                 {"scene": {"structure": {"dt": k * 0.002}, "structures": [BEAM]}, "dt": k * 0.002})
+                 {"scene": resolve({"scene": {"name": "toy", "t_end": 1.0},
+                                   "structure": {"dt": k * 0.002}, "structures": [BEAM]}), "dt": k * 0.002})
     return c
 
 

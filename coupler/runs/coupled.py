@@ -7,34 +7,27 @@
   "structure" (any order, any machine), sends each its part of the scene,
   runs the schedule and writes results.h5 (fluid frames, probes,
   /structure/<name>/..., /coupling/windows).
-* :func:`launch` is ``mpsfem run SCENE`` for a coupled scene: it starts
-  ``mpsfem coupler``, ``mpsfem fluid --connect`` and ``mpsfem structure
-  --connect`` (or the external program of ``structure.command``) as three OS
-  processes on ipc or tcp loopback, shows the coupler's progress and the
-  peers' messages as one stream, and tears all of them down on Ctrl-C or on
-  the failure of any.
+* :func:`~coupler.runs.launch.launch` (coupler/runs/launch.py) is ``mpsfem run SCENE`` for a
+  coupled scene: the coupler and both peers as three OS processes.
+
+Each takes the typed scene (:class:`adapters.spec.Scene`; a resolved scene table is turned into
+one on entry); each participant receives its sections as plain data (:func:`participant_configs`).
 """
 from __future__ import annotations
 
 import logging
-import math
-import os
 from pathlib import Path
-import shutil
-import signal
-import socket
-import subprocess
 import sys
-import tempfile
-import threading
 import time
 
 import numpy as np
 
-from coupler.runs.fluid import RunResult, setup_logging
+from adapters.base import DIVERGED_CODES, ErrorCode  # codes meaning a numerical divergence: "diverged"
+from adapters.spec import Scene
 from coupler.io.output import ResultsWriter
 from coupler.io.progress import Progress
-from coupler.app.scene import to_toml
+from coupler.runs.fluid import RunResult, setup_logging
+from coupler.runs.launch import _free_port, check_external_programs, launch  # noqa: F401 (re-exported)
 from coupler.runtime import signals
 from coupler.schemes.coupling import Coupling
 from coupler.schemes.handles import LocalHandle, RemoteHandle
@@ -43,35 +36,35 @@ from coupler.schemes.settings import AddedMassInstability, CouplingError, Settin
 
 log = logging.getLogger("mpsfem")
 
-# error codes of a participant that mean a numerical divergence (anything else is "failed")
-DIVERGED_CODES = ("diverged", "bad_load")
-
 FLUID_SECTIONS = ("scene", "fluid", "tank", "walls", "probes", "output")
 STRUCTURE_SECTIONS = ("scene", "structure", "structures", "output")
 
 
 # --------------------------------------------------------------------------- configuration
-def settings(sc: dict) -> Settings:
-    cp = sc["coupling"]
-    return Settings(k=cp["k"], dt_fluid=sc["fluid"]["dt"], t_end=sc["scene"]["t_end"], scheme=cp["scheme"],
-                    accelerator=cp["accelerator"], relaxation=cp["relaxation"], tolerance=cp["tolerance"],
-                    max_iterations=cp["max_iterations"], iqn_columns=cp["iqn_columns"],
-                    iqn_reuse=cp["iqn_reuse"], iqn_filter=cp["iqn_filter"], on_nonconvergence=cp["on_nonconvergence"],
-                    oscillation_windows=cp["oscillation_windows"], oscillation_threshold=cp["oscillation_threshold"],
-                    acceleration_relaxation=cp["acceleration_relaxation"],
-                    instability_growth=cp["instability_growth"], instability_windows=cp["instability_windows"],
-                    instability_floor=cp["instability_floor"], instability_limit=cp["instability_limit"])
+def settings(scene: Scene) -> Settings:
+    """The schedule's settings of the scene's ``[coupling]`` (and the fluid step and end time)."""
+    scene = Scene.coerce(scene)
+    cp = scene.coupling
+    return Settings(k=cp.k, dt_fluid=scene.fluid.dt, t_end=scene.scene.t_end, scheme=cp.scheme,
+                    accelerator=cp.accelerator, relaxation=cp.relaxation, tolerance=cp.tolerance,
+                    max_iterations=cp.max_iterations, iqn_columns=cp.iqn_columns,
+                    iqn_reuse=cp.iqn_reuse, iqn_filter=cp.iqn_filter, on_nonconvergence=cp.on_nonconvergence,
+                    oscillation_windows=cp.oscillation_windows, oscillation_threshold=cp.oscillation_threshold,
+                    acceleration_relaxation=cp.acceleration_relaxation,
+                    instability_growth=cp.instability_growth, instability_windows=cp.instability_windows,
+                    instability_floor=cp.instability_floor, instability_limit=cp.instability_limit)
 
 
-def participant_configs(sc: dict):
-    """(fluid config, structure config): each side's part of the scene and the coupling settings."""
-    cp = sc["coupling"]
-    common = {"k": cp["k"], "scheme": cp["scheme"], "heartbeat_timeout": cp["heartbeat_timeout"],
-              "start_timeout": cp["start_timeout"]}
-    fluid = dict(common, scene={k: sc[k] for k in FLUID_SECTIONS if k in sc}, dt=sc["fluid"]["dt"],
-                 adapter=sc["fluid"]["adapter"], command=sc["fluid"]["command"])
-    structure = dict(common, scene={k: sc[k] for k in STRUCTURE_SECTIONS if k in sc}, dt=sc["structure"]["dt"],
-                     adapter=sc["structure"]["adapter"], command=sc["structure"]["command"])
+def participant_configs(scene: Scene):
+    """(fluid config, structure config): each side's part of the scene, as plain data (the wire
+    carries it; the adapter turns it back into its typed sections), and the coupling settings."""
+    scene = Scene.coerce(scene)
+    cp, fl, ss = scene.coupling, scene.fluid, scene.structure
+    common = {"k": cp.k, "scheme": cp.scheme, "heartbeat_timeout": cp.heartbeat_timeout,
+              "start_timeout": cp.start_timeout}
+    fluid = dict(common, scene=scene.to_dict(FLUID_SECTIONS), dt=fl.dt, adapter=fl.adapter, command=list(fl.command))
+    structure = dict(common, scene=scene.to_dict(STRUCTURE_SECTIONS), dt=ss.dt, adapter=ss.adapter,
+                     command=list(ss.command))
     return fluid, structure
 
 
@@ -79,26 +72,29 @@ def participant_configs(sc: dict):
 class Recorder:
     """Writes a coupled run into results.h5 as the windows complete."""
 
-    def __init__(self, sc: dict, out: Path, mode: str, restarting: bool = False):
-        self.sc = sc
+    def __init__(self, scene: Scene, out: Path, mode: str, restarting: bool = False):
+        self.scene = scene = Scene.coerce(scene)
+        self.probe_names = [p.name for p in scene.probes]
         self.restarting = restarting
         self.out = Path(out)
         # a restart writes beside the earlier results.h5 and swaps only once the copy is complete
-        self.writer = ResultsWriter(out, to_toml(sc), sc["scene"]["dim"], [p["name"] for p in sc["probes"]],
-                                    write_xdmf=sc["output"]["xdmf"] and sc["output"]["frames"],
+        output = scene.output
+        self.writer = ResultsWriter(out, scene.to_toml(), scene.dim, self.probe_names,
+                                    write_xdmf=output.xdmf and output.frames,
                                     extra_attrs={"run": "coupled", "processes": mode}, defer_swap=restarting)
-        self.writer.structure_xdmf = sc["output"]["xdmf"]
-        self.writer.structure_xdmf_interval = sc["scene"]["output_interval"]
+        self.writer.structure_xdmf = output.xdmf
+        self.writer.structure_xdmf_interval = scene.scene.output_interval
         g = self.writer.f.create_group("coupling/windows")
         self.cols = {}
         for name in WindowRecord.FIELDS:
-            dtype = "i8" if name in ("window", "fluid_steps", "structure_steps", "iterations", "bytes", "converged") else "f8"
+            ints = ("window", "fluid_steps", "structure_steps", "iterations", "bytes", "converged")
+            dtype = "i8" if name in ints else "f8"
             self.cols[name] = g.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(1024,))
         self.writer.reserve_chunks(len(self.cols) * 1024 * 8)
         self.buf = []
         self.theta = {}
         self.last_flush = time.perf_counter()
-        self.frames_on = sc["output"]["frames"]
+        self.frames_on = output.frames
         self.last_out = {}
 
     def on_start(self, f_desc, s_desc):
@@ -108,12 +104,13 @@ class Recorder:
         w.set_attr("n_structure_particles", int(f_desc.get("n_structure_particles", 0)))
         kin = s_desc.get("kinematics", {})
         for i, st in enumerate(s_desc.get("structures", [])):
-            attrs = {"kind": self.sc["structure"]["adapter"], "length": st["length"], "thickness": st["thickness"],
-                     "elements": st["n_elements"], "root": np.asarray(st["root"]), "direction": np.asarray(st["direction"])}
+            attrs = {"kind": self.scene.structure.adapter, "length": st["length"], "thickness": st["thickness"],
+                     "elements": st["n_elements"], "root": np.asarray(st["root"]),
+                     "direction": np.asarray(st["direction"])}
             if attrs["kind"] == "beam":  # EI gives the bending moment in structure.xdmf
                 from coupler.runs.structure import build_beam
 
-                attrs["EI"] = build_beam(self.sc["structures"][i], i).EI
+                attrs["EI"] = build_beam(self.scene.structures[i], i).EI
             w.add_structure(st["name"], len(st["nodes"]), attrs, rotation="theta" in kin.get(st["name"], {}))
         if self.restarting:  # the samples come from the earlier file (replay)
             return
@@ -136,7 +133,7 @@ class Recorder:
                     if float(g.attrs["time"]) <= t + eps:
                         self.writer.frame(float(g.attrs["time"]), g["position"][()], g["velocity"][()],
                                           g["pressure"][()], g["kind"][()])
-            names = [p["name"] for p in self.sc["probes"]]
+            names = self.probe_names
             if names and all(f"probes/{n}" in f for n in names):
                 ts = f[f"probes/{names[0]}/time"][()]
                 vals = np.stack([f[f"probes/{n}/pressure"][()] for n in names], axis=1)
@@ -184,7 +181,7 @@ class Recorder:
         self.ppe = {k: st[k] for k in ("ppe_missed", "ppe_failed", "ppe_worst") if k in st}
         self._frames(fo.get("frames", []))
         pr = fo.get("probes")
-        if pr is not None and len(self.sc["probes"]):
+        if pr is not None and len(self.probe_names):
             for t, v in zip(np.asarray(pr["time"]), np.asarray(pr["values"])):
                 self.writer.probe(float(t), v)
         self._structure(so.get("output", {}), so.get("kinematics", {}))
@@ -221,13 +218,13 @@ class Recorder:
 
 
 # --------------------------------------------------------------------------- the schedule loop
-def _drive(sc, out, fluid, structure, quiet, mode, traffic=None, restart=None) -> RunResult:
+def _drive(scene: Scene, out, fluid, structure, quiet, mode, traffic=None, restart=None) -> RunResult:
     from coupler.io import checkpoint
 
     from coupler.io.output import WriteError
 
     t_wall = time.perf_counter()
-    st = settings(sc)
+    st = settings(scene)
     ckpt, previous = None, None
     if restart is not None:
         try:
@@ -239,7 +236,7 @@ def _drive(sc, out, fluid, structure, quiet, mode, traffic=None, restart=None) -
         # the earlier results stay where they are until the new file holds all that is kept
         previous = Path(out) / "results.h5"
     try:
-        rec = Recorder(sc, out, mode, restarting=ckpt is not None)
+        rec = Recorder(scene, out, mode, restarting=ckpt is not None)
     except WriteError as exc:
         log.error("failed: cannot write the results: %s", exc)
         for h in (fluid, structure):  # tell the peers
@@ -249,13 +246,13 @@ def _drive(sc, out, fluid, structure, quiet, mode, traffic=None, restart=None) -
                 pass
         return RunResult("failed", f"cannot write the results: {exc.strerror or exc}", 0, 0.0, 0.0, {})
     coupling = Coupling(st, fluid, structure, on_window=rec.on_window, on_start=rec.on_start, traffic=traffic)
-    cp = sc["coupling"]
-    if cp["checkpoint_interval"] > 0 or cp["checkpoint_windows"] > 0:
-        coupling.checkpointer = checkpoint.Checkpointer(out, cp["checkpoint_interval"], cp["checkpoint_windows"],
-                                                        cp["checkpoint_keep"], to_toml(sc),
+    cp = scene.coupling
+    if cp.checkpoint_interval > 0 or cp.checkpoint_windows > 0:
+        coupling.checkpointer = checkpoint.Checkpointer(out, cp.checkpoint_interval, cp.checkpoint_windows,
+                                                        cp.checkpoint_keep, scene.to_toml(),
                                                         extra=lambda: _before_checkpoint(rec))
-    fcfg, scfg = participant_configs(sc)
-    progress = Progress(sc["scene"]["t_end"], sc["scene"]["name"], quiet)
+    fcfg, scfg = participant_configs(scene)
+    progress = Progress(scene.scene.t_end, scene.scene.name, quiet)
     status, message = "failed", ""
     totals = {"fluid": 0.0, "structure": 0.0}
     signal_guard = signals.handled(raise_now=True)
@@ -275,7 +272,7 @@ def _drive(sc, out, fluid, structure, quiet, mode, traffic=None, restart=None) -
     try:
         f_desc, s_desc = coupling.initialize(fcfg, scfg)
         log.info("coupled scene %s (%s): %d particles (%d fluid, %d structure), %d structure(s), k %d, "
-                 "dt_f %g s, dt_s %g s, scheme %s", sc["scene"]["name"], mode, f_desc.get("n_particles", 0),
+                 "dt_f %g s, dt_s %g s, scheme %s", scene.scene.name, mode, f_desc.get("n_particles", 0),
                  f_desc.get("n_fluid", 0), f_desc.get("n_structure_particles", 0), len(s_desc.get("structures", [])),
                  st.k, st.dt_fluid, st.dt_structure, st.scheme)
         if ckpt is not None:
@@ -317,7 +314,7 @@ def _drive(sc, out, fluid, structure, quiet, mode, traffic=None, restart=None) -
             status, message = stop_status(exc, sig, coupling.time)
         elif isinstance(exc, PeerLost):
             status, message = "interrupted", f"the {exc.name} process was lost ({exc.reason})"
-        elif isinstance(exc, RemoteError) and exc.code == "interrupted":
+        elif isinstance(exc, RemoteError) and exc.code == ErrorCode.INTERRUPTED:
             status, message = "interrupted", exc.reason or f"the {exc.name} process was stopped"
             gone = exc.name  # it has said goodbye: no finalize to wait for
         elif isinstance(exc, RemoteError):  # "diverged" only for a numerical divergence
@@ -330,7 +327,8 @@ def _drive(sc, out, fluid, structure, quiet, mode, traffic=None, restart=None) -
         elif isinstance(exc, OSError):  # e.g. a checkpoint that does not fit (removed: the previous one stays)
             status, message = "failed", f"{type(exc).__name__} at t = {coupling.time:.6g} s: {exc}"
         else:  # a bug or an unexpected failure: recorded as such, the traceback goes to run.log
-            status, message = "failed", f"{type(exc).__name__}: {exc} (at t = {coupling.time:.6g} s; traceback in run.log)"
+            status, message = "failed", (f"{type(exc).__name__}: {exc} (at t = {coupling.time:.6g} s; "
+                                         f"traceback in run.log)")
             log.exception("unexpected failure")
     finally:
         sig.raise_now = False  # a signal from here on must not cut the status and the close short
@@ -386,45 +384,32 @@ def _ppe_attrs(ppe: dict) -> dict:
     return {names[k]: v for k, v in ppe.items()}
 
 
-def run_coupled(sc: dict, out, quiet: bool = False, restart=None) -> RunResult:
+def run_coupled(scene: Scene, out, quiet: bool = False, restart=None) -> RunResult:
     """The whole coupled run in this process (participants as objects, no sockets).
 
     ``restart``: a checkpoint file to continue from (see coupler/io/checkpoint.py)."""
     from adapters import create
 
+    scene = Scene.coerce(scene)
     out = Path(out)
-    check_external_programs(sc)
+    check_external_programs(scene)
     setup_logging(out, quiet, append=restart is not None)
-    fluid = LocalHandle("fluid", create("fluid", sc["fluid"]["adapter"]))
-    structure = LocalHandle("structure", create("structure", sc["structure"]["adapter"]))
-    return _drive(sc, out, fluid, structure, quiet, "single", restart=restart)
+    fluid = LocalHandle("fluid", create("fluid", scene.fluid.adapter))
+    structure = LocalHandle("structure", create("structure", scene.structure.adapter))
+    return _drive(scene, out, fluid, structure, quiet, "single", restart=restart)
 
 
-def restart_scene(out) -> tuple[dict, Path]:
-    """The resolved scene and the newest checkpoint of an earlier run in ``out``."""
-    from coupler.io import checkpoint
-    from coupler.app.scene import SceneError, parse_toml, resolve
-
-    path = checkpoint.latest(out)
-    if path is None:
-        raise SceneError("", f"{out} has no checkpoints (checkpoints/window_*{checkpoint.SUFFIX}) to restart from")
-    try:
-        st = checkpoint.load(path)
-    except checkpoint.CheckpointError as exc:
-        raise SceneError("--restart", str(exc)) from None
-    return resolve(parse_toml(st["scene"], str(path))), path
-
-
-def run_coupler(sc: dict, out, bind: str, quiet: bool = False, curve=None, ready_file=None,
+def run_coupler(scene: Scene, out, bind: str, quiet: bool = False, curve=None, ready_file=None,
                 restart=None, token=None) -> RunResult:
     """The coupler process: bind, wait for both peers, run the schedule, write results."""
     from coupler.wire.errors import PeerLost, TransportTimeout
     from coupler.wire.hub import Hub
 
+    scene = Scene.coerce(scene)
     out = Path(out)
     setup_logging(out, quiet, append=restart is not None)
-    cp = sc["coupling"]
-    hub = Hub(bind, ["fluid", "structure"], peer_timeout=cp["heartbeat_timeout"], curve=curve, token=token)
+    cp = scene.coupling
+    hub = Hub(bind, ["fluid", "structure"], peer_timeout=cp.heartbeat_timeout, curve=curve, token=token)
     try:
         if ready_file:
             Path(ready_file).write_text(hub.endpoint)
@@ -432,7 +417,7 @@ def run_coupler(sc: dict, out, bind: str, quiet: bool = False, curve=None, ready
         if not quiet:
             print(f"mpsfem coupler: listening on {hub.endpoint}, waiting for fluid and structure", file=sys.stderr)
         try:
-            hub.wait_for_peers(timeout=cp["start_timeout"])
+            hub.wait_for_peers(timeout=cp.start_timeout)
         except (TransportTimeout, PeerLost) as exc:
             return RunResult("interrupted", f"peers did not connect: {exc}", 0, 0.0, 0.0, {})
 
@@ -440,7 +425,7 @@ def run_coupler(sc: dict, out, bind: str, quiet: bool = False, curve=None, ready
             c = hub.take_counters()
             return sum(v.bytes_sent + v.bytes_received for v in c.values())
 
-        return _drive(sc, out, RemoteHandle("fluid", hub), RemoteHandle("structure", hub), quiet, "three",
+        return _drive(scene, out, RemoteHandle("fluid", hub), RemoteHandle("structure", hub), quiet, "three",
                       traffic=traffic, restart=restart)
     finally:
         hub.close()
@@ -461,203 +446,3 @@ def curve_server(folder):
         raise SceneError("coupling.curve_keys", f"{d / 'coupler.key_secret'} has no secret-key line")
     # each key joins as its own role only
     return CurveServer(public, secret, roles["fluid"] | roles["structure"], roles)
-
-
-# --------------------------------------------------------------------------- launcher
-def _mpsfem():
-    exe = shutil.which("mpsfem")
-    return [exe] if exe else [sys.executable, "-m", "coupler.app.cli"]
-
-
-def _free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _pump(name, stream, sink):
-    for line in iter(stream.readline, ""):
-        sink.write(f"[{name}] {line}" if not line.startswith("mpsfem") else line)
-        sink.flush()
-    stream.close()
-
-
-def launch(scene: str, overrides, sc: dict, out, quiet: bool = False, stream=sys.stderr,
-           restart: bool = False) -> RunResult:
-    """``mpsfem run`` of a coupled scene: three processes, one display, torn down together."""
-    from coupler.io.output import check_out_folder
-    from adapters.base import SceneError
-
-    out = Path(out)
-    t0 = time.perf_counter()
-    cp = sc["coupling"]
-    check_external_programs(sc)
-    check_out_folder(out)
-    tmp = tempfile.mkdtemp(prefix="mpsfem-")
-    if cp["transport"] == "ipc":
-        endpoint = f"ipc://{tmp}/coupler.ipc"
-    else:
-        endpoint = f"tcp://127.0.0.1:{_free_port()}"
-    sets = [a for kv in overrides for a in ("--set", kv)]
-    base = _mpsfem()
-    head = ["coupler", "--restart", str(out)] if restart else ["coupler", scene]
-    cmds = {"coupler": base + head + ["--bind", endpoint, "--out", str(out)] + sets
-            + (["--quiet"] if quiet else [])}
-    timeout = ["--timeout", str(cp["heartbeat_timeout"])]
-    for role in ("fluid", "structure"):
-        if sc[role]["adapter"] == "external":  # its keys and the run token come in the environment
-            cmds[role] = list(sc[role]["command"]) + [endpoint]
-        else:
-            cmds[role] = base + [role, "--connect", endpoint] + timeout
-            if cp["curve_keys"]:
-                keys = Path(cp["curve_keys"])
-                cmds[role] += ["--curve-secret", str(keys / f"{role}.key_secret"),
-                               "--curve-server", str(keys / "coupler.key")]
-    procs = {}
-    pumps = []
-    env = dict(os.environ)
-    env.setdefault("OPENBLAS_NUM_THREADS", "1")
-    # a fresh per-run token: a hello without it is refused (nobody else can join as fluid or
-    # structure, CURVE or not); external programs also get their CURVE key files here
-    import secrets
-
-    from coupler.wire.endpoint import TOKEN_ENV
-    env[TOKEN_ENV] = secrets.token_hex(16)
-    envs = {}
-    for role in ("fluid", "structure"):
-        envs[role] = dict(env)
-        if cp["curve_keys"] and sc[role]["adapter"] == "external":
-            keys = Path(cp["curve_keys"])
-            envs[role].update(MPSFEM_CURVE_SECRET=str(keys / f"{role}.key_secret"),
-                              MPSFEM_CURVE_SERVER=str(keys / "coupler.key"))
-    status = None
-    guard = signals.handled(raise_now=True)  # SIGTERM/SIGHUP like Ctrl-C: stop the three in order
-    guard.__enter__()
-    try:
-        for name, cmd in cmds.items():
-            pipe = None if name == "coupler" else subprocess.PIPE
-            # own sessions: a Ctrl-C reaches this launcher only, which then stops the coupler
-            # (which finalizes the peers) once, in order; a launcher that dies (even by SIGKILL)
-            # takes them along: each gets SIGTERM from the kernel (PR_SET_PDEATHSIG)
-            procs[name] = subprocess.Popen(cmd, stdout=pipe, stderr=subprocess.STDOUT if pipe else None,
-                                           stdin=subprocess.DEVNULL, text=True, env=envs.get(name, env),
-                                           start_new_session=True, preexec_fn=_die_with_parent())
-        for name, pr in procs.items():  # the pumps start after the forks (preexec_fn and threads)
-            if pr.stdout is not None:
-                th = threading.Thread(target=_pump, args=(name, pr.stdout, stream), daemon=True)
-                th.start()
-                pumps.append(th)
-        log_failed = {}
-        deadline = None
-        while True:
-            rc = procs["coupler"].poll()
-            if rc is not None:
-                break
-            for name in ("fluid", "structure"):
-                r = procs[name].poll()
-                if r not in (None, 0) and name not in log_failed:
-                    log_failed[name] = r
-                    stream.write(f"mpsfem: the {name} process exited with status {r}\n")
-                    deadline = time.monotonic() + cp["heartbeat_timeout"] + 5.0
-            if deadline is not None and time.monotonic() > deadline:
-                procs["coupler"].terminate()
-            time.sleep(0.1)
-    except KeyboardInterrupt as exc:
-        status = "interrupted"
-        how = f" by {exc.signame}" if isinstance(exc, signals.Interrupted) else ""
-        stream.write(f"mpsfem: interrupted{how}; stopping the coupler, fluid and structure\n")
-        c = procs.get("coupler")
-        if c is not None and c.poll() is None:  # the same signal, so that its status names it
-            c.send_signal(getattr(signal, getattr(exc, "signame", "SIGINT"), signal.SIGINT))
-        _stop_coupler_then_peers(procs, cp["heartbeat_timeout"] + 10.0)
-    finally:
-        _wait_all(procs, cp["heartbeat_timeout"] + 10.0)
-        for th in pumps:
-            th.join(timeout=2.0)
-        shutil.rmtree(tmp, ignore_errors=True)
-        guard.__exit__(None, None, None)
-    return _result_from_file(out, status, time.perf_counter() - t0, {n: p.returncode for n, p in procs.items()})
-
-
-def check_external_programs(sc: dict) -> None:
-    """An ``external`` participant's program must exist before anything starts (SceneError
-    naming ``<role>.command``; before, a FileNotFoundError came after the 16 s start-up)."""
-    from adapters.base import SceneError
-
-    for role in ("fluid", "structure"):
-        if sc[role]["adapter"] == "external":
-            prog = sc[role]["command"][0]
-            if shutil.which(prog) is None:
-                raise SceneError(f"{role}.command", f"program {prog!r} not found (not on PATH, not an executable file)")
-
-
-def _die_with_parent():
-    """preexec_fn: the child gets SIGTERM when the launcher dies (Linux; elsewhere None)."""
-    if not sys.platform.startswith("linux"):
-        return None
-    import ctypes
-
-    try:
-        prctl = ctypes.CDLL(None, use_errno=True).prctl
-    except (OSError, AttributeError):
-        return None
-    parent = os.getpid()
-
-    def child():
-        prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-        if os.getppid() != parent:  # the launcher died before prctl
-            os._exit(1)
-    return child
-
-
-def _stop_coupler_then_peers(procs, grace, peer_grace=2.0):
-    """After a stop signal: the coupler gets ``grace`` seconds to finalize the peers and write
-    its status; once it is gone each peer gets ``peer_grace`` more, then SIGTERM. A peer whose
-    finalize was lost in the interrupt (a request in flight) would otherwise wait until it
-    declares the coupler lost (heartbeat_timeout) or its send times out."""
-    c = procs.get("coupler")
-    if c is not None:
-        try:
-            c.wait(timeout=grace)
-        except subprocess.TimeoutExpired:
-            c.terminate()
-    _wait_all({n: p for n, p in procs.items() if n != "coupler"}, peer_grace)
-
-
-def _wait_all(procs, grace):
-    end = time.monotonic() + grace
-    for p in procs.values():
-        try:
-            p.wait(timeout=max(0.1, end - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            p.terminate()
-    for p in procs.values():
-        try:
-            p.wait(timeout=3.0)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
-
-
-def _result_from_file(out, status, wall, codes) -> RunResult:
-    import h5py
-
-    path = Path(out) / "results.h5"
-    message, steps, t = "", 0, 0.0
-    try:
-        with h5py.File(path, "r") as f:
-            st = str(f.attrs.get("status", "interrupted"))
-            message = str(f.attrs.get("message", ""))
-            steps = int(f.attrs.get("steps", 0))
-            times = f.get("coupling/windows/t")
-            t = float(times[-1]) if times is not None and len(times) else 0.0
-    except OSError:
-        st = "interrupted"
-        message = f"the coupler wrote no results (exit statuses {codes})"
-    if st == "running":
-        st, message = "interrupted", f"the coupler stopped before the end (exit statuses {codes})"
-    if status == "interrupted" and st == "completed":
-        st = "interrupted"
-    if st == "completed" and any(c not in (0, None) for c in codes.values()):
-        st, message = "interrupted", f"a process failed (exit statuses {codes})"
-    return RunResult(st, message, steps, t, wall, {})

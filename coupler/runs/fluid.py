@@ -16,18 +16,21 @@ import numpy as np
 from fluid_mps import Divergence, MPSParameters, MPSSolver, PHASES
 
 from adapters.fluid_setup import PARAM_KEYS, build_particles, fluid_parameters  # noqa: F401 (re-exported)
+from adapters.spec import Scene
 
 from coupler.io.output import ResultsWriter, WriteError, check_out_folder
 from coupler.io.progress import Progress
 from coupler.runtime import signals
-from coupler.app.scene import to_toml
 
 log = logging.getLogger("mpsfem")
 
-def build_solver(sc: dict) -> MPSSolver:
-    pos, vel, kind, parent = build_particles(sc)
-    dom = sc["fluid"]["domain"]
-    return MPSSolver(pos, vel, kind, fluid_parameters(sc), (dom[0], dom[1]), parent)
+
+def build_solver(scene: Scene) -> MPSSolver:
+    """The MPS solver of a scene's fluid (a :class:`~adapters.spec.Scene` or its resolved table)."""
+    scene = Scene.coerce(scene)
+    pos, vel, kind, parent = build_particles(scene)
+    dom = scene.fluid.domain
+    return MPSSolver(pos, vel, kind, fluid_parameters(scene), (dom[0], dom[1]), parent)
 
 
 def landing_dt(dt: float, remaining: float) -> float:
@@ -82,33 +85,34 @@ def setup_logging(out: Path, quiet: bool, append: bool = False):
 class FluidRun:
     """A fluid-only run, one step at a time: what ``mpsfem run`` does for a scene without structures.
 
-    ``FluidRun(sc, out)`` sets up the solver, the log, ``results.h5`` (and ``results.xdmf``)
+    ``FluidRun(scene, out)`` sets up the solver, the log, ``results.h5`` (and ``results.xdmf``)
     and writes the first frame; each :meth:`advance` takes one step, samples the probes,
     writes a frame when one is due and updates the progress display, and returns whether
     t_end is still ahead; :meth:`finish` closes the output with the run's status.
     :func:`run_fluid` drives it to the end.
     """
 
-    def __init__(self, sc: dict, out, quiet: bool = False):
+    def __init__(self, scene: Scene, out, quiet: bool = False):
         self.out = Path(out)
         setup_logging(self.out, quiet)
         self.t_wall = time.perf_counter()
-        self.sc = sc
-        self.solver = solver = build_solver(sc)
-        fl = self.fl = sc["fluid"]
-        self.t_end = sc["scene"]["t_end"]
-        self.interval = sc["scene"]["output_interval"]
-        self.probes = sc["probes"]
-        self.probe_pos = np.array([p["position"] for p in self.probes], float).reshape(-1, sc["scene"]["dim"])
-        self.writer = ResultsWriter(self.out, to_toml(sc), sc["scene"]["dim"], [p["name"] for p in self.probes],
-                                    write_xdmf=sc["output"]["xdmf"] and sc["output"]["frames"],
+        self.scene = scene = Scene.coerce(scene)
+        self.solver = solver = build_solver(scene)
+        fl = self.fl = scene.fluid
+        info, output = scene.scene, scene.output
+        self.t_end = info.t_end
+        self.interval = info.output_interval
+        self.probes = scene.probes
+        self.probe_pos = np.array([p.position for p in self.probes], float).reshape(-1, info.dim)
+        self.writer = ResultsWriter(self.out, scene.to_toml(), info.dim, [p.name for p in self.probes],
+                                    write_xdmf=output.xdmf and output.frames,
                                     extra_attrs={"n_particles": len(solver.pos), "n_fluid": solver.n_fluid})
         log.info("scene %s: %d particles (%d fluid), spacing %g m, re/l0 %g, n0 %.4f, lambda/l0^2 %.4f, |F|0 %.4f",
-                 sc["scene"]["name"], len(solver.pos), solver.n_fluid, fl["spacing"], fl["re_ratio"],
-                 solver.n0, solver.lam / fl["spacing"] ** 2, solver.f0)
-        self.progress = Progress(self.t_end, sc["scene"]["name"], quiet)
+                 info.name, len(solver.pos), solver.n_fluid, fl.spacing, fl.re_ratio,
+                 solver.n0, solver.lam / fl.spacing ** 2, solver.f0)
+        self.progress = Progress(self.t_end, info.name, quiet)
         self.phase = {k: 0.0 for k in PHASES}
-        self.frames_on = sc["output"]["frames"]
+        self.frames_on = output.frames
         self.eps = 1e-9 * self.t_end
         if self.frames_on:
             try:
@@ -129,7 +133,7 @@ class FluidRun:
     def advance(self) -> bool:
         """One step with its output; False once t_end is reached. Raises Divergence."""
         solver, fl = self.solver, self.fl
-        dt = solver.stable_dt(fl["courant"]) if fl["dt"] == "auto" else fl["dt"]
+        dt = solver.stable_dt(fl.courant) if fl.dt == "auto" else fl.dt
         dt = landing_dt(dt, self.t_end - solver.time)
         st = solver.step(dt)
         for k, v in st.timings.items():
@@ -166,11 +170,11 @@ class FluidRun:
         return RunResult(status, message, solver.steps, solver.time, wall, self.phase)
 
 
-def run_fluid(sc: dict, out, quiet: bool = False) -> RunResult:
+def run_fluid(scene: Scene, out, quiet: bool = False) -> RunResult:
     """Run a fluid-only scene to scene.t_end, writing ``out/results.h5`` and ``out/results.xdmf``."""
     with signals.handled(raise_now=False) as sig:
         try:
-            run = FluidRun(sc, out, quiet)
+            run = FluidRun(scene, out, quiet)
         except WriteError as exc:
             return RunResult("failed", f"cannot write the results: {exc.strerror or exc}", 0, 0.0, 0.0, {})
         status, message = "failed", ""

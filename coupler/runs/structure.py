@@ -34,15 +34,16 @@ import numpy as np
 import structure_fem as sf
 from structure_fem.loads import Load
 
+from adapters.base import SceneError
+from adapters.spec import Scene
 from adapters.structure_setup import Scaled, build_beam, build_load, build_solver, build_structures  # noqa: F401
-from coupler.runs.fluid import RunResult, setup_logging
 from coupler.io.output import ResultsWriter, WriteError
 from coupler.io.progress import Progress
+from coupler.runs.fluid import RunResult, setup_logging
 from coupler.runtime import signals
-from adapters.base import SceneError
-from coupler.app.scene import to_toml
 
 log = logging.getLogger("mpsfem")
+
 
 class StaticDivergence(Exception):
     """A static load step did not converge even after bisection."""
@@ -105,34 +106,35 @@ class _Recorder:
         self.writer.structure(self.name, t, x, u[-3:-1], R, self.theta, load_factor, self.beam.rotations(u))
 
 
-def run_structure(sc: dict, out, quiet: bool = False) -> RunResult:
+def run_structure(scene: Scene, out, quiet: bool = False) -> RunResult:
     """Run a structure-only scene, writing ``out/results.h5`` (``/structure/<name>/...``)."""
+    scene = Scene.coerce(scene)
     out = Path(out)
     setup_logging(out, quiet)
     t_wall = time.perf_counter()
-    structs = build_structures(sc)
+    structs = build_structures(scene)
     if not structs:
         raise SceneError("structures", "a structure run needs at least one [[structures]]")
-    p = sc["structure"]
-    t_end = sc["scene"]["t_end"]
-    static = p["static"]
-    solvers = [build_solver(st, i, beam, p) for i, (st, beam, _) in enumerate(structs)]
+    p = scene.structure
+    t_end = scene.scene.t_end
+    static = p.static
+    solvers = [build_solver(p, beam) for st, beam, _ in structs]
     try:
-        writer = ResultsWriter(out, to_toml(sc), sc["scene"]["dim"], (), write_xdmf=False, fluid=False,
+        writer = ResultsWriter(out, scene.to_toml(), scene.dim, (), write_xdmf=False, fluid=False,
                                extra_attrs={"run": "structure", "n_structures": len(structs),
                                             "structure_static": static})
     except WriteError as exc:
         return RunResult("failed", f"cannot write the results: {exc.strerror or exc}", 0, 0.0, 0.0, {})
-    writer.structure_xdmf = sc["output"]["xdmf"]
-    writer.structure_xdmf_interval = 0.0 if static else sc["scene"]["output_interval"]
-    recs = [_Recorder(writer, st["name"], beam, static) for st, beam, _ in structs]
+    writer.structure_xdmf = scene.output.xdmf
+    writer.structure_xdmf_interval = 0.0 if static else scene.scene.output_interval
+    recs = [_Recorder(writer, st.name, beam, static) for st, beam, _ in structs]
     for st, beam, _ in structs:
         log.info("structure %s: %s beam, L %g m, h %g m, %d elements, EI %.6g N m, m %.6g kg/m",
-                 st["name"], beam.geometry, beam.length, beam.thickness, beam.n_elements, beam.EI,
+                 st.name, beam.geometry, beam.length, beam.thickness, beam.n_elements, beam.EI,
                  beam.mass_per_length)
-    progress = Progress(t_end, sc["scene"]["name"], quiet)
+    progress = Progress(t_end, scene.scene.name, quiet)
     with signals.handled(raise_now=False) as sig:
-        status, message, steps, t_now = _integrate(sc, structs, solvers, recs, writer, progress, sig)
+        status, message, steps, t_now = _integrate(scene, structs, solvers, recs, writer, progress, sig)
     wall = time.perf_counter() - t_wall
     problem = writer.close(status, wall_time=wall, steps=steps, message=message, seconds_structure=wall,
                            t_final=float(t_now))
@@ -142,27 +144,27 @@ def run_structure(sc: dict, out, quiet: bool = False) -> RunResult:
     return RunResult(status, message, steps, t_now, wall, {"structure": wall})
 
 
-def _integrate(sc, structs, solvers, recs, writer, progress, sig):
+def _integrate(scene, structs, solvers, recs, writer, progress, sig):
     """The load stepping or time integration of :func:`run_structure`: (status, message, steps, t)."""
-    p = sc["structure"]
-    t_end = sc["scene"]["t_end"]
-    static = p["static"]
+    p = scene.structure
+    t_end = scene.scene.t_end
+    static = p.static
     status, message = "failed", ""
     steps, t_now, current = 0, 0.0, ""
     last_flush = time.perf_counter()
     try:
         if static:
-            n = p["load_steps"]
+            n = p.load_steps
             for (st, beam, load), rec in zip(structs, recs):
-                current = st["name"]
+                current = st.name
                 rec.sample(0.0, np.zeros(beam.ndof), 0.0)
                 if load is None:
-                    log.warning("structure %s has no loads: the static solution is the undeformed beam", st["name"])
+                    log.warning("structure %s has no loads: the static solution is the undeformed beam", st.name)
                     rec.sample(t_end, np.zeros(beam.ndof), 1.0)
                     continue
                 count = [0]
 
-                def on_step(lam, u, it, rec=rec, name=st["name"], count=count):
+                def on_step(lam, u, it, rec=rec, name=st.name, count=count):
                     rec.sample(lam * t_end, u, lam)
                     writer.flush()
                     count[0] += 1
@@ -170,19 +172,18 @@ def _integrate(sc, structs, solvers, recs, writer, progress, sig):
                     progress.update(lam * t_end, count[0], f"load factor {lam:.3g}")
                     sig.check()
 
-                static_path(beam, load, n, p["newton_tolerance"], p["newton_max_iterations"], on_step=on_step)
+                static_path(beam, load, n, p.newton_tolerance, p.newton_max_iterations, on_step=on_step)
                 steps = max(steps, count[0])
             t_now = t_end
         else:
-            dt, every = p["dt"], p["output_every"]
+            dt, every = p.dt, p.output_every
             for (st, beam, load), solver, rec in zip(structs, solvers, recs):
-                current = st["name"]
-                if p["initial"] == "static" and load is not None:
-                    u0 = static_path(beam, load, p["load_steps"], p["newton_tolerance"],
-                                     p["newton_max_iterations"])
+                current = st.name
+                if p.initial == "static" and load is not None:
+                    u0 = static_path(beam, load, p.load_steps, p.newton_tolerance, p.newton_max_iterations)
                     solver.set_initial(u=u0, load=load)
                     log.info("structure %s: starts from the static equilibrium, tip displacement %s m",
-                             st["name"], np.array2string(u0[-3:-1], precision=6))
+                             st.name, np.array2string(u0[-3:-1], precision=6))
                 else:
                     solver.set_initial(load=load)
                 rec.sample(0.0, solver.u)
@@ -191,7 +192,7 @@ def _integrate(sc, structs, solvers, recs, writer, progress, sig):
                 h = min(dt, t_end - t_now)
                 iters = []
                 for (st, beam, load), solver in zip(structs, solvers):
-                    current = st["name"]
+                    current = st.name
                     info = solver.advance(h, load)
                     iters.append(info.iterations)
                 t_now = solvers[0].time
@@ -223,11 +224,12 @@ def _integrate(sc, structs, solvers, recs, writer, progress, sig):
     return status, message, steps, t_now
 
 
-def structure_summary(sc: dict) -> str:
+def structure_summary(scene: Scene) -> str:
     """One line per structure for ``mpsfem validate`` (builds the beams: model errors surface here)."""
     lines = []
-    for st, beam, load in build_structures(sc):
-        lines.append(f"  structure {st['name']}: {beam.geometry} beam, L {beam.length:g} m, h {beam.thickness:g} m, "
-                     f"{beam.n_elements} elements, EI {beam.EI:.4g} N m, f1 {sf.cantilever_frequencies(beam, 1)[0]:.4g} Hz"
-                     f" (Euler-Bernoulli), {len(st['loads'])} load(s)")
+    for st, beam, load in build_structures(scene):
+        f1 = sf.cantilever_frequencies(beam, 1)[0]
+        lines.append(f"  structure {st.name}: {beam.geometry} beam, L {beam.length:g} m, h {beam.thickness:g} m, "
+                     f"{beam.n_elements} elements, EI {beam.EI:.4g} N m, f1 {f1:.4g} Hz"
+                     f" (Euler-Bernoulli), {len(st.loads)} load(s)")
     return "\n".join(lines)

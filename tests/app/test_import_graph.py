@@ -24,11 +24,7 @@ PACKAGES = ("fluid_mps", "structure_fem", "adapters", "coupler")
 LAYER = {"fluid_mps": 0, "structure_fem": 0, "adapters": 1, "coupler.wire": 2, "coupler.schemes": 3,
          "coupler.runtime": 4, "coupler.io": 4, "coupler.runs": 5, "coupler.app": 6}
 
-KNOWN_UPWARD = {
-    ("coupler.runs.coupled", "coupler.app.scene"),
-    ("coupler.runs.fluid", "coupler.app.scene"),
-    ("coupler.runs.structure", "coupler.app.scene"),
-}
+KNOWN_UPWARD: set = set()
 
 
 def _module_name(path: Path) -> str:

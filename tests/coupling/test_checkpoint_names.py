@@ -10,6 +10,7 @@ from coupler.schemes.coupling import Coupling
 from coupler.schemes.handles import LocalHandle
 from coupler.schemes.records import WindowRecord
 from coupler.schemes.settings import Settings
+from coupler.app.scene import resolve  # the schema fills in every default
 
 BEAM = {"name": "plate", "root": [0.0, 0.0], "direction": [0.0, 1.0], "length": 1.0, "thickness": 0.05,
         "elements": 6, "density": 1000.0, "youngs_modulus": 1e7, "rayleigh": [0.0, 0.0], "geometry": "linear"}
@@ -21,7 +22,8 @@ def _toy_checkpoint(tmp_path):
     c = Coupling(s, LocalHandle("fluid", create("fluid", "added_mass")),
                  LocalHandle("structure", create("structure", "beam")))
     c.initialize({"options": {"added_mass": 100.0, "pressure": 100.0}},
-                 {"scene": {"structure": {"dt": 0.01}, "structures": [BEAM]}, "dt": 0.01})
+                 {"scene": resolve({"scene": {"name": "toy", "t_end": 1.0},
+                                   "structure": {"dt": 0.01}, "structures": [BEAM]}), "dt": 0.01})
     c.run()
     ck = checkpoint.Checkpointer(tmp_path, 0.0, 0, 2, "[scene]\n")
     return c, ck.write(c)
