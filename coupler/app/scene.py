@@ -304,7 +304,7 @@ def _resolve_structures(raw: dict, sc: dict, dim: int) -> None:
 def _resolve_coupling(raw: dict, sc: dict, dim: int) -> None:
     """Fill ``[coupling]`` of a scene with fluid and structures; tie the two time steps.
 
-    structure.dt = k fluid.dt (METHOD.md "Coupling"): when both are given they must
+    structure.dt = k fluid.dt (docs/method.md, eqs. 15-16): when both are given they must
     agree; when one is omitted (fluid.dt = "auto" counts as omitted) it is derived
     from the other; when both are, fluid.dt is the Courant step of the initial state
     (courant l0 / sqrt(2 g H)) and structure.dt = k times it.

@@ -184,7 +184,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "structure": {
         "dt": Key("float", 0.002, "s",
-            "Structure time step (Newmark, METHOD.md eqs. 13-14); the last step is shortened to end at t_end.",
+            "Structure time step (Newmark, docs/method.md eqs. 13-14); the last step is shortened to end at t_end.",
             positive=True),
         "static": Key("bool", False, "",
             "true: static analysis with load stepping (loads at full value, ramps and releases ignored); the "
@@ -223,7 +223,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "coupling": {
         "k": Key("int", 10, "",
-            "Fluid steps per structure step: structure.dt = k fluid.dt (METHOD.md eqs. 15-16); give either dt "
+            "Fluid steps per structure step: structure.dt = k fluid.dt (docs/method.md eqs. 15-16); give either dt "
             "and the other is derived; a mismatch is refused.", positive=True),
         "scheme": Key("str", "serial-explicit", "",
             "\"serial-explicit\" (the paper: fluid k steps with eq. 16 motion, mean load of eq. 15, then the "
@@ -326,7 +326,7 @@ ARRAYS: dict[str, dict[str, Key]] = {
         "plane_strain": Key("bool", BEAM["plane_strain"], "", "Use E / (1 - nu^2) (bending of a wide plate)."),
         "elements": Key("int", BEAM["n_elements"], "", "Number of equal beam elements.", positive=True, maximum=100000),
         "rayleigh": Key("pair", list(BEAM["rayleigh"]), "[1/s, s]",
-            "[alpha1, alpha2]: Rayleigh damping C = alpha1 M + alpha2 K (METHOD.md eq. 12; K = material tangent"
+            "[alpha1, alpha2]: Rayleigh damping C = alpha1 M + alpha2 K (docs/method.md eq. 12; K = material tangent"
             " at the start of each step).", minimum=0.0),
         "geometry": Key("str", BEAM["geometry"], "",
             "\"corotational\" (large rotations, small strains; Crisfield) or \"linear\" (small-displacement Euler-"

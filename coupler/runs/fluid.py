@@ -148,7 +148,8 @@ class FluidRun:
             self.next_frame += self.interval * math.floor((solver.time - self.next_frame) / self.interval + 1 + 1e-9)
             log.info("t = %.5f s: frame written, step %d, dt %.3g s, PPE %d it (res %.2g), removed %d",
                      solver.time, solver.steps, dt, st.ppe_iterations, st.ppe_residual, solver.removed_total)
-        self.progress.update(solver.time, solver.steps, f"PPE {st.ppe_iterations:3d} it  removed {solver.removed_total}")
+        self.progress.update(solver.time, solver.steps,
+                             f"PPE {st.ppe_iterations:3d} it  removed {solver.removed_total}")
         return self.running
 
     def finish(self, status: str = "completed", message: str = "") -> RunResult:
@@ -163,7 +164,9 @@ class FluidRun:
                                     ppe_failed=solver.ppe_failed, ppe_worst_residual=solver.ppe_worst,
                                     **{f"seconds_{k}": v for k, v in self.phase.items()})
         if problem:
-            status, message = "failed", message if status == "failed" else (f"{message}; {problem}" if message else problem)
+            if status != "failed":
+                message = f"{message}; {problem}" if message else problem
+            status = "failed"
         log.info("status %s after %d steps, t = %.6g s, wall %.2f s, removed %d particles; %s",
                  status, solver.steps, solver.time, wall, solver.removed_total,
                  ", ".join(f"{k} {v:.2f} s" for k, v in self.phase.items()))
@@ -187,7 +190,8 @@ def run_fluid(scene: Scene, out, quiet: bool = False) -> RunResult:
             status, message = "diverged", str(exc)
             log.error("diverged: %s", message)
         except WriteError as exc:
-            status, message = "failed", f"cannot write the results at t = {run.solver.time:.6g} s: {exc.strerror or exc}"
+            status = "failed"
+            message = f"cannot write the results at t = {run.solver.time:.6g} s: {exc.strerror or exc}"
             log.error(message)
         except BaseException as exc:  # noqa: B036 - every end records its true status
             status, message = stop_status(exc, sig, run.solver.time)

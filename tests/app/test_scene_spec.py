@@ -12,8 +12,8 @@ from coupler.app.scene import builtin_scenes, load, load_scene, to_toml
 from fluid_mps import MPSParameters
 from fluid_mps.ppe import PPESolver
 
-SPEC_OF = {"scene": SceneInfo, "fluid": FluidSpec, "tank": TankSpec, "output": OutputSpec, "structure": StructureSettings,
-           "coupling": CouplingSpec}
+SPEC_OF = {"scene": SceneInfo, "fluid": FluidSpec, "tank": TankSpec, "output": OutputSpec,
+           "structure": StructureSettings, "coupling": CouplingSpec}
 ARRAY_SPEC_OF = {"fluid.regions": RegionSpec, "walls": WallSpec, "probes": ProbeSpec, "structures": StructureSpec,
                  "structures.loads": LoadSpec}
 DERIVED = {"fluid": ("regions", "domain"), "structures": ("loads",)}
