@@ -64,6 +64,7 @@ class LocalHandle:
         return self.guard.run("export_state", self.p.export_state)
 
     def import_state(self, data):
+        self._output = None
         self.guard.run("import_state", self.p.import_state, data)
 
     def finalize(self):
@@ -153,6 +154,7 @@ class RemoteHandle:
         self._request("save", {"tag": tag}, *self._window)
 
     def restore_state(self, tag="window"):
+        self._output = None  # the last result no longer describes the peer's state
         self._request("restore", {"tag": tag}, *self._window)
 
     def finalize(self, timeout=60.0):
@@ -175,6 +177,7 @@ class RemoteHandle:
         return self._request("save", {"tag": "checkpoint", "export": True}, *self._window).body.get("state")
 
     def import_state(self, data):
+        self._output = None
         self._request("restore", {"tag": "checkpoint", "state": data}, *self._window)
 
 

@@ -142,6 +142,37 @@ def test_local_handle_guards_a_participant_without_the_base_class():
     assert out["stats"]["steps"] == 1 and out["stats"]["wall"] >= 0.0  # wall measured by the handle
 
 
+def test_remote_handle_splits_the_result_into_interface_data_and_output():
+    """On the wire one result carries both; the handle returns them through advance and output()."""
+    class Reply:
+        def __init__(self, body):
+            self.body = body
+
+    class FakeHub:  # the two calls of the hub a RemoteHandle makes
+        seq = 0
+
+        def send(self, name, kind, body, window=0, time=0.0):
+            self.seq += 1
+            self.last = kind
+            return self.seq
+
+        def recv_reply(self, name, kind, window, seq, timeout):
+            if kind == "result":
+                return Reply({"data": {"kinematics": {"plate": {"x": np.ones((2, 2))}}, "output": {"plate": {}},
+                                       "stats": {"steps": 5}}})
+            return Reply({"tag": "window"})
+
+    r = RemoteHandle("structure", FakeHub())
+    with pytest.raises(AdapterError, match="output called before advance"):
+        r.output()
+    assert set(r.advance(0, 0.0, 0.01, {"loads": {}})) == {"kinematics"}
+    assert r.output() == {"output": {"plate": {}}, "stats": {"steps": 5}}
+    r.restore_state()
+    assert r.hub.last == "restore"
+    with pytest.raises(AdapterError, match="output called before advance"):
+        r.output()
+
+
 def test_phase_guard_table_covers_every_call():
     g = PhaseGuard("x")
     assert set(g.ALLOWED) == set(CALLS)
