@@ -8,7 +8,6 @@ held over the step (the window mean of eq. 15).
 """
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np

@@ -136,7 +136,6 @@ def _check_consistency(sc: dict) -> None:
     _check_structure_placement(sc)
     if min(thi[d] - tlo[d] for d in range(dim)) < 4 * l0:
         raise SceneError("tank.interior", f"is smaller than 4 particle spacings ({l0} m) across")
-    top = math.inf if sc["tank"]["open_top"] else thi[-1]
     for i, r in enumerate(fl["regions"]):
         lo, hi = r["box"]
         if not _inside(tlo, thi, lo, hi, tol):

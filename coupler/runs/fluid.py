@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from fluid_mps import Divergence, MPSParameters, MPSSolver, PHASES
+from fluid_mps import Divergence, MPSSolver, PHASES
 
 from adapters.fluid_setup import PARAM_KEYS, build_particles, fluid_parameters  # noqa: F401 (re-exported)
 from adapters.spec import Scene
