@@ -11,6 +11,8 @@ A plain numerical library (arrays in, arrays out).  Main entry points:
 * loads: :class:`FacePressure`, :class:`UniformPressure`, :class:`SamplePressure`,
   :class:`TipForce`, :class:`TipMoment`, :class:`Gravity`, :class:`NodalForces` and the
   plain function :func:`pressure_nodal_forces`.
+* :class:`Plate` -- a rectangular Mindlin-Reissner plate (MITC4 elements; statics, modes) and
+  :class:`PlateSolver`, its linear Newmark / generalized-alpha stepper.
 * errors: :class:`StructureInputError`, :class:`NewtonDivergence`.
 
 See ``docs/structure.md``.
@@ -22,6 +24,8 @@ from .loads import (FacePressure, Gravity, Load, NodalForces, SamplePressure, Ti
                     pressure_nodal_forces, resultant, sample_pressure_nodal_forces)
 from .modal import cantilever_frequencies, damping_ratio, natural_frequencies
 from .newmark import BeamSolver, BeamState, StepInfo
+from .plate import Plate
+from .plate_dynamics import PlateSolver, PlateState
 from .static import StaticResult, solve_static
 
 __all__ = [
@@ -31,4 +35,5 @@ __all__ = [
     "Gravity", "NodalForces", "pressure_nodal_forces", "pressure_load_stiffness",
     "sample_pressure_nodal_forces", "resultant",
     "StructureError", "StructureInputError", "NewtonDivergence",
+    "Plate", "PlateSolver", "PlateState",
 ]
