@@ -30,7 +30,7 @@ from pathlib import Path
 import sys
 
 from coupler.io.output import OutputError, check_out_folder
-from coupler.app.scene import SceneError, builtin_scenes, load_scene, parse_toml, read_scene_text, restart_scene
+from coupler.app.scene import SceneError, builtin_scenes, load, parse_toml, read_scene_text, restart_scene
 
 EXIT_SCENE = 2
 EXIT_DIVERGED = 3
@@ -193,7 +193,7 @@ def _main(argv=None) -> int:
     return 1
 
 
-def _run_coupled(sc: dict, out: Path, quiet: bool, args=None):
+def _run_coupled(sc, out: Path, quiet: bool, args=None):
     """A scene with a [fluid] and [[structures]]: three processes, or one with --single-process."""
     from coupler.runs import coupled as coupled_run
 
@@ -227,13 +227,13 @@ def _coupler(args) -> int:
     elif not args.scene:
         raise SceneError("", "give a scene (or --restart DIR)")
     else:
-        sc = load_scene(args.scene, args.overrides)
-    if "coupling" not in sc:
-        raise SceneError("", f"scene {sc['scene']['name']!r} is not coupled (it needs a [fluid] and [[structures]])")
-    out = Path(args.out) if args.out else Path("runs") / sc["scene"]["name"]
+        sc = load(args.scene, args.overrides)
+    if sc.coupling is None:
+        raise SceneError("", f"scene {sc.scene.name!r} is not coupled (it needs a [fluid] and [[structures]])")
+    out = Path(args.out) if args.out else Path("runs") / sc.scene.name
     curve = _coupler_curve(args)
-    if curve is None and sc["coupling"]["curve_keys"]:
-        curve = coupled_run.curve_server(sc["coupling"]["curve_keys"])
+    if curve is None and sc.coupling.curve_keys:
+        curve = coupled_run.curve_server(sc.coupling.curve_keys)
     _check_bind(args.bind, curve is not None, args.insecure)
     from coupler.wire.endpoint import TOKEN_ENV
 
@@ -332,9 +332,9 @@ def _run(args) -> int:
         return _restart(args)
     if not args.scene:
         raise SceneError("", "give a scene (or --restart DIR)")
-    sc = load_scene(args.scene, args.overrides)
-    out = Path(args.out) if args.out else Path("runs") / sc["scene"]["name"]
-    has_fluid, has_structures = "fluid" in sc, bool(sc.get("structures"))
+    sc = load(args.scene, args.overrides)
+    out = Path(args.out) if args.out else Path("runs") / sc.scene.name
+    has_fluid, has_structures = sc.fluid is not None, bool(sc.structures)
     if has_fluid and has_structures:
         runner = _run_coupled
     elif has_structures:
@@ -344,7 +344,7 @@ def _run(args) -> int:
 
     check_out_folder(out)
     if not args.quiet:
-        print(f"mpsfem: running {sc['scene']['name']} -> {out}/results.h5", file=sys.stderr)
+        print(f"mpsfem: running {sc.scene.name} -> {out}/results.h5", file=sys.stderr)
         if has_fluid:
             from coupler.io.progress import kernels_compiled
 
@@ -373,31 +373,33 @@ def _scenes() -> int:
 
 
 def _validate(args) -> int:
-    sc = load_scene(args.scene, args.overrides)
-    if "fluid" not in sc:
+    sc = load(args.scene, args.overrides)
+    info = sc.scene
+    if sc.fluid is None:
         from coupler.runs.structure import structure_summary
 
         summary = structure_summary(sc)
-        mode = "static" if sc["structure"]["static"] else f"dynamic, dt {sc['structure']['dt']} s"
-        print(f"{sc['scene']['name']}: valid; structure only ({mode}), t_end {sc['scene']['t_end']} s")
+        mode = "static" if sc.structure.static else f"dynamic, dt {sc.structure.dt} s"
+        print(f"{info.name}: valid; structure only ({mode}), t_end {info.t_end} s")
         print(summary)
         return 0
     from coupler.runs.fluid import build_particles
 
+    fl = sc.fluid
     pos, _, kind, _ = build_particles(sc)
     n_fluid = int((kind == 0).sum())
-    print(f"{sc['scene']['name']}: valid; {len(pos)} particles ({n_fluid} fluid), "
-          f"t_end {sc['scene']['t_end']} s, spacing {sc['fluid']['spacing']} m")
-    if sc.get("structures"):
+    print(f"{info.name}: valid; {len(pos)} particles ({n_fluid} fluid), "
+          f"t_end {info.t_end} s, spacing {fl.spacing} m")
+    if sc.structures:
         from coupler.runs.structure import structure_summary
 
         print(structure_summary(sc))
-    if "coupling" in sc:
-        cp, l0 = sc["coupling"], sc["fluid"]["spacing"]
-        parts = ", ".join(f"{st['name']} {int(round(st['length'] / l0)) * int(round(st['thickness'] / l0))} "
-                          f"({int(round(st['thickness'] / l0))} layers)" for st in sc["structures"])
-        print(f"  coupled: {cp['scheme']}, k {cp['k']}, fluid dt {sc['fluid']['dt']:g} s, structure dt "
-              f"{sc['structure']['dt']:g} s, fluid {sc['fluid']['adapter']}, structure {sc['structure']['adapter']}; "
+    if sc.coupling is not None:
+        cp, ss, l0 = sc.coupling, sc.structure, fl.spacing
+        parts = ", ".join(f"{st.name} {int(round(st.length / l0)) * int(round(st.thickness / l0))} "
+                          f"({int(round(st.thickness / l0))} layers)" for st in sc.structures)
+        print(f"  coupled: {cp.scheme}, k {cp.k}, fluid dt {fl.dt:g} s, structure dt "
+              f"{ss.dt:g} s, fluid {fl.adapter}, structure {ss.adapter}; "
               f"structure particles: {parts}")
     return 0
 

@@ -381,8 +381,8 @@ def to_toml(sc) -> str:
     return sc.to_toml() if isinstance(sc, Scene) else scene_toml(sc)
 
 
-def restart_scene(out) -> tuple[dict, Path]:
-    """The resolved scene and the newest checkpoint of an earlier run in ``out`` (``mpsfem run --restart``)."""
+def restart_scene(out) -> tuple[Scene, Path]:
+    """The scene and the newest checkpoint of an earlier run in ``out`` (``mpsfem run --restart``)."""
     from coupler.io import checkpoint
 
     path = checkpoint.latest(out)
@@ -392,7 +392,7 @@ def restart_scene(out) -> tuple[dict, Path]:
         st = checkpoint.load(path)
     except checkpoint.CheckpointError as exc:
         raise SceneError("--restart", str(exc)) from None
-    return resolve(parse_toml(st["scene"], str(path))), path
+    return Scene.from_dict(resolve(parse_toml(st["scene"], str(path)))), path
 
 
 if __name__ == "__main__":  # pragma: no cover
