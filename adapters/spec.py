@@ -38,6 +38,8 @@ def _plain(v):
     return v
 
 
+# the spec classes below are declarations, one field a schema key (tests/app/test_scene_spec.py keeps the
+# names equal to the schema's): lists of fields of the same shape by design (duplicates lists them)
 class _Section:
     """A table of a scene: one field per schema key, built from and written back to a dict."""
 
@@ -199,14 +201,6 @@ class StructureSpec(_Section):
     loads: tuple
 
     NESTED = {"loads": LoadSpec}
-
-    def tip(self) -> list:
-        """Free-end centre of the undeformed structure: root + length * direction / |direction|."""
-        import math
-
-        d = self.direction
-        n = math.hypot(*d)
-        return [self.root[k] + self.length * d[k] / n for k in range(len(d))]
 
 
 @dataclass(frozen=True)

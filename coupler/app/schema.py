@@ -82,6 +82,7 @@ class _adapter_names:
 
 BOX_DOC = "[[x0, y0], [x1, y1]]: lower-left and upper-right corners"
 
+# the tables are data, one Key a key: rows of the same shape by design (duplicates lists them)
 SCHEMA: dict[str, dict[str, Key]] = {
     "scene": {
         "name": Key("str", REQUIRED, "", "Scene name; also the default output folder runs/<name>."),
