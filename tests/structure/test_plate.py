@@ -133,7 +133,8 @@ def test_cantilever_strip_frequencies_nu0_match_euler_bernoulli():
 
 def test_cantilever_square_plate_leissa():
     """Leissa (1969, Vibration of Plates, NASA SP-160, table 4.51; nu = 0.3): CFFF square plate,
-    lambda = omega a^2 sqrt(rho h / D) = 3.492, 8.525, 21.43 (modes 1-3)."""
+    lambda = omega a^2 sqrt(rho h / D) = 3.492, 8.525, 21.43 (modes 1-3).  Those are Ritz values (upper
+    bounds); the mesh converges to about 0.6 % below (3.4704 at 64 x 64), within the 1 % asked."""
     p = sf.Plate(a=1.0, b=1.0, thickness=0.01, E=1.0e9, nu=0.3, density=1000.0, nx=32, ny=32, clamped=("x0",))
     f, _ = p.natural_frequencies(3, method="sparse")
     lam = 2 * math.pi * f * p.a**2 * math.sqrt(p.density * p.thickness / p.D)
@@ -257,3 +258,10 @@ def test_bad_loads_name_the_key():
         p.point_load([[2.0, 0.5]], 1.0)
     with pytest.raises(StructureInputError, match="'dt'"):
         sf.PlateSolver(p).advance(-1.0)
+
+
+def test_plate_verification_cases_pass():
+    from structure_fem.plate_verification import cases
+    rows = cases()
+    assert len(rows) == 10
+    assert all(r["pass"] for r in rows), [r for r in rows if not r["pass"]]
