@@ -186,6 +186,8 @@ class IQNILS:
 
 
 class Constant:
+    """Constant under-relaxation: d_{k+1} = d_k + omega0 (d~_k - d_k)."""
+
     def __init__(self, omega0):
         self.omega = omega0
 
