@@ -109,10 +109,16 @@ def build_solids(boxes, spacing, layers, space_lower, space_upper):
     return pts[keep], kinds
 
 
-def build_fluid(regions, spacing, solid_boxes):
-    """Fluid particles filling each box of ``regions``, minus any solid box."""
+def build_fluid(regions, spacing, solid_boxes, dim=None):
+    """Fluid particles filling each box of ``regions``, minus any solid box.
+
+    ``dim`` only shapes the empty result of no regions, (0, dim); by default it is that of the
+    solid boxes (2 when there are none either).
+    """
     if not regions:
-        return np.zeros((0, 2))
+        if dim is None:
+            dim = len(solid_boxes[0][0]) if solid_boxes else 2
+        return np.zeros((0, dim))
     pts = np.concatenate([lattice_in_box(lo, hi, spacing) for lo, hi in regions])
     key = np.round(pts / (0.25 * spacing)).astype(np.int64)
     _, first = np.unique(key, axis=0, return_index=True)

@@ -222,7 +222,7 @@ def solid_reaction(pos, p, nbr, count, re, n0, kind, use_min, volume, rows):
     -V D/n0 (P_i + P_j) r_ij/|r_ij|^2 W (r_ij = r_j - r_i; with use_min the term
     (P_j - P_min,i) of Koshizuka's form). Solid particle j receives minus that, summed
     over its fluid neighbours, so the fluid and the solid exchange equal and opposite
-    forces (action = reaction, pair by pair). Returns (len(rows), D) forces [N/m in 2D].
+    forces (action = reaction, pair by pair). Returns (len(rows), D) forces [N/m in 2D, N in 3D].
     """
     n, dim = pos.shape
     base = np.zeros(n)

@@ -45,6 +45,22 @@ def _use_threads(threads: int) -> None:
     numba.set_num_threads(most if threads <= 0 else min(threads, most))
 
 
+def _check_dimension(pos, vel, params, domain):
+    """Refuse inputs whose coordinates disagree with ``params.dim`` (2 or 3).
+
+    The reference values n0, lambda and |F|0 are those of the square (2D) or cubic (3D) lattice
+    of ``params.dim``, so 3D particles with the default ``dim = 2`` would run with the wrong ones.
+    """
+    dim = params.dim
+    if dim not in (2, 3):
+        raise ValueError(f"dim must be 2 or 3, got {dim!r}")
+    for name, arr in (("pos", pos), ("vel", vel), ("domain lower", domain[0]), ("domain upper", domain[1]),
+                      ("gravity", params.gravity)):
+        shape = np.shape(arr)
+        if (shape[-1] if shape else 0) != dim:
+            raise ValueError(f"{name} has shape {shape}, not {dim} coordinates (dim = {dim})")
+
+
 class Divergence(RuntimeError):
     """The fluid state became unphysical (NaN, runaway velocity, PPE failure)."""
 
@@ -57,7 +73,7 @@ class MPSParameters:
     dim: int = 2
     density: float = 1000.0
     viscosity: float = 1.0e-6
-    gravity: tuple = (0.0, -9.81)
+    gravity: tuple = (0.0, -9.81)  # one component per axis, the last axis vertical: (0, 0, -9.81) in 3D
     re_ratio: float = 2.1
     gamma: float = 0.01
     surface_threshold: float = 0.9
@@ -113,6 +129,7 @@ class MPSSolver:
     """
 
     def __init__(self, pos, vel, kind, params: MPSParameters, domain, parent=None):
+        _check_dimension(pos, vel, params, domain)
         self.p = params
         self.dim = params.dim
         ref = lattice_reference(params.spacing, params.re, params.dim)
