@@ -3,13 +3,14 @@
 :data:`SCHEMA` holds the tables (``[scene]``, ``[fluid]``, ...), :data:`ARRAYS` the arrays of
 tables (``[[fluid.regions]]``, ``[[walls]]``, ...). ``docs/scenes.md`` is generated from them
 (:func:`markdown`; ``python -m coupler.app.scene > docs/scenes.md``), so the documentation cannot
-drift from the code. The schema restates no setting that the code already fixes: the choice lists
-come from the code that implements them (the PPE solvers of fluid_mps, the coupling schemes and
-accelerators, the beam geometries and damping stiffnesses of structure_fem, the adapters of
-adapters.registry with those of third-party entry points), and the defaults of the fluid's
-parameters, the beam and its time integrator are the defaults of :class:`fluid_mps.MPSParameters`,
-:class:`structure_fem.Beam` and :class:`structure_fem.BeamSolver`. coupler/app/scene.py checks a
-scene against it; adapters/spec.py holds the typed sections it resolves into.
+drift from the code. Choices and defaults come from the code that implements them where the
+schema may import it: the PPE solvers of fluid_mps, the coupling schemes and accelerators, the
+adapters of adapters.registry (with those of third-party entry points, looked up when a scene is
+checked), the defaults of :class:`fluid_mps.MPSParameters`. structure_fem's are written out in
+:data:`BEAM`, :data:`SOLVER`, :data:`GEOMETRIES` and :data:`RAYLEIGH_STIFFNESS` (a fluid-only run
+never imports structure_fem) and tests/app/test_scene_spec.py holds them equal to the code's.
+coupler/app/scene.py checks a scene against the schema; adapters/spec.py holds the typed sections
+it resolves into.
 """
 from __future__ import annotations
 
@@ -18,12 +19,10 @@ import math
 from dataclasses import MISSING, dataclass, fields
 from typing import Any
 
-import structure_fem as sf
 from adapters.registry import adapters as _registered
 from coupler.schemes.settings import ACCELERATORS, SCHEMES
 from fluid_mps import MPSParameters
 from fluid_mps.ppe import PPESolver
-from structure_fem.beam import GEOMETRIES, RAYLEIGH_STIFFNESS
 
 REQUIRED = object()
 
@@ -55,9 +54,15 @@ def _code_defaults(cls_or_function) -> dict[str, Any]:
 
 
 MPS = _code_defaults(MPSParameters)  # [fluid] keys that are MPS parameters
-BEAM = _code_defaults(sf.Beam)  # [[structures]]: argument of structure_fem.Beam -> default
-SOLVER = _code_defaults(sf.BeamSolver.__init__)  # [structure]: argument of BeamSolver -> default
+# structure_fem's own defaults and choices, written out because a fluid-only run must not import
+# structure_fem (tests/fluid/test_stability.py); tests/app/test_scene_spec.py holds them equal to the code's
+BEAM = {"direction": (0.0, 1.0), "nu": 0.3, "n_elements": 20, "rayleigh": (0.0, 0.0), "geometry": "corotational",
+        "plane_strain": False, "rayleigh_stiffness": "material"}  # structure_fem.Beam argument -> default
+SOLVER = {"scheme": "newmark", "beta": 0.25, "gamma": 0.5, "rho_inf": 0.9, "alpha": -0.05, "tol": 1.0e-8,
+          "max_iter": 30}  # structure_fem.BeamSolver argument -> default
 INTEGRATORS = ("newmark", "generalized-alpha", "hht")  # BeamSolver(scheme=...)
+GEOMETRIES = ("corotational", "linear")  # structure_fem.beam.GEOMETRIES
+RAYLEIGH_STIFFNESS = ("material", "tangent", "initial")  # structure_fem.beam.RAYLEIGH_STIFFNESS
 
 
 class _adapter_names:

@@ -61,15 +61,33 @@ def test_defaults_are_the_solvers_own():
     assert (st["poisson_ratio"].default, st["elements"].default, st["geometry"].default) == (beam.nu, beam.n_elements,
                                                                                              beam.geometry)
     assert tuple(st["rayleigh"].default) == beam.rayleigh and st["damping_stiffness"].default == beam.rayleigh_stiffness
+    assert st["direction"].default == list(beam.direction) and st["plane_strain"].default == beam.plane_strain
     solver = sf.BeamSolver(beam)
     ss = schema.SCHEMA["structure"]
     assert (ss["beta"].default, ss["gamma"].default, ss["newton_tolerance"].default,
             ss["newton_max_iterations"].default) == (solver.beta, solver.gamma, solver.tol, solver.max_iter)
+    import inspect
+
+    code = {k: p.default for k, p in inspect.signature(sf.BeamSolver).parameters.items()
+            if p.default is not inspect.Parameter.empty and k != "t0"}
+    assert code == schema.SOLVER
+    assert {k: getattr(beam, k) for k in schema.BEAM if k != "direction"} == {
+        k: v for k, v in schema.BEAM.items() if k != "direction"}
 
 
 def test_choices_come_from_the_code():
+    from coupler.schemes.settings import ACCELERATORS, SCHEMES
+
     assert schema.SCHEMA["fluid"]["ppe_method"].choices == PPESolver.METHODS
+    assert schema.SCHEMA["coupling"]["scheme"].choices == SCHEMES
+    assert schema.SCHEMA["coupling"]["accelerator"].choices == ACCELERATORS
+    # written out (the schema does not import structure_fem), held equal here
     assert schema.ARRAYS["structures"]["geometry"].choices == sf.beam.GEOMETRIES
+    assert schema.ARRAYS["structures"]["damping_stiffness"].choices == sf.beam.RAYLEIGH_STIFFNESS
+    for scheme in schema.SCHEMA["structure"]["integrator"].choices:
+        sf.BeamSolver(sf.Beam(n_elements=2), scheme=scheme)
+    with pytest.raises(sf.StructureInputError):
+        sf.BeamSolver(sf.Beam(n_elements=2), scheme="euler")
 
 
 def test_a_third_party_adapter_is_accepted_by_validation(monkeypatch):
