@@ -221,15 +221,18 @@ def interpolate(start, end, tau, window):
     """Boundary motion of an implicit iteration at time tau in [0, window] of the window.
 
     Quadratic in time through the start position and velocity and the end
-    position of the current iterate: x(tau) = x0 + v0 tau + (x1 - x0 - v0 T) tau^2/T^2.
+    position of the current iterate: x(tau) = x0 + v0 tau + (x1 - x0 - v0 T) tau^2/T^2,
+    with its rate and its (constant) second rate, so that the result has every key of the
+    kinematics (x, theta, v, omega, a, alpha).
     """
     r = tau / window
     out = {}
-    for xk, vk in (("x", "v"), ("theta", "omega")):
+    for xk, vk, ak in (("x", "v", "a"), ("theta", "omega", "alpha")):
         x0 = np.asarray(start[xk], float)
         v0 = np.asarray(start[vk], float)
         x1 = np.asarray(end[xk], float)
         c = x1 - x0 - v0 * window
         out[xk] = x0 + v0 * tau + c * r * r
         out[vk] = v0 + 2.0 * c * r / window
+        out[ak] = 2.0 * c / (window * window)
     return out

@@ -81,3 +81,24 @@ def _cmdline(pid):
         return Path(f"/proc/{pid}/cmdline").read_text()
     except OSError:
         return ""
+
+
+def test_restart_of_an_implicit_run_is_bitwise(tmp_path):
+    """An implicit run restarts from its checkpoint too (the fluid's stored boundary motion after an
+    implicit window lacked the accelerations a fresh participant has, so the restart refused the
+    checkpoint: "keys ... differ")."""
+    sets = ["scene.t_end=0.06", "coupling.checkpoint_windows=2", "coupling.checkpoint_keep=10",
+            'coupling.scheme="implicit"', 'coupling.on_nonconvergence="warn"']
+    full = tmp_path / "full"
+    assert run_coupled(load_scene("dam_break_plate", sets), full, quiet=True).status == "completed"
+    part = tmp_path / "part"
+    shutil.copytree(full, part)
+    for p in sorted((part / "checkpoints").glob("*.ckpt"))[1:]:  # restart from the first one
+        p.unlink()
+    r = subprocess.run(MPSFEM + ["run", "--restart", str(part), "--single-process", "--quiet"],
+                       capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    a, b = _series(full), _series(part)
+    for k in a[0]:
+        assert np.array_equal(a[0][k], b[0][k]), k
+    assert np.array_equal(a[1], b[1]) and np.array_equal(a[2], b[2])
