@@ -34,6 +34,7 @@ coupler/wire/hub.py, the CURVE keys in coupler/wire/keys.py, the errors in coupl
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time as _time
 import weakref
@@ -110,18 +111,27 @@ class Counters:
 
 
 def _background_loop(ref, stop: threading.Event, lock: threading.RLock, tick: float) -> None:
-    """Body of the background thread: service the socket (heartbeats,
-    liveness, incoming messages) whenever the owning thread is not doing so."""
-    while not stop.wait(tick):
+    """Body of the background thread: service the socket (heartbeats, liveness, incoming messages)
+    whenever the owning thread is not doing so.  It sleeps until the next heartbeat or liveness
+    check falls due (``Endpoint._due_at``, at most a heartbeat interval), not in fixed ticks: one
+    wake-up a heartbeat interval, so a busy or waiting process is not interrupted ten times a
+    second (each wake-up takes the GIL from the owning thread and back)."""
+    delay = tick
+    while not stop.wait(delay):
+        endpoint = ref()
+        if endpoint is None or endpoint._closed:
+            return
         if not lock.acquire(blocking=False):
-            continue  # the owning thread is servicing the socket itself
+            # the owning thread is servicing the socket itself (its wait sends what falls due)
+            delay = endpoint._delay(tick)
+            endpoint = None
+            continue
         try:
-            endpoint = ref()
-            if endpoint is None or endpoint._closed:
-                return
             endpoint._service(0.0)
+            delay = endpoint._delay(1e-3)
         except Exception:  # keep heartbeating whatever happens
             log.exception("transport background thread error")
+            delay = tick
         finally:
             endpoint = None
             lock.release()
@@ -142,6 +152,7 @@ class Endpoint:
         self.timeout = float(timeout)
         self.max_bytes = int(max_bytes)
         self._tick = min(self.heartbeat_interval / 4.0, 0.1)
+        self._due_at = 0.0  # monotonic time of the next heartbeat or liveness check (see _service)
         self._ctx = zmq.Context()
         self._lock = threading.RLock()
         self._stop = threading.Event()
@@ -208,7 +219,7 @@ class Endpoint:
     def _service(self, timeout_s: float) -> None:
         """Poll once (up to ``timeout_s``), handle what arrived, then send due
         heartbeats and check liveness.  Called with the lock held."""
-        events = dict(self._poller.poll(max(0, int(timeout_s * 1000))))
+        events = dict(self._poller.poll(max(0, math.ceil(timeout_s * 1000))))
         if self._sock in events:
             for _ in range(MAX_DRAIN):
                 try:
@@ -220,6 +231,12 @@ class Endpoint:
         now = _time.monotonic()
         self._heartbeats(now)
         self._liveness(now)
+        self._due_at = self._next_due()
+
+    def _delay(self, least: float) -> float:
+        """Seconds until the next heartbeat or liveness check is due: at least ``least``, at most a
+        heartbeat interval (so that a hello reaches a hub whose owner is busy within that)."""
+        return min(self.heartbeat_interval, max(least, self._due_at - _time.monotonic()))
 
     def _on_other_events(self, events: dict) -> None:
         pass
@@ -241,7 +258,8 @@ class Endpoint:
                 if remaining <= 0:
                     raise TransportTimeout(f"{self.name}: timed out after {timeout:g} s "
                                            f"waiting for {what()}")
-                self._service(min(remaining, self._tick))
+                # poll until a message comes or the next heartbeat / liveness check is due
+                self._service(min(remaining, self._delay(0.0)))
 
     def _send_frames(self, frames: list, deadline: float | None) -> bool:
         """Send without blocking; retry on a full queue until ``deadline``
@@ -270,5 +288,10 @@ class Endpoint:
         raise NotImplementedError
 
     def _liveness(self, now: float) -> None:
+        raise NotImplementedError
+
+    def _next_due(self) -> float:
+        """Monotonic time at which the next heartbeat is to be sent or the other side's silence
+        reaches the timeout (plus 1 ms, so that the check then finds it over); inf if none."""
         raise NotImplementedError
 

@@ -488,6 +488,13 @@ class Hub(Endpoint):
                 except Exception as exc:
                     log.debug("hub: heartbeat to %s failed: %s", peer.name, exc)
 
+    def _next_due(self) -> float:
+        due = float("inf")
+        for peer in self._peers.values():
+            if not peer.departed:
+                due = min(due, peer.last_sent + self.heartbeat_interval, peer.last_heard + self.timeout + 1e-3)
+        return due
+
     def _liveness(self, now: float) -> None:
         for peer in list(self._peers.values()):
             silent = now - peer.last_heard

@@ -120,6 +120,7 @@ class PeerLink(Endpoint):
         with self._lock:
             self._registered = True
             self._last_heard = _time.monotonic()
+            self._due_at = self._next_due()
             self.welcome = dict(reply.body)
         return self.welcome
 
@@ -252,6 +253,11 @@ class PeerLink(Endpoint):
                 self._send("heartbeat", {}, 0, 0.0)
             except Exception as exc:
                 log.debug("%s: heartbeat failed: %s", self.name, exc)
+
+    def _next_due(self) -> float:
+        if not self._registered or self._lost is not None:
+            return float("inf")
+        return min(self._last_sent + self.heartbeat_interval, self._last_heard + self.timeout + 1e-3)
 
     def _liveness(self, now: float) -> None:
         if self._registered and self._lost is None:

@@ -253,6 +253,7 @@ def test_a_huge_stranger_message_during_a_run_changes_nothing(tmp_path):
     connection that never said hello, mid-run: the run completes, bit for bit the run without it."""
     import zmq
 
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "wire"))  # tests/wire/ (test_security)
     from test_security import _big_hello
 
     big = _big_hello()
