@@ -1,4 +1,5 @@
-"""Tests of the transport (coupler/wire/hub.py, link.py, endpoint.py, keys.py) on loopback (tcp://127.0.0.1 and ipc in a tmp dir).
+"""Tests of the transport (coupler/wire/hub.py, link.py, endpoint.py, keys.py) on loopback
+(tcp://127.0.0.1 and ipc in a tmp dir).
 
 Timeouts are short (heartbeat 0.1 s, timeout 1 s) except in the SIGKILL
 test, which uses the defaults (1 s / 5 s) to check the documented bound.
