@@ -98,3 +98,29 @@ def test_the_pages_adapter_saves_and_restores_a_step_exactly(tmp_path, monkeypat
     restored.initialize(scfg)
     restored.import_state(a.export_state())  # a checkpoint: data-only bytes, same state
     assert np.array_equal(restored.kinematics()["plate"]["x"], a.kinematics()["plate"]["x"])
+
+
+def _documented_modules() -> set[str]:
+    """The .py files the "Modules" table of the page names (``a/b.py``, ``c.py`` in a cell: both in a/)."""
+    text = DOC.read_text()
+    table = text[text.index("## Modules"):text.index("\n## ", text.index("## Modules") + 1)]
+    named = set()
+    for row in table.splitlines():
+        if not row.startswith("| `"):
+            continue
+        folder = ""
+        for item in re.findall(r"`([^`]+)`", row.split("|")[1]):
+            if "/" in item:
+                folder = item.rpartition("/")[0]
+                named.add(item)
+            else:
+                named.add(f"{folder}/{item}")
+    return {m for m in named if m.endswith(".py")}
+
+
+def test_the_module_table_names_every_module_and_only_existing_ones():
+    present = {str(p.relative_to(ROOT)) for pkg in ("fluid_mps", "structure_fem", "adapters", "coupler")
+               for p in (ROOT / pkg).rglob("*.py") if p.name != "__init__.py"}
+    named = _documented_modules()
+    assert not present - named, f"docs/architecture.md has no row for {sorted(present - named)}"
+    assert not named - present, f"docs/architecture.md names modules that do not exist: {sorted(named - present)}"
