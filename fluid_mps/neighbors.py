@@ -76,9 +76,9 @@ def _bucket(keys, ncells):
 
 @njit(cache=True, parallel=True)
 def _fill_table(pos, keys, cell_start, order, offsets, re, width, rows):
-    """Rows 0..rows-1 of the table (later rows get count 0); returns (nbr, count, largest count)."""
+    """Rows 0..rows-1 of the table (later particles get count 0 and no row); returns (nbr, count, largest count)."""
     n, dim = pos.shape
-    nbr = np.empty((n, width), dtype=np.int32)
+    nbr = np.empty((rows, width), dtype=np.int32)
     count = np.zeros(n, dtype=np.int32)
     re2 = re * re
     for i in prange(rows):
@@ -105,12 +105,13 @@ def _fill_table(pos, keys, cell_start, order, offsets, re, width, rows):
 def neighbour_table(pos, grid: CellGrid, re: float, width: int = 32, rows: int | None = None):
     """Neighbours j != i with |r_j - r_i| < re, as ``(nbr, count)``.
 
-    ``nbr`` has shape (N, width) and row i is valid up to ``count[i]``. Only
-    the first ``rows`` particles get their rows filled (default all; the MPS
-    solver skips the dummy particles, which come last and whose own
-    neighbourhoods no operator reads), though any particle can appear as a
-    neighbour. Returns the table and the width actually used (grown when
-    needed).
+    ``nbr`` has shape (rows, width) and row i is valid up to ``count[i]`` (shape N).
+    Only the first ``rows`` particles get rows (default all; the MPS solver
+    skips the dummy particles, which come last and whose own neighbourhoods no
+    operator reads: every kernel reads ``nbr[i, :count[i]]``, and count is 0
+    beyond ``rows``, so their rows need no memory: half the particles
+    of a 3D tank), though any particle can appear as a neighbour. Returns the
+    table and the width actually used (grown when needed).
     """
     n = len(pos)
     rows = n if rows is None else int(rows)
