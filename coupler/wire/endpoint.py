@@ -242,7 +242,9 @@ class Endpoint:
         pass
 
     def _recv_frames(self) -> list:
-        return self._sock.recv_multipart(zmq.NOBLOCK)
+        """The frames of one message, each a memoryview of the received buffer (no copy into bytes;
+        the decoder reads the view)."""
+        return [f.buffer for f in self._sock.recv_multipart(zmq.NOBLOCK, copy=False)]
 
     def _wait(self, ready: Callable[[], object], timeout: float, what: Callable[[], str]):
         """Service the socket until ``ready()`` returns something other than
@@ -267,7 +269,9 @@ class Endpoint:
         because the destination is unknown/unreachable or the queue is full."""
         while True:
             try:
-                self._sock.send_multipart(frames, zmq.NOBLOCK)
+                # copy=False: frames of 64 KiB or more (zmq.COPY_THRESHOLD) are handed to libzmq
+                # without a copy (the encoded bytes are immutable), smaller ones are copied
+                self._sock.send_multipart(frames, zmq.NOBLOCK, copy=False)
                 return True
             except zmq.Again:
                 pass

@@ -338,14 +338,14 @@ class Hub(Endpoint):
             self._count(self._rid_name.get(rid, name), received=sum(len(p) for p in parts))
 
     def _recv_frames(self) -> list:
-        if self._roles is None:
-            return self._sock.recv_multipart(zmq.NOBLOCK)
+        """[routing id (bytes), then a memoryview of each received frame (not copied)]."""
         frames = self._sock.recv_multipart(zmq.NOBLOCK, copy=False)
-        try:  # the ZAP user id of a CURVE connection: the z85 public key of the client
-            self._frame_user = frames[-1].get("User-Id")
-        except Exception:
-            self._frame_user = None
-        return [f.bytes for f in frames]
+        if self._roles is not None:
+            try:  # the ZAP user id of a CURVE connection: the z85 public key of the client
+                self._frame_user = frames[-1].get("User-Id")
+            except Exception:
+                self._frame_user = None
+        return [frames[0].bytes] + [f.buffer for f in frames[1:]]
 
     def _handle(self, rid: bytes, name: str | None, parts: list) -> None:
         if len(parts) != 1:

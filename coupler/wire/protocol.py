@@ -107,6 +107,9 @@ MAX_ARRAY_LEN = 1 << 20
 STREAM_BYTES = 1 << 20
 STREAM_CHUNK = 256 * 1024
 
+#: Arrays of at least this many bytes are packed from a view of their memory, not a copy.
+ZERO_COPY_BYTES = 4096
+
 #: Header keys, in the order they are written.
 HEADER_KEYS = ("version", "sender", "kind", "window", "time", "seq", "body")
 
@@ -186,7 +189,10 @@ def _array_to_wire(arr: np.ndarray) -> dict:
         _ND_KEY: True,
         "dtype": key,
         "shape": [int(n) for n in arr.shape],
-        "data": arr.tobytes(order="C"),
+        # a large C-ordered array is packed straight from its memory (msgpack copies it once, into
+        # the message); the bytes are the same as tobytes' (tests/wire/test_protocol.py)
+        "data": memoryview(arr.reshape(-1)).cast("B") if arr.nbytes >= ZERO_COPY_BYTES and arr.flags.c_contiguous
+        else arr.tobytes(order="C"),
     }
 
 

@@ -410,3 +410,25 @@ def test_fuzz_replaced_header_field(msg, key, value):
     d = msgpack.unpackb(encode(msg))
     d[key] = value
     decode_or_refuse(pack(d))
+
+
+@pytest.mark.parametrize("arr", [np.arange(600.0).reshape(20, 30), np.arange(4096, dtype="<i4"),
+                                 np.ones(5000, bool), np.arange(8192.0)[::2], np.zeros((0, 4096)),
+                                 np.arange(1024.0).reshape(32, 32).T, np.arange(600.0).astype(">f8")])
+def test_large_arrays_pack_from_their_memory_to_the_same_bytes(arr):
+    """Arrays of ZERO_COPY_BYTES or more travel from a view of their memory (no tobytes copy); the
+    message is byte for byte the one of the copy (C order, little endian), and decodes to the array."""
+    from coupler.wire import protocol
+
+    msg = Message("coupler", "advance", 1, 0.5, 2, {"a": arr, "n": [arr[:1]]})
+    raw = encode(msg)
+    tagged = {"__nd__": True, "dtype": arr.dtype.newbyteorder("<").str, "shape": list(arr.shape),
+              "data": np.ascontiguousarray(arr).astype(arr.dtype.newbyteorder("<")).tobytes()}
+    first = {**tagged, "shape": list(arr[:1].shape),
+             "data": np.ascontiguousarray(arr[:1]).astype(arr.dtype.newbyteorder("<")).tobytes()}
+    assert raw == msgpack.packb({"version": 1, "sender": "coupler", "kind": "advance", "window": 1, "time": 0.5,
+                                 "seq": 2, "body": {"a": tagged, "n": [first]}}, use_bin_type=True)
+    got = decode(raw).body["a"]
+    assert got.dtype == arr.dtype.newbyteorder("<") and np.array_equal(got, arr) and got.flags.writeable
+    assert arr.nbytes < protocol.ZERO_COPY_BYTES or not arr.flags.c_contiguous or arr.dtype.byteorder == ">" \
+        or isinstance(protocol._array_to_wire(arr)["data"], memoryview)
