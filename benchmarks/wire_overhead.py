@@ -19,7 +19,10 @@ PYTHONPATH to a copy of a commit (``git archive``) to measure that commit while 
 The number of windows comes from each run's results.h5 (``coupling/windows/window``).  Printed:
 each run, each pair's overhead, and the median over the pairs; also the CPU seconds of all
 processes of a run (user + system of the waited children) and the machine's load during the
-runs, from /proc/stat: the share of the two cores busy, and the part of it not ours.
+runs, from /proc/stat: the share of the two cores busy, and the part of it not ours.  A second
+measure that bursts of load do not reach: the median over a run's windows of the window's wall
+time less the participants' own advance times ("rest", from results.h5: ``wall - wall_fluid -
+wall_structure``), three processes against one, of the long runs.
 
 ``--load`` starts ``python -c "while 1: pass"`` (same niceness as this script) for the whole
 measurement: one core taken by another job, the situation in which the three processes once
@@ -45,6 +48,14 @@ import tempfile
 import textwrap
 import time
 from pathlib import Path
+
+import numpy as np
+
+# as `mpsfem run` sets it for its fluid and structure processes: otherwise --single-process alone
+# runs OpenBLAS with a thread per core (cpu time above wall time), which measures BLAS threads,
+# not the wire
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 
 def _mpsfem():
     import shutil
@@ -83,12 +94,16 @@ def run_once(scene, t_end, single, sets, folder):
     import h5py
 
     with h5py.File(out / "r" / "results.h5", "r") as f:
-        windows = len(f["coupling/windows/window"])
+        w = f["coupling/windows"]
+        windows = len(w["window"])
+        # a window's wall time less the participants' own (advance measured where it ran): messages,
+        # encoding, waiting for a core, and the coupler's bookkeeping; median, so bursts of load drop out
+        rest = float(np.median(w["wall"][()] - w["wall_fluid"][()] - w["wall_structure"][()]))
     tick = os.sysconf("SC_CLK_TCK")
     ncpu = os.cpu_count() or 1
     busy = (b1 - b0) / max(1, j1 - j0)
     others = max(0.0, ((b1 - b0) / tick - cpu) / (wall * ncpu))
-    return wall, cpu, windows, busy, others
+    return wall, cpu, windows, busy, others, rest
 
 
 def overhead(args) -> None:
@@ -105,15 +120,17 @@ def overhead(args) -> None:
                 print(f"\n{scene}: t_end {args.long} and {args.short}, {args.pairs} pairs, "
                       f"load average before {os.getloadavg()[0]:.2f}")
                 print(f"{'pair':>4} {'processes':>9} {'t_end':>6} {'windows':>7} {'wall s':>7} {'cpu s':>7} "
-                      f"{'busy':>5} {'others':>6}")
-                per, cpu_per = [], []
+                      f"{'busy':>5} {'others':>6} {'rest ms':>7}")
+                per, cpu_per, rest = [], [], {False: [], True: []}
                 for i in range(args.pairs):
                     got = {}
                     order = kinds[i % 4:] + kinds[:i % 4]
                     for single, t_end in order:
                         got[single, t_end] = r = run_once(scene, t_end, single, args.set, folder)
                         print(f"{i:>4} {1 if single else 3:>9} {t_end:>6g} {r[2]:>7} {r[0]:>7.3f} {r[1]:>7.3f} "
-                              f"{r[3]:>5.0%} {r[4]:>6.0%}", flush=True)
+                              f"{r[3]:>5.0%} {r[4]:>6.0%} {1e3 * r[5]:>7.3f}", flush=True)
+                        if t_end == args.long:
+                            rest[single].append(r[5])
                     (w3l, c3l, nl, *_), (w3s, c3s, ns, *_) = got[False, args.long], got[False, args.short]
                     (w1l, c1l, *_), (w1s, c1s, *_) = got[True, args.long], got[True, args.short]
                     n = nl - ns
@@ -125,6 +142,9 @@ def overhead(args) -> None:
                 print(f"{scene}: median overhead {1e3 * statistics.median(per):.2f} ms a window "
                       f"(pairs: {', '.join(f'{1e3 * p:.2f}' for p in per)}), cpu "
                       f"{1e3 * statistics.median(cpu_per):.2f} ms; load average after {os.getloadavg()[0]:.2f}")
+                r3, r1 = statistics.median(rest[False]), statistics.median(rest[True])
+                print(f"{scene}: in-run median time a window outside the participants' work (rest): three "
+                      f"processes {1e3 * r3:.3f} ms, one {1e3 * r1:.3f} ms, difference {1e3 * (r3 - r1):.3f} ms")
     finally:
         if competitor is not None:
             competitor.kill()
@@ -198,8 +218,6 @@ def idle(seconds: float) -> None:
 
 
 def pingpong(n: int) -> None:
-    import numpy as np
-
     from coupler.wire.protocol import Message, decode, encode
 
     body = {"dt": 1e-3, "data": {"kinematics": {"obstacle": {"x": np.zeros((21, 2)), "theta": np.zeros(21)}}}}
