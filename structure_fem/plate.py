@@ -50,7 +50,7 @@ import scipy.sparse.linalg as spla
 
 from .errors import StructureInputError, finite_number, finite_positive
 
-__all__ = ["Plate", "EDGES", "mitc4_element_matrices", "shape_functions"]
+__all__ = ["Plate", "EDGES", "mitc4_element_matrices", "shape_functions", "spd_lu"]
 
 EDGES = ("x0", "x1", "y0", "y1")
 SHEAR_CORRECTION = 5.0 / 6.0
@@ -138,6 +138,14 @@ def mitc4_element_matrices(X, E, nu, h, rho):
         M += det[:, None, None] * (Nm.T * inertia) @ Nm
         f[:, 0::3] += det[:, None] * N
     return K, M, f
+
+
+def spd_lu(A):
+    """SuperLU factors of a symmetric positive definite sparse matrix: symmetric minimum-degree
+    ordering of ``A + A^T`` and diagonal pivots (none needed for SPD), about half the fill and the
+    solve time of the default column ordering on plate meshes."""
+    return spla.splu(sp.csc_matrix(A), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                     options={"SymmetricMode": True})
 
 
 class Plate:
@@ -311,7 +319,7 @@ class Plate:
         if self.fixed_dofs.size == 0:
             raise StructureInputError("clamped", "a static analysis needs a support (the plate is free)")
         u = np.zeros(self.ndof)
-        u[self.free_dofs] = spla.spsolve(self.reduced(self.K).tocsc(), F[self.free_dofs])
+        u[self.free_dofs] = spd_lu(self.reduced(self.K)).solve(F[self.free_dofs])
         return u
 
     def natural_frequencies(self, n_modes=6, method="auto"):
@@ -330,7 +338,10 @@ class Plate:
         sparse = method == "sparse" or (method == "auto" and nf > 1500 and n < nf // 2
                                         and self.fixed_dofs.size > 0)
         if sparse:
-            w2, V = spla.eigsh(self.reduced(self.K).tocsc(), k=n, M=self.reduced(self.M).tocsc(), sigma=0.0)
+            Kf = self.reduced(self.K)
+            lu = spd_lu(Kf)
+            op = spla.LinearOperator(Kf.shape, matvec=lu.solve, dtype=float)
+            w2, V = spla.eigsh(Kf.tocsc(), k=n, M=self.reduced(self.M).tocsc(), sigma=0.0, OPinv=op)
             order = np.argsort(w2)
             w2, V = w2[order], V[:, order]
             V = V / np.sqrt(np.einsum("ij,ij->j", V, self.reduced(self.M) @ V))   # mass-normalise

@@ -14,7 +14,7 @@ is conserved exactly).  Written for ``u_{n+1}`` the system is linear with the ma
 
     J = (1 - am)/(beta dt^2) M + (1 - af) [gamma/(beta dt) C + K]                               (D2)
 
-restricted to the free dofs, factorised once per ``dt`` (``scipy.sparse.linalg.splu``) and reused.
+restricted to the free dofs, factorised once per ``dt`` (:func:`~structure_fem.plate.spd_lu`) and reused.
 Rayleigh damping ``C = alpha1 M + alpha2 K`` (the plate's ``rayleigh``): every undamped mode keeps its
 shape and decays with ``zeta = alpha1/(2 omega) + alpha2 omega/2``.
 """
@@ -23,11 +23,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import scipy.sparse.linalg as spla
 
 from .errors import StructureInputError
 from .newmark import BeamState, StepInfo, integrator_parameters
-from .plate import Plate
+from .plate import Plate, spd_lu
 
 __all__ = ["PlateSolver", "PlateState"]
 
@@ -105,7 +104,7 @@ class PlateSolver:
         f_int = p.K @ s.u
         rhs = (f_ext - f_int - p.C @ s.v)[self._free]
         s.a = np.zeros(p.ndof)
-        s.a[self._free] = spla.spsolve(self._Mf, rhs)
+        s.a[self._free] = spd_lu(self._Mf).solve(rhs)
         s.f_int, s.f_ext = f_int, f_ext
 
     def _external(self, load, t):
@@ -127,7 +126,7 @@ class PlateSolver:
             J = ((1 - am) / (beta * dt * dt)) * self._Mf + (1 - af) * ((gamma / (beta * dt)) * self._Cf + self._Kf)
             if len(self._lu) > 8:
                 self._lu.clear()
-            self._lu[dt] = spla.splu(J.tocsc())
+            self._lu[dt] = spd_lu(J)
         return self._lu[dt]
 
     def advance(self, dt: float, load=None) -> StepInfo:
