@@ -312,6 +312,39 @@ class Plate:
         w = np.asarray(u, dtype=float)[0::3]
         return np.sum(N * w[self.elements[e]], axis=1)
 
+    def _face_z(self, face):
+        if face not in ("top", "bottom"):
+            raise StructureInputError("face", f"must be 'top' (z = +h/2) or 'bottom' (z = -h/2), got {face!r}")
+        return 0.5 * self.thickness * (1.0 if face == "top" else -1.0)
+
+    def face_motion(self, u, xy, face) -> np.ndarray:
+        """Displacements (n, 3) of the points ``(x, y, +-h/2)`` of a face (``"top"``/``"bottom"``) under
+        the dof vector ``u`` (or velocities under a velocity vector): ``(z theta_y, -z theta_x, w)`` with
+        ``w, theta`` interpolated by the element shape functions."""
+        z = self._face_z(face)
+        e, r, s = self.locate(xy)
+        N = shape_functions(r, s)[0]
+        U = np.asarray(u, dtype=float).reshape(-1, 3)[self.elements[e]]     # (n, 4, 3)
+        w, tx, ty = (np.sum(N * U[:, :, c], axis=1) for c in range(3))
+        return np.column_stack([z * ty, -z * tx, w])
+
+    def face_load(self, xy, forces, face) -> np.ndarray:
+        """Nodal forces and moments of point forces ``forces`` (n, 3) on a face: the transpose of
+        :meth:`face_motion`, so ``F . face_motion(u) = face_load(F) . u`` for every ``u`` (the work of the
+        point forces is that of the nodal loads).  The total ``F_z`` and the moments about the x and y axes
+        through the mid-surface are kept exactly; the in-plane resultant is not carried (no membrane dofs)."""
+        z = self._face_z(face)
+        e, r, s = self.locate(xy)
+        Fp = np.asarray(forces, dtype=float).reshape(-1, 3)
+        if Fp.shape[0] != e.shape[0] or not np.all(np.isfinite(Fp)):
+            raise StructureInputError("forces", f"must be finite with shape ({e.shape[0]}, 3)")
+        N = shape_functions(r, s)[0]
+        comp = np.column_stack([Fp[:, 2], -z * Fp[:, 1], z * Fp[:, 0]])       # (w, theta_x, theta_y)
+        F = np.zeros(self.ndof)
+        dofs = 3 * self.elements[e][:, :, None] + np.arange(3)                 # (n, 4, 3)
+        np.add.at(F, dofs.ravel(), (N[:, :, None] * comp[:, None, :]).ravel())
+        return F
+
     # ------------------------------------------------------------------ analyses
     def solve_static(self, F) -> np.ndarray:
         """``u`` (ndof,) with ``K u = F`` on the free dofs (zero on the fixed ones)."""

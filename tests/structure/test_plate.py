@@ -265,3 +265,30 @@ def test_plate_verification_cases_pass():
     rows = cases()
     assert len(rows) == 10
     assert all(r["pass"] for r in rows), [r for r in rows if not r["pass"]]
+
+
+def test_face_motion_and_face_load_are_adjoint():
+    """Face kinematics of a rigid rotation, and work equivalence of the face loads (conservative transfer)."""
+    p = sf.Plate(a=1.5, b=0.6, thickness=0.05, nx=5, ny=3, clamped=())
+    rng = np.random.default_rng(3)
+    xy = rng.uniform([0, 0], [p.a, p.b], size=(40, 2))
+    th = 1e-3                                            # small rigid rotation about +x: w = y th
+    u = np.zeros(p.ndof)
+    u[0::3] = p.nodes[:, 1] * th
+    u[1::3] = th
+    top = p.face_motion(u, xy, "top")
+    np.testing.assert_allclose(top, np.column_stack([0 * xy[:, 0], -0.5 * p.thickness * th + 0 * xy[:, 0],
+                                                     xy[:, 1] * th]), atol=1e-15)
+    F = rng.normal(size=(40, 3))
+    u = rng.normal(size=p.ndof)
+    for face in ("top", "bottom"):
+        assert np.sum(F * p.face_motion(u, xy, face)) == pytest.approx(p.face_load(xy, F, face) @ u, rel=1e-12)
+    Fn = p.face_load(xy, F, "bottom")
+    z = -0.5 * p.thickness
+    x, y = p.nodes[:, 0], p.nodes[:, 1]
+    # moment about +x through the mid-surface: sum (y F_z - z F_y); about +y: sum (z F_x - x F_z)
+    assert Fn[0::3].sum() == pytest.approx(F[:, 2].sum(), rel=1e-12)
+    assert Fn[0::3] @ y + Fn[1::3].sum() == pytest.approx(np.sum(xy[:, 1] * F[:, 2] - z * F[:, 1]), rel=1e-12)
+    assert -Fn[0::3] @ x + Fn[2::3].sum() == pytest.approx(np.sum(z * F[:, 0] - xy[:, 0] * F[:, 2]), rel=1e-12)
+    with pytest.raises(StructureInputError, match="'face'"):
+        p.face_motion(u, xy, "left")
