@@ -33,8 +33,12 @@ def test_cantilever_strip_uniform_load_nu0(nx, ny):
     w_timo = w_eb + q * p.a**2 / (2.0 * 5.0 / 6.0 * p.E / 2.0 * p.thickness)
     assert w == pytest.approx(w_timo, rel=1e-5)
     # no twist, no spurious transverse bending: w is the same across the width
-    w_edge = p.solve_static(p.pressure_load(q))[3 * p.edge_nodes("x1")]
-    assert np.ptp(w_edge) <= 1e-9 * abs(w)
+    u = p.solve_static(p.pressure_load(q))
+    tip = p.edge_nodes("x1")
+    assert np.ptp(u[3 * tip]) <= 1e-9 * abs(w)
+    # right-handed rotations: theta_y = -w_x = -q a^3 / (6 E I / b) at the tip (O(1/nx^2)), theta_x = 0
+    np.testing.assert_allclose(u[3 * tip + 2], -q * p.a**3 / (6.0 * EI_b), rtol=1.0 / nx**2)
+    assert np.all(np.abs(u[3 * tip + 1]) <= 1e-9 * abs(u[3 * tip + 2]).max())
 
 
 def test_cantilever_strip_nu03_between_beam_values():
