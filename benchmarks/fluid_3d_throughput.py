@@ -12,8 +12,9 @@ MPSSolver at the spacing that gives about the asked number of fluid particles, o
 (MPSSolver.step's timings), the mean PPE iterations, fluid particle-steps per second (from the median
 total; "(CPU)" from the CPU time a step, which a machine shared with other jobs inflates less) and,
 with ``--t-start``, after that much simulated time. Each size runs in its own process,
-so that its peak resident memory (ru_maxrss, less the process's memory before the particles were
-built, every kernel loaded on a small tank first) gives the memory per particle.
+so that its resident memory, less the process's memory before the particles were built (every kernel
+loaded on a small tank first), gives the memory per particle (of all particles, solids included): at
+its peak (ru_maxrss: set-up and AMG build included) and held after the timed steps (/proc/self/statm).
 """
 from __future__ import annotations
 
@@ -54,7 +55,17 @@ def dam_break_3d(n_fluid, a=0.2, width=0.2, ppe="amg"):
 
 
 def _rss_bytes():
+    """Peak resident memory of this process so far."""
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # kB on Linux
+
+
+def _rss_now():
+    """Resident memory of this process now (Linux /proc; the peak where there is none)."""
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except OSError:
+        return _rss_bytes()
 
 
 def measure(n_fluid, steps, warmup, t_start, width, ppe):
@@ -62,7 +73,7 @@ def measure(n_fluid, steps, warmup, t_start, width, ppe):
     for _ in range(3):
         small.step(small.stable_dt(0.2))
     del small
-    base = _rss_bytes()
+    base, base_now = _rss_bytes(), _rss_now()
     solver = dam_break_3d(n_fluid, width=width, ppe=ppe)
     dt = solver.stable_dt(0.2)
     while solver.time < t_start:
@@ -73,7 +84,7 @@ def measure(n_fluid, steps, warmup, t_start, width, ppe):
     per, total, iters = time_steps(solver, dt, steps)
     cpu = (time.process_time() - cpu) / steps  # CPU seconds a step: wall time less waiting on a busy machine
     med = statistics.median(total)
-    peak = _rss_bytes()
+    peak, now = _rss_bytes(), _rss_now()
     n_all = len(solver.pos)
     return {
         "n_fluid": solver.n_fluid, "n_all": n_all, "n_ppe": solver.m, "spacing": solver.p.spacing,
@@ -81,7 +92,7 @@ def measure(n_fluid, steps, warmup, t_start, width, ppe):
         "ms_total": 1e3 * med, "ms_mean": 1e3 * statistics.mean(total), "ms_cpu": 1e3 * cpu,
         "iters": statistics.mean(iters), "pps_fluid": solver.n_fluid / med, "pps_all": n_all / med,
         "pps_fluid_cpu": solver.n_fluid / cpu, "rss_base": base, "rss_peak": peak,
-        "bytes_per_particle": (peak - base) / n_all,
+        "bytes_per_particle": (peak - base) / n_all, "bytes_held": (now - base_now) / n_all,
     }
 
 
@@ -100,7 +111,7 @@ def main(argv=None):
         return 0
     cols = (["n_fluid", "n_all", "l0 [mm]"] + list(PHASES)
             + ["total ms", "CPU ms", "PPE it", "fluid p-steps/s", "(CPU)", "all p-steps/s", "peak RSS MB",
-               "B/particle"])
+               "B/particle peak", "B/particle held"])
     print(" | ".join(cols))
     print(" | ".join("---" for _ in cols))
     for n in (int(s) for s in args.sizes.split(",")):
@@ -112,7 +123,7 @@ def main(argv=None):
         cells += [f"{r['ms'][k]:.1f}" for k in PHASES]
         cells += [f"{r['ms_total']:.1f}", f"{r['ms_cpu']:.1f}", f"{r['iters']:.1f}", f"{r['pps_fluid']:.3g}",
                   f"{r['pps_fluid_cpu']:.3g}", f"{r['pps_all']:.3g}",
-                  f"{r['rss_peak'] / 2**20:.0f}", f"{r['bytes_per_particle']:.0f}"]
+                  f"{r['rss_peak'] / 2**20:.0f}", f"{r['bytes_per_particle']:.0f}", f"{r['bytes_held']:.0f}"]
         print(" | ".join(cells), flush=True)
     return 0
 
