@@ -178,6 +178,40 @@ def test_3d_ppe_is_symmetric_and_the_iterative_solvers_agree_with_the_direct_sol
     assert np.max(np.abs(x - x_ref)) <= 1e-7 * np.max(np.abs(x_ref))
 
 
+
+def test_3d_wall_neumann_term_makes_the_hydrostatic_field_solve_the_ppe_of_a_full_closed_tank():
+    """A closed 3D tank full of still water (n = n0, div u = 0, no free surface): with the dummies' term
+    P_j = P_i + rho g.r_ij on the right-hand side (ppe.dummy_neumann), P = rho |g| (H - z) satisfies every
+    row of the PPE (eq. 8, alpha = 0) to round-off, corner and edge walls included; without it the bottom and
+    top wall rows miss their dummies' share."""
+    tlo, thi = np.zeros(3), np.array([0.06, 0.05, 0.07])
+    layers = geometry.solid_layers(2.1)
+    boxes = geometry.tank_boxes((tlo, thi), False, layers * L0)
+    spos, skind = geometry.build_solids(boxes, L0, layers, tlo, thi)
+    pos, _, kind = geometry.assemble(geometry.build_fluid([(tlo, thi)], L0, boxes), spos, skind)
+    order = np.argsort(kind == ops.DUMMY, kind="stable")  # non-dummies first, as MPSSolver keeps them
+    pos, kind = np.ascontiguousarray(pos[order]), kind[order]
+    m = int(np.count_nonzero(kind != ops.DUMMY))
+    ref = lattice_reference(L0, RE, 3)
+    nbr, count, _ = _table(pos)
+    nd = ops.number_density(pos, nbr, count, RE)
+    surface = np.zeros(len(pos), dtype=bool)
+    g = np.array([0.0, 0.0, -9.81])
+    p_hyd = 1000.0 * 9.81 * (thi[2] - pos[:m, 2])
+    for neumann in (True, False):
+        indptr, indices, data, b, active = ppe.build_system(
+            pos, kind, surface, nbr, count, RE, m, np.zeros(len(pos)), nd, ref.n0, ref.lam, 1000.0, 1e-3, 0.01, 0.0,
+            g if neumann else None)
+        assert active.all()
+        r = sp.csr_matrix((data, indices, indptr), shape=(m, m)) @ p_hyd - b
+        scale = np.abs(data).max() * p_hyd.max()
+        if neumann:
+            assert np.max(np.abs(r)) < 1e-12 * scale
+        else:  # the bottom and top walls lose the dummies' vertical share (a side wall's cancels up and down)
+            bias = np.abs(r) > 1e-3 * scale
+            floor = (kind[:m] == WALL) & ((pos[:m, 2] < 0) | (pos[:m, 2] > thi[2]))
+            assert bias[floor].all()
+
 def test_collision_3d_conserves_momentum_and_applies_restitution():
     n = np.array([1.0, 2.0, -2.0]) / 3.0  # unit vector off every axis
     pos = np.array([[0.0, 0.0, 0.0], list(0.8 * L0 * n)])
