@@ -106,7 +106,48 @@ def integrator_parameters(scheme="newmark", beta=0.25, gamma=0.5, rho_inf=0.9,
                               f"got {scheme!r}")
 
 
-class BeamSolver:
+class SolverState:
+    """The state accessors of a time-stepping solver whose state is the :class:`BeamState` in
+    ``self._s`` over ``self.ndof`` dofs (shared by :class:`BeamSolver` and the plate's solver)."""
+
+    _s: BeamState
+
+    # ------------------------------------------------------------------ state
+    def state(self) -> BeamState:
+        """A copy of the current state (save for a later :meth:`set_state`)."""
+        return self._s.copy()
+
+    def set_state(self, state: BeamState) -> None:
+        """Restore a state from :meth:`state` (copied again, the argument stays valid)."""
+        n = self.ndof
+        for key in ("u", "v", "a", "f_int", "f_ext"):
+            arr = getattr(state, key)
+            if np.shape(arr) != (n,) or not np.all(np.isfinite(arr)):
+                raise StructureInputError(f"state.{key}", f"must be finite with shape ({n},)")
+        self._s = state.copy()
+
+    @property
+    def time(self) -> float:
+        return self._s.t
+
+    @property
+    def step_count(self) -> int:
+        return self._s.step
+
+    @property
+    def u(self) -> np.ndarray:
+        return self._s.u.copy()
+
+    @property
+    def v(self) -> np.ndarray:
+        return self._s.v.copy()
+
+    @property
+    def a(self) -> np.ndarray:
+        return self._s.a.copy()
+
+
+class BeamSolver(SolverState):
     """Time stepper for a :class:`~structure_fem.beam.Beam` (FMI-doStep-like API).
 
     Parameters
@@ -143,39 +184,9 @@ class BeamSolver:
         self._lin_cache = {}
         self.last = StepInfo(0, 0.0, 0.0, float(t0))
 
-    # ------------------------------------------------------------------ state
-    def state(self) -> BeamState:
-        """A copy of the current state (save for a later :meth:`set_state`)."""
-        return self._s.copy()
-
-    def set_state(self, state: BeamState) -> None:
-        """Restore a state from :meth:`state` (copied again, the argument stays valid)."""
-        n = self.beam.ndof
-        for key in ("u", "v", "a", "f_int", "f_ext"):
-            arr = getattr(state, key)
-            if np.shape(arr) != (n,) or not np.all(np.isfinite(arr)):
-                raise StructureInputError(f"state.{key}", f"must be finite with shape ({n},)")
-        self._s = state.copy()
-
     @property
-    def time(self) -> float:
-        return self._s.t
-
-    @property
-    def step_count(self) -> int:
-        return self._s.step
-
-    @property
-    def u(self) -> np.ndarray:
-        return self._s.u.copy()
-
-    @property
-    def v(self) -> np.ndarray:
-        return self._s.v.copy()
-
-    @property
-    def a(self) -> np.ndarray:
-        return self._s.a.copy()
+    def ndof(self) -> int:
+        return self.beam.ndof
 
     def set_initial(self, u=None, v=None, load=None) -> None:
         """Set initial displacement / velocity (ndof,) and compute the consistent initial

@@ -25,7 +25,7 @@ import math
 import numpy as np
 
 from .errors import StructureInputError
-from .newmark import BeamState, StepInfo, integrator_parameters
+from .newmark import BeamState, SolverState, StepInfo, integrator_parameters
 from .plate import Plate, spd_lu
 
 __all__ = ["PlateSolver", "PlateState"]
@@ -34,7 +34,7 @@ __all__ = ["PlateSolver", "PlateState"]
 PlateState = BeamState
 
 
-class PlateSolver:
+class PlateSolver(SolverState):
     """Time stepper of a :class:`~structure_fem.plate.Plate` (the beam solver's API, linear only).
 
     ``load`` of :meth:`advance` and :meth:`set_initial`: ``None``, a nodal force vector (ndof,)
@@ -59,37 +59,9 @@ class PlateSolver:
         self._lu = {}
         self.last = StepInfo(0, 0.0, 0.0, float(t0))
 
-    # ------------------------------------------------------------------ state
-    def state(self) -> PlateState:
-        return self._s.copy()
-
-    def set_state(self, state: PlateState) -> None:
-        n = self.plate.ndof
-        for key in ("u", "v", "a", "f_int", "f_ext"):
-            arr = getattr(state, key)
-            if np.shape(arr) != (n,) or not np.all(np.isfinite(arr)):
-                raise StructureInputError(f"state.{key}", f"must be finite with shape ({n},)")
-        self._s = state.copy()
-
     @property
-    def time(self) -> float:
-        return self._s.t
-
-    @property
-    def step_count(self) -> int:
-        return self._s.step
-
-    @property
-    def u(self) -> np.ndarray:
-        return self._s.u.copy()
-
-    @property
-    def v(self) -> np.ndarray:
-        return self._s.v.copy()
-
-    @property
-    def a(self) -> np.ndarray:
-        return self._s.a.copy()
+    def ndof(self) -> int:
+        return self.plate.ndof
 
     def set_initial(self, u=None, v=None, load=None) -> None:
         """Initial displacement / velocity (ndof,; zeroed on the fixed dofs) and the consistent initial
