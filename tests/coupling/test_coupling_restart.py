@@ -26,12 +26,14 @@ def _series(path):
                 len(f["fluid/frames"]))
 
 
-def test_restart_from_checkpoint_in_one_process_is_bitwise(tmp_path):
+def _restart_repeats_the_run(tmp_path, sets, keep):
+    """Run to the end, delete all checkpoints but the first ``keep``, restart in one process
+    from the last one kept, and compare the results bit for bit."""
     full = tmp_path / "full"
-    assert run_coupled(load_scene("dam_break_plate", SETS), full, quiet=True).status == "completed"
+    assert run_coupled(load_scene("dam_break_plate", sets), full, quiet=True).status == "completed"
     part = tmp_path / "part"
     shutil.copytree(full, part)
-    for p in sorted((part / "checkpoints").glob("*.ckpt"))[2:]:  # keep windows 10 and 20
+    for p in sorted((part / "checkpoints").glob("*.ckpt"))[keep:]:
         p.unlink()
     r = subprocess.run(MPSFEM + ["run", "--restart", str(part), "--single-process", "--quiet"],
                        capture_output=True, text=True, timeout=120, cwd=ROOT)
@@ -40,6 +42,10 @@ def test_restart_from_checkpoint_in_one_process_is_bitwise(tmp_path):
     for k in a[0]:
         assert np.array_equal(a[0][k], b[0][k]), k
     assert np.array_equal(a[1], b[1]) and np.array_equal(a[2], b[2]) and a[4] == b[4]
+
+
+def test_restart_from_checkpoint_in_one_process_is_bitwise(tmp_path):
+    _restart_repeats_the_run(tmp_path, SETS, keep=2)  # windows 10 and 20
 
 
 def test_killed_three_process_run_restarts_and_matches(tmp_path):
@@ -89,16 +95,4 @@ def test_restart_of_an_implicit_run_is_bitwise(tmp_path):
     checkpoint: "keys ... differ")."""
     sets = ["scene.t_end=0.06", "coupling.checkpoint_windows=2", "coupling.checkpoint_keep=10",
             'coupling.scheme="implicit"', 'coupling.on_nonconvergence="warn"']
-    full = tmp_path / "full"
-    assert run_coupled(load_scene("dam_break_plate", sets), full, quiet=True).status == "completed"
-    part = tmp_path / "part"
-    shutil.copytree(full, part)
-    for p in sorted((part / "checkpoints").glob("*.ckpt"))[1:]:  # restart from the first one
-        p.unlink()
-    r = subprocess.run(MPSFEM + ["run", "--restart", str(part), "--single-process", "--quiet"],
-                       capture_output=True, text=True, timeout=120, cwd=ROOT)
-    assert r.returncode == 0, r.stderr
-    a, b = _series(full), _series(part)
-    for k in a[0]:
-        assert np.array_equal(a[0][k], b[0][k]), k
-    assert np.array_equal(a[1], b[1]) and np.array_equal(a[2], b[2])
+    _restart_repeats_the_run(tmp_path, sets, keep=1)
