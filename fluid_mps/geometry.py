@@ -96,14 +96,18 @@ def build_solids(boxes, spacing, layers, space_lower, space_upper):
     pts = pts[np.sort(first)]
     dim = pts.shape[1]
     tol = 1e-6 * spacing
+    # layer = the smallest Chebyshev offset (in spacings) that reaches open space; a minimum, so the offsets
+    # can go nearest first and each one tests only the particles it could still lower (7^3 offsets in 3D)
     layer = np.full(len(pts), layers + 1)
-    for off in itertools.product(range(-layers, layers + 1), repeat=dim):
+    offsets = sorted((o for o in itertools.product(range(-layers, layers + 1), repeat=dim) if any(o)),
+                     key=lambda o: max(abs(c) for c in o))
+    for off in offsets:
         cheb = max(abs(o) for o in off)
-        if cheb == 0:
-            continue
-        q = pts + np.asarray(off, float) * spacing
-        free = _in_open_space(q, space_lower, space_upper, tol) & ~_inside_any(q, boxes, tol)
-        layer = np.where(free & (cheb < layer), cheb, layer)
+        idx = np.flatnonzero(cheb < layer)
+        q = pts[idx] + np.asarray(off, float) * spacing
+        inside = _in_open_space(q, space_lower, space_upper, tol)
+        idx, q = idx[inside], q[inside]
+        layer[idx[~_inside_any(q, boxes, tol)]] = cheb
     keep = layer <= layers
     kinds = np.where(layer[keep] == 1, WALL, DUMMY).astype(np.int8)
     return pts[keep], kinds
