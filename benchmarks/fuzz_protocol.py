@@ -284,6 +284,7 @@ def flood(n, tmp):
 def _remote(tmp, answer, **kw):
     from coupler.schemes.handles import RemoteHandle
 
+    # the same hub and link as tests/wire/test_security.py builds: this script runs without the tests
     ep = f"ipc://{tmp}/f{random.random():.6f}.ipc"
     hub = Hub(ep, ["structure"], peer_timeout=2.0, **FAST)
     link = PeerLink(ep, "structure", hub_timeout=2.0, **FAST)
@@ -319,7 +320,7 @@ def faults(tmp):
             ok, note = False, f"{type(exc).__name__}: {exc}"
         results[name] = {"survived": bool(ok), "seconds": round(time.monotonic() - t0, 2), "note": note}
 
-    def twice():
+    def twice():  # three requests, so not refused_first_reply below
         r, close = _remote(tmp, lambda lk, m: [lk.reply(m, "result", {"data": {}}) for _ in range(1 + (m.window == 1))])
         try:
             r.advance(0, 0.0, 0.01, {})
@@ -331,8 +332,9 @@ def faults(tmp):
         finally:
             close()
 
-    def other_window():
-        r, close = _remote(tmp, lambda lk, m: lk.send("result", {"data": {}, "ref_seq": m.seq}, window=999))
+    def refused_first_reply(answer):
+        """The coupler must refuse the peer's first (mismatched) reply with ReplyMismatch."""
+        r, close = _remote(tmp, answer)
         try:
             r.advance(0, 0.0, 0.01, {})
             return False, "accepted"
@@ -341,15 +343,11 @@ def faults(tmp):
         finally:
             close()
 
+    def other_window():
+        return refused_first_reply(lambda lk, m: lk.send("result", {"data": {}, "ref_seq": m.seq}, window=999))
+
     def no_ref():
-        r, close = _remote(tmp, lambda lk, m: lk.send("result", {"data": {}}, window=m.window))
-        try:
-            r.advance(0, 0.0, 0.01, {})
-            return False, "accepted"
-        except ReplyMismatch as exc:
-            return True, str(exc)
-        finally:
-            close()
+        return refused_first_reply(lambda lk, m: lk.send("result", {"data": {}}, window=m.window))
 
     def stuck():
         def answer(lk, m):
@@ -477,6 +475,7 @@ def faults(tmp):
             try:
                 import h5py
 
+                # waits for windows as tests/coupling/test_coupling_processes.py does (standalone script)
                 deadline = time.monotonic() + 60
                 while time.monotonic() < deadline:  # until windows are being computed
                     try:

@@ -19,6 +19,7 @@ import time
 import h5py
 
 
+# _children and _windows as in tests/coupling/test_signals.py: this script runs without the tests
 def _children(pid):
     try:
         return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]

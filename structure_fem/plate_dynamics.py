@@ -63,6 +63,7 @@ class PlateSolver(SolverState):
     def ndof(self) -> int:
         return self.plate.ndof
 
+    # the beam's set_initial on a sparse linear system (the same contract, so the same first lines)
     def set_initial(self, u=None, v=None, load=None) -> None:
         """Initial displacement / velocity (ndof,; zeroed on the fixed dofs) and the consistent initial
         acceleration ``M a0 = f(t0) - C v0 - K u0``."""
