@@ -168,10 +168,8 @@ def _big_hello(n=2_000_000) -> bytes:
     return (b"\x87" + head[1:] + msgpack.packb("body") + b"\xdf" + n.to_bytes(4, "big") + entries.tobytes())
 
 
-def test_a_huge_message_from_a_stranger_changes_nothing(tmp_path, closing):
-    """Point 2: 2 million map entries (18 MB) from a connection that never said hello, during a
-    live exchange: the hub keeps answering (round trips < 1 s), nobody is declared lost."""
-    big = _big_hello()  # before the hub starts: numpy's string ops hold the GIL for a while
+def _live_pair(tmp_path, closing):
+    """A hub with both peers introduced, heartbeats every 0.2 s, declared lost after 1.5 s."""
     ep = f"ipc://{tmp_path}/h.ipc"
     h = Hub(ep, ["fluid", "structure"], heartbeat_interval=0.2, peer_timeout=1.5)
     closing(h)
@@ -180,6 +178,14 @@ def test_a_huge_message_from_a_stranger_changes_nothing(tmp_path, closing):
         closing(link)
         link.hello(timeout=5)
     h.wait_for_peers(timeout=5)
+    return ep, h, links
+
+
+def test_a_huge_message_from_a_stranger_changes_nothing(tmp_path, closing):
+    """Point 2: 2 million map entries (18 MB) from a connection that never said hello, during a
+    live exchange: the hub keeps answering (round trips < 1 s), nobody is declared lost."""
+    big = _big_hello()  # before the hub starts: numpy's string ops hold the GIL for a while
+    ep, h, links = _live_pair(tmp_path, closing)
     stop = threading.Event()
 
     def echo(link):
@@ -234,14 +240,7 @@ def test_decoding_a_huge_message_of_a_peer_does_not_stall_heartbeats(tmp_path, c
     """Point 2: even an introduced peer's 32 MB message of 3.6 million entries (within the caps)
     is decoded outside the hub's lock and in pieces, so heartbeats to the other peer keep flowing
     while it is decoded: nobody is declared lost (timeout 1.5 s)."""
-    ep = f"ipc://{tmp_path}/h.ipc"
-    h = Hub(ep, ["fluid", "structure"], heartbeat_interval=0.2, peer_timeout=1.5)
-    closing(h)
-    links = {n: PeerLink(ep, n, heartbeat_interval=0.2, hub_timeout=1.5) for n in ("fluid", "structure")}
-    for link in links.values():
-        closing(link)
-        link.hello(timeout=5)
-    h.wait_for_peers(timeout=5)
+    ep, h, links = _live_pair(tmp_path, closing)
     s = links["structure"]
     with s._lock:  # send the big message on the structure's own connection, in sequence
         big = _many_maps(s._seq)
