@@ -1,7 +1,9 @@
 """``mpsfem plot DIR``: figures of one run's results.h5, written into ``DIR/plots/`` (PNG by default).
 
 * ``snapshot_NN_t<time>.png`` and ``snapshots.png`` (all of them as panels): particles at the
-  frames nearest to the requested times, fluid coloured by pressure on one colour scale, wall
+  frames nearest to the requested times (a 3D run in two views, a side view x-z from the front and
+  a plan view x-y from below, which shows the floor's pressure; walls behind, dummies left out),
+  fluid coloured by pressure on one colour scale, wall
   and dummy particles grey, structure-surface particles magenta, and each structure's centre
   line (``/structure/<name>/nodes`` at the nearest saved time) drawn on top. Default times: the
   paper's Fig. 3 times (0.5, 0.75, 1, 1.5, 2.5, 3.75, 6.25, 10 s) for a coupled scene, those
@@ -141,33 +143,54 @@ def _bounds(frame, structs):
     return lo - pad, hi + pad
 
 
-def draw_particles(ax, fig, frame, spacing, norm, cmap, structs, t, bounds):
-    """One snapshot: solids grey, fluid by pressure, structure centre lines on top."""
+# the views of a frame: (horizontal axis, vertical axis, depth axis or None, title); in 3D a side view
+# x-z seen from the front (y = min) and a plan view x-y seen from below (the lowest particle of each
+# column in front: the floor's pressure), since seen from above every column would show its free surface
+VIEWS = {2: ((0, 1, None, ""),),
+         3: ((0, 2, 1, "side view x-z"), (0, 1, 2, "plan view x-y, from below"))}
+AXES = "xyz"
+
+
+def views(frame):
+    """The views of a frame of this dimension (:data:`VIEWS`)."""
+    return VIEWS[frame["position"].shape[1]]
+
+
+def draw_particles(ax, fig, frame, spacing, norm, cmap, structs, t, bounds, view=VIEWS[2][0]):
+    """One snapshot: solids grey, fluid by pressure, structure centre lines on top. A 3D frame is
+    drawn in the ``view`` of :data:`VIEWS`: its walls (no dummies) behind, the fluid in depth order."""
     from matplotlib import patheffects
 
     pos, kind, p = frame["position"], frame["kind"], frame["pressure"]
+    h, v, depth, label = view
     lo, hi = bounds
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
+    ax.set_xlim(lo[h], hi[h])
+    ax.set_ylim(lo[v], hi[v])
     ax.set_aspect("equal")
     s = _marker_area(ax, fig, spacing)
     for k, (colour, _) in KIND_STYLE.items():
         sel = kind == k
-        if sel.any():
-            ax.scatter(pos[sel, 0], pos[sel, 1], s=s, c=colour, linewidths=0, zorder=1)
-    sel = kind == 0
-    sc = ax.scatter(pos[sel, 0], pos[sel, 1], s=s, c=p[sel], cmap=cmap, norm=norm, linewidths=0, zorder=2)
+        if sel.any() and not (depth is not None and k == 2):
+            ax.scatter(pos[sel, h], pos[sel, v], s=s, c=colour, linewidths=0, zorder=1)
+    sel = np.flatnonzero(kind == 0)
+    if depth is not None:  # far particles first, so that the near ones are drawn over them
+        sel = sel[np.argsort(-pos[sel, depth], kind="stable")]
+    sc = ax.scatter(pos[sel, h], pos[sel, v], s=s, c=p[sel], cmap=cmap, norm=norm, linewidths=0, zorder=2)
     for name, d in structs.items():
         j = nearest(d["time"], t)
         xy = magnified(d["nodes"][j], d.get("reference"), _OPTS["magnify"])
         halo = [patheffects.Stroke(linewidth=4.0, foreground="black"), patheffects.Normal()]
         ax.plot(xy[:, 0], xy[:, 1], "-", color="white", lw=2.0, zorder=4, label=name, path_effects=halo)
         ax.plot(xy[-1, 0], xy[-1, 1], "o", color="white", mec="black", ms=4, zorder=5)
-    ax.set_title(f"t = {t:.4g} s{_magnify_label() if structs else ''}", fontsize=9)
-    ax.set_xlabel("x [m]", fontsize=8)
-    ax.set_ylabel("y [m]", fontsize=8)
+    ax.set_title(f"t = {t:.4g} s{_magnify_label() if structs else ''}{', ' + label if label else ''}", fontsize=9)
+    ax.set_xlabel(f"{AXES[h]} [m]", fontsize=8)
+    ax.set_ylabel(f"{AXES[v]} [m]", fontsize=8)
     ax.tick_params(labelsize=7)
     return sc
+
+
+def _aspect(bounds, view):
+    return (bounds[1][view[1]] - bounds[0][view[1]]) / max(bounds[1][view[0]] - bounds[0][view[0]], 1e-12)
 
 
 def _pressure_norm(frames):
@@ -321,20 +344,34 @@ def plot_snapshots(f, sc, index, picks, structs, outdir, files, norm):
     spacing = sc.get("fluid", {}).get("spacing", 0.01)
     cmap = plt.get_cmap(PRESSURE_CMAP)
     bounds = _bounds(frames[0], structs)
-    aspect = (bounds[1][1] - bounds[0][1]) / max(bounds[1][0] - bounds[0][0], 1e-12)
+    vs = views(frames[0])
+    aspects = [_aspect(bounds, vw) for vw in vs]
     for n, (j, fr) in enumerate(zip(picks, frames)):
         t = index[j][0]
-        fig, ax = plt.subplots(figsize=(8, max(2.5, min(8.0, 6.5 * aspect + 1.0))))
-        fig.subplots_adjust(left=0.1, right=0.88, bottom=0.12, top=0.92)
-        sc_ = draw_particles(ax, fig, fr, spacing, norm, cmap, structs, t, bounds)
-        fig.colorbar(sc_, ax=ax, label="pressure [Pa]", shrink=0.8)
+        heights = [max(2.5, min(8.0, 6.5 * a + 1.0)) for a in aspects]
+        fig, axes = plt.subplots(len(vs), 1, figsize=(8, sum(heights)), squeeze=False,
+                                 gridspec_kw={"height_ratios": heights})
+        if len(vs) == 1:
+            fig.subplots_adjust(left=0.1, right=0.88, bottom=0.12, top=0.92)
+        for ax, vw in zip(axes[:, 0], vs):
+            sc_ = draw_particles(ax, fig, fr, spacing, norm, cmap, structs, t, bounds, vw)
+            fig.colorbar(sc_, ax=ax, label="pressure [Pa]", shrink=0.8)
+        if len(vs) > 1:
+            fig.tight_layout()
         files.append(_save(fig, outdir / f"snapshot_{n:02d}_t{t:.4f}.png"))
-    ncol = 2 if len(frames) > 1 else 1
-    nrow = math.ceil(len(frames) / ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(5.0 * ncol, max(2.0, 4.2 * aspect + 0.8) * nrow), squeeze=False)
-    for ax, j, fr in zip(axes.flat, picks, frames):
-        sc_ = draw_particles(ax, fig, fr, spacing, norm, cmap, structs, index[j][0], bounds)
-    for ax in list(axes.flat)[len(frames):]:
+    if len(vs) == 1:  # 2D: the frames in two columns; 3D: a row a frame, its views side by side
+        ncol = 2 if len(frames) > 1 else 1
+        nrow = math.ceil(len(frames) / ncol)
+        panels = [(j, fr, vs[0]) for j, fr in zip(picks, frames)]
+        row_height = max(2.0, 4.2 * aspects[0] + 0.8)
+    else:
+        ncol, nrow = len(vs), len(frames)
+        panels = [(j, fr, vw) for j, fr in zip(picks, frames) for vw in vs]
+        row_height = max(2.0, 4.2 * max(aspects) + 0.8)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(5.0 * ncol, row_height * nrow), squeeze=False)
+    for ax, (j, fr, vw) in zip(axes.flat, panels):
+        sc_ = draw_particles(ax, fig, fr, spacing, norm, cmap, structs, index[j][0], bounds, vw)
+    for ax in list(axes.flat)[len(panels):]:
         ax.axis("off")
     fig.tight_layout()
     fig.colorbar(sc_, ax=axes.ravel().tolist(), label="pressure [Pa]", shrink=0.6)
@@ -358,7 +395,8 @@ def write_animation(f, sc, index, structs, outdir, files, notes, norm):
     spacing = sc.get("fluid", {}).get("spacing", 0.01)
     cmap = plt.get_cmap(PRESSURE_CMAP)
     bounds = _bounds(first, structs)
-    aspect = (bounds[1][1] - bounds[0][1]) / max(bounds[1][0] - bounds[0][0], 1e-12)
+    view = views(first)[0]  # 3D: the side view
+    aspect = _aspect(bounds, view)
     fig, ax = plt.subplots(figsize=(6.4, max(2.5, min(7.0, 5.0 * aspect + 1.0))))
     fig.subplots_adjust(left=0.12, right=0.86, bottom=0.12, top=0.92)
     path = outdir / "animation.gif"
@@ -368,7 +406,7 @@ def write_animation(f, sc, index, structs, outdir, files, notes, norm):
         for j in picks:
             ax.clear()
             fr = first if j == picks[0] else read_frame(f, index[j][1])
-            sc_ = draw_particles(ax, fig, fr, spacing, norm, cmap, structs, index[j][0], bounds)
+            sc_ = draw_particles(ax, fig, fr, spacing, norm, cmap, structs, index[j][0], bounds, view)
             if cbar is None:
                 cbar = fig.colorbar(sc_, ax=ax, label="pressure [Pa]", shrink=0.8)
             writer.grab_frame()

@@ -24,7 +24,7 @@ from adapters.spec import Scene, scene_toml
 
 from .scene_checks import _check_consistency, _check_plain_name, _check_structure
 from .schema import (ARRAYS, BOX_DOC, LOAD_KEYS, REQUIRED, REQUIRED_SECTIONS, SCHEMA, Key,  # noqa: F401
-                     markdown)
+                     dim_default, markdown)
 
 
 # --------------------------------------------------------------------------- loading
@@ -155,7 +155,7 @@ def _type_check(key: str, spec: Key, value, dim: int):
     elif t == "vector":
         if not isinstance(value, list) or len(value) != dim or not all(
                 isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
-            raise SceneError(key, f"must be a list of {dim} numbers (got {value!r})")
+            raise SceneError(key, f"must be a list of {dim} numbers as scene.dim = {dim} (got {value!r})")
         value = [float(v) for v in value]
         if not all(math.isfinite(v) for v in value):
             raise SceneError(key, f"must be finite (got {value!r})")
@@ -165,7 +165,8 @@ def _type_check(key: str, spec: Key, value, dim: int):
             and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in c)
             for c in value))
         if not ok:
-            raise SceneError(key, f"must be [[x0, y0], [x1, y1]] (got {value!r})")
+            form = "[[x0, y0], [x1, y1]]" if dim == 2 else "[[x0, y0, z0], [x1, y1, z1]]"
+            raise SceneError(key, f"must be {form}, {dim} coordinates a corner as scene.dim = {dim} (got {value!r})")
         value = [[float(v) for v in c] for c in value]
         if not all(math.isfinite(v) for c in value for v in c):
             raise SceneError(key, f"corners must be finite (got {value!r})")
@@ -197,7 +198,7 @@ def _fill_table(prefix: str, table: dict, spec: dict[str, Key], dim: int, skip=(
         elif s.default is REQUIRED:
             raise SceneError(key, "is required")
         else:
-            out[k] = copy.deepcopy(s.default)
+            out[k] = dim_default(copy.deepcopy(s.default), dim) if s.type == "vector" else copy.deepcopy(s.default)
     for k in skip:
         if k in table:
             out[k] = table[k]
@@ -228,6 +229,9 @@ def resolve(raw: dict) -> dict:
     sc: dict = {}
     sc["scene"] = _fill_table("scene", raw["scene"], SCHEMA["scene"], dim)
     _check_plain_name("scene.name", sc["scene"]["name"])
+    if dim == 3 and (raw.get("structures") or "structure" in raw or "coupling" in raw):
+        raise SceneError("scene.dim", "3 is for fluid-only scenes for now: structures and coupling in 3D are not "
+                         "wired yet (remove [[structures]] / [structure] / [coupling], or use scene.dim = 2)")
     if "fluid" in raw:
         fl = _fill_table("fluid", raw["fluid"], SCHEMA["fluid"], dim, skip=("regions",))
         fl["regions"] = _fill_array("fluid.regions", fl.get("regions", []), ARRAYS["fluid.regions"], dim)

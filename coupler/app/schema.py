@@ -85,14 +85,25 @@ class _adapter_names:
         return repr(tuple(self))
 
 
-BOX_DOC = "[[x0, y0], [x1, y1]]: lower-left and upper-right corners"
+BOX_DOC = "[[x0, y0], [x1, y1]]: lower-left and upper-right corners"  # ([[x0, y0, z0], [x1, y1, z1]] in 3D)
+
+
+def dim_default(value, dim: int):
+    """A vector default in ``dim`` coordinates: the schema writes them in 2D (x, y) with the last
+    axis vertical, so in 3D a 2D default (a, b) becomes (a, 0, b) (gravity (0, -9.81) -> (0, 0, -9.81))."""
+    if dim == 3 and isinstance(value, list) and len(value) == 2 and not isinstance(value[0], list):
+        return [value[0], 0.0, value[1]]
+    return value
 
 # the tables are data, one Key a key: rows of the same shape by design (duplicates lists them)
 SCHEMA: dict[str, dict[str, Key]] = {
     "scene": {
         "name": Key("str", REQUIRED, "", "Scene name; also the default output folder runs/<name>."),
         "description": Key("str", "", "", "One line shown by `mpsfem scenes`."),
-        "dim": Key("int", 2, "", "Number of space dimensions (2; the kernels are written for any D).", choices=(2,)),
+        "dim": Key("int", 2, "",
+            "Number of space dimensions, 2 (x, y) or 3 (x, y, z); the last axis is vertical. Vector keys and box "
+            "corners take dim coordinates; a 2D default (a, b) reads (a, 0, b) in 3D (gravity [0, 0, -9.81]). "
+            "Scenes with [[structures]] are 2D only for now.", choices=(2, 3)),
         "t_end": Key("float", REQUIRED, "s", "Simulated end time.", positive=True),
         "output_interval": Key("float", 0.05, "s", "Simulated time between saved particle frames.", positive=True),
     },
@@ -178,7 +189,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "tank": {
         "interior": Key("box", REQUIRED, "m",
-            "Inside of the rectangular tank, [[x0, y0], [x1, y1]]: lower-left and upper-right corners."),
+            "Inside of the rectangular tank, [[x0, y0], [x1, y1]]: lower-left and upper-right corners "
+            "([[x0, y0, z0], [x1, y1, z1]] in 3D, where the two side walls normal to y get the floor's wall model)."),
         "open_top": Key("bool", True, "", "No lid: particles that fly out over the walls are removed (and counted)."),
     },
     "output": {
@@ -303,13 +315,13 @@ ARRAYS: dict[str, dict[str, Key]] = {
     "fluid.regions": {
         "box": Key("box", REQUIRED, "m",
             "Box filled with fluid particles on the lattice of the spacing, [[x0, y0], [x1, y1]]: lower-left "
-            "and upper-right corners."),
+            "and upper-right corners (three coordinates each in 3D)."),
     },
     "walls": {
         "name": Key("str", "", "", "Optional label."),
         "box": Key("box", REQUIRED, "m",
             "Rigid solid box (dividing wall, step, obstacle), [[x0, y0], [x1, y1]]: lower-left and upper-right "
-            "corners; its faces get wall and dummy layers."),
+            "corners (three coordinates each in 3D); its faces get wall and dummy layers."),
     },
     "probes": {
         "name": Key("str", REQUIRED, "", "Probe name; output under /probes/<name>."),

@@ -31,10 +31,12 @@ COARSE = {
     "cantilever_elastica": [],
     "dam_break": ["fluid.spacing=0.02", "scene.t_end=0.1"],
     "dam_break_ko": ["fluid.spacing=0.0146", "scene.t_end=0.08"],
+    "dam_break_3d": ["fluid.spacing=0.025", "scene.t_end=0.05"],
     "dam_break_plate": ["scene.t_end=0.3"],
     "elastic_window": ["fluid.spacing=0.075", "fluid.dt=5e-4", "fluid.regions.0.box=[[2.0, 0.0], [5.0, 3.0]]",
                        "scene.t_end=0.05", "scene.output_interval=0.025"],
     "hydrostatic": ["fluid.spacing=0.03", "scene.t_end=0.1"],
+    "hydrostatic_3d": ["fluid.spacing=0.05", "scene.t_end=0.05", "scene.output_interval=0.025"],
     "plate_vibration": ["scene.t_end=0.1"],
     "walhorn_obstacle": ["fluid.spacing=0.006", "fluid.dt=5e-4", "scene.t_end=0.2"],
 }
@@ -62,6 +64,16 @@ STORED = {
                          'load': -194.9491030511957},
 }
 
+# the 3D scenes came after the refactor: their numbers are from the commit that added them (2D unaffected)
+STORED_3D = {
+    'dam_break_3d': {'steps': 44, 't_final': 0.05, 'p_max': 1794.5699894207387, 'y_mean': 0.19075889009359953,
+                     'speed_max': 0.8290521048916526, 'probe_right_wall': 0.0},
+    'hydrostatic_3d': {'steps': 21, 't_final': 0.05, 'p_max': 3134.718415153211, 'y_mean': 0.14896447914176636,
+                       'speed_max': 0.0908024790999946, 'probe_bottom': 3268.1889073584866,
+                       'probe_mid_depth': 1590.52356979225},
+}
+STORED.update(STORED_3D)
+
 
 def measure(main, name, out) -> dict:
     """Run the scene NAME coarsened by COARSE through the command line ``main`` into ``out``; its numbers."""
@@ -77,8 +89,9 @@ def measure(main, name, out) -> dict:
             last = f["fluid/frames"][sorted(f["fluid/frames"])[-1]]
             fluid = last["kind"][()] == 0
             got["p_max"] = float(last["pressure"][()][fluid].max())
-            got["y_mean"] = float(last["position"][()][fluid, 1].mean())
-            got["speed_max"] = float(np.hypot(*last["velocity"][()][fluid].T).max())
+            got["y_mean"] = float(last["position"][()][fluid, -1].mean())  # the vertical axis (z in 3D)
+            vel = last["velocity"][()][fluid]
+            got["speed_max"] = float((np.hypot(*vel.T) if vel.shape[1] == 2 else np.linalg.norm(vel, axis=1)).max())
         for probe in f.get("probes", {}):
             got[f"probe_{probe}"] = float(f[f"probes/{probe}/pressure"][-1])
         for st in f.get("structure", {}):
