@@ -32,14 +32,6 @@ MPSFEM = [sys.executable, "-m", "coupler.app.cli"]
 FAST = dict(heartbeat_interval=0.1)
 
 
-@pytest.fixture
-def closing():
-    items = []
-    yield items.append
-    for it in reversed(items):
-        it.close()
-
-
 class _Boom:
     """Unpickling this runs ``open(marker, "w")``: what a forged state would do."""
 

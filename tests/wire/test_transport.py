@@ -31,15 +31,6 @@ FAST = dict(heartbeat_interval=0.1)
 PEERS = ("fluid", "structure")
 
 
-@pytest.fixture
-def closing():
-    """Register hubs/links/sockets to be closed at the end of the test."""
-    items = []
-    yield items.append
-    for it in reversed(items):
-        it.close()
-
-
 def ipc_endpoint(tmp_path, name="hub"):
     return f"ipc://{tmp_path}/{name}.sock"
 
