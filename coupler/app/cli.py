@@ -390,6 +390,11 @@ def _validate(args) -> int:
     n_fluid = int((kind == 0).sum())
     print(f"{info.name}: valid; {len(pos)} particles ({n_fluid} fluid), "
           f"t_end {info.t_end} s, spacing {fl.spacing} m")
+    from coupler.app.scene_checks import MEMORY_FRACTION, available_memory, memory_estimate
+
+    need, have = memory_estimate(info.dim, len(pos), n_fluid), available_memory()
+    print(f"  memory: about {need / 1e6:.0f} MB estimated for {info.dim}D ({have / 1e9:.3g} GB available; "
+          f"scenes above {MEMORY_FRACTION:.0%} of it are refused)")
     if sc.structures:
         from coupler.runs.structure import structure_summary
 

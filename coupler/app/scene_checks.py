@@ -6,8 +6,20 @@ raises :class:`~adapters.base.SceneError` naming the dotted key to change.
 from __future__ import annotations
 
 import math
+import os
 
 from adapters.base import SceneError
+
+# Resident memory of a fluid run: BASE_BYTES for the process (numpy, numba's kernels, h5py) and per
+# particle a + b (fluid), the fluid's share being its neighbour-table row and its PPE row (with the AMG
+# levels above it). Measured: peak RSS (ru_maxrss) after 3 steps of the built-in dam_break and
+# hydrostatic scenes, each at two spacings in a fresh process (2D 0.004 / 0.002 m, 3D 0.012 / 0.008 m),
+# the differences between the sizes fitted as a n_all + b n_fluid: 3D a = 417, b = 1058 B; 2D a = 434,
+# b = 333 B; rounded up here. A run whose particles cluster holds more neighbours a row than the lattice.
+BYTES_PER_PARTICLE = {2: 450.0, 3: 450.0}
+BYTES_PER_FLUID = {2: 350.0, 3: 1100.0}
+BASE_BYTES = 210e6
+MEMORY_FRACTION = 0.8  # a scene whose estimate is above this fraction of the available memory is refused
 
 
 def _inside(box_lo, box_hi, lo, hi, tol):
@@ -70,9 +82,31 @@ def _check_structure_placement(sc: dict) -> None:
                                      f"{[round(x, 9), round(y, 9)]})")
 
 
-def _estimate_particles(sc: dict) -> float:
+def available_memory() -> float:
+    """Bytes of memory available to a new run: MemAvailable of /proc/meminfo (free memory plus what the
+    kernel can reclaim), else the free physical pages of os.sysconf."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024.0
+    except OSError:
+        pass
+    try:
+        return float(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return math.inf
+
+
+def memory_estimate(dim: int, n_all: float, n_fluid: float) -> float:
+    """Estimated peak resident bytes of a fluid run of ``n_all`` particles, ``n_fluid`` of them fluid."""
+    return BASE_BYTES + BYTES_PER_PARTICLE[dim] * n_all + BYTES_PER_FLUID[dim] * n_fluid
+
+
+def _estimate_particles(sc: dict, fluid_only: bool = False) -> float:
     """Upper estimate of the particle count on the lattice of the spacing (the tank's wall layers,
-    the walls' boxes with theirs, and the fluid regions) before anything is built."""
+    the walls' boxes with theirs, and the fluid regions) before anything is built; with
+    ``fluid_only`` that of the fluid regions alone."""
     fl = sc["fluid"]
     l0 = fl["spacing"]
     dim = sc["scene"]["dim"]
@@ -81,11 +115,13 @@ def _estimate_particles(sc: dict) -> float:
     def count(lo, hi, pad):
         return math.prod((hi[d] - lo[d]) / l0 + 1 + 2 * pad for d in range(dim))
 
+    n_fluid = sum(count(*r["box"], 0) for r in fl["regions"])
+    if fluid_only:
+        return n_fluid
     tlo, thi = sc["tank"]["interior"]
     n = count(tlo, thi, layers) - count(tlo, thi, 0)  # the tank's wall and dummy layers
     n += sum(count(*w["box"], layers) for w in sc["walls"])
-    n += sum(count(*r["box"], 0) for r in fl["regions"])
-    return n
+    return n + n_fluid
 
 
 def _check_structure(prefix: str, st: dict) -> None:
@@ -133,6 +169,12 @@ def _check_consistency(sc: dict) -> None:
         raise SceneError("fluid.spacing", f"{l0:g} m would make about {n_est:.3g} particles, more than "
                          f"fluid.max_particles = {fl['max_particles']} (use a coarser spacing, or raise "
                          f"fluid.max_particles to run it anyway)")
+    need, have = memory_estimate(dim, n_est, _estimate_particles(sc, fluid_only=True)), available_memory()
+    if need > MEMORY_FRACTION * have:
+        raise SceneError("fluid.spacing", f"{l0:g} m would make about {n_est:.3g} particles "
+                         f"({_estimate_particles(sc, fluid_only=True):.3g} fluid) needing about {need / 1e9:.3g} GB"
+                         f" of memory, more than {MEMORY_FRACTION:.0%} of the {have / 1e9:.3g} GB available on "
+                         f"this machine (use a coarser spacing or a smaller tank)")
     _check_structure_placement(sc)
     if min(thi[d] - tlo[d] for d in range(dim)) < 4 * l0:
         raise SceneError("tank.interior", f"is smaller than 4 particle spacings ({l0} m) across")
