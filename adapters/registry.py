@@ -30,6 +30,7 @@ BUILTIN = {
               "added_mass": "adapters.toy:AddedMassFluid"},
     "structure": {"beam": "adapters.beam:BeamAdapter",
                   "skfem": "adapters.skfem:SkfemAdapter",
+                  "plate": "adapters.plate:PlateAdapter",
                   "external": "coupler.runtime.external:ExternalAdapter"},
 }
 

@@ -1,0 +1,332 @@
+"""The 3D plate's side of the coupling: the interface mapping (adapters/plate_interface.py) conserves
+force and moment, and the ``plate`` structure adapter (adapters/plate.py) keeps the participant contract
+and reaches the static plate deflection under a pressure mapped from particle forces."""
+import numpy as np
+import pytest
+
+import structure_fem as sf
+from adapters import registry
+from adapters.base import AdapterError
+from adapters.mapping import MappingError, extrapolate
+from adapters.plate import PlateAdapter, plate_interface
+from adapters.plate_interface import PlateInterface, plate_frame, resultant3
+
+# a vertical cantilever plate standing on the floor z = 0 of a 3D tank: side a along +z (clamped edge x0
+# at the floor), side b along +y, top face towards -x (n = e1 x e2 = z x y = -x)
+AXES = plate_frame((0.0, 0.0, 1.0), (0.0, 1.0, 0.0))
+ORIGIN = (0.6, 0.1, 0.0)
+A, B, H = 0.4, 0.3, 0.04
+
+
+def _iface(**kw):
+    args = dict(origin=ORIGIN, axes=AXES, length=A, width=B, thickness=H, elements=(8, 6), spacing=0.01)
+    args.update(kw)
+    return PlateInterface(**args)
+
+
+def _deformed(pi, amp=0.02, seed=3):
+    """Global nodal kinematics of a smooth bending field plus noise in the rotations."""
+    rng = np.random.default_rng(seed)
+    xy = pi.frame.nodes_local
+    u = np.zeros((pi.n_nodes, 3))
+    u[:, 0] = amp * (xy[:, 0] / A) ** 2 * (1 + 0.3 * xy[:, 1] / B)
+    u[:, 1] = rng.normal(0, 0.01, pi.n_nodes)
+    u[:, 2] = -2 * amp * xy[:, 0] / A**2
+    v = rng.normal(size=(pi.n_nodes, 3))
+    return pi.frame.kinematics(u.ravel(), v.ravel(), 0 * v.ravel()), u.ravel(), v.ravel()
+
+
+def test_frame_and_layout():
+    assert np.allclose(AXES[2], [-1.0, 0.0, 0.0])
+    assert np.allclose(plate_frame((0, 0, 1), normal=(-1, 0, 0)), AXES)
+    pi = _iface()
+    assert pi.n_stations == (40, 30) and pi.n_across == 4 and pi.n_particles == 4800
+    p = pi.reference_positions()
+    assert np.allclose(sorted(set(np.round(p[:, 0], 9))), [0.585, 0.595, 0.605, 0.615])
+    assert p[:, 2].min() == pytest.approx(0.005) and p[:, 1].max() == pytest.approx(0.395)
+    assert pi.inside(p).all() and not pi.inside(np.array([[0.5, 0.2, 0.2]])).any()
+    kin = pi.frame.kinematics(np.zeros(3 * pi.n_nodes), np.zeros(3 * pi.n_nodes), np.zeros(3 * pi.n_nodes))
+    assert np.array_equal(pi.positions(kin["x"], kin["theta"]), p)
+    # the clamped edge x0 is closed: no particle there is wetted through it, the other three edges are
+    assert set(pi.wetted) == {"top", "bottom", "x1", "y0", "y1"}
+    with pytest.raises(MappingError, match="two particle layers"):
+        _iface(spacing=0.03)
+    with pytest.raises(MappingError, match="exactly one of axis_b and normal"):
+        plate_frame((1, 0, 0))
+
+
+def test_motion_is_the_plates_face_motion():
+    """Particles of the top and bottom layers move as structure_fem.Plate.face_motion (scaled from
+    z = +-h/2 to the particle's own height), and the dofs round-trip through the global kinematics."""
+    pi = _iface()
+    plate = sf.Plate(a=A, b=B, thickness=H, nx=8, ny=6)
+    kin, u, v = _deformed(pi)
+    assert np.allclose(pi.frame.dofs(kin["x"], kin["theta"]), u, rtol=0, atol=1e-15)
+    assert np.allclose(pi.frame.rates(kin["v"], kin["omega"]), v, rtol=0, atol=1e-14)
+    d = pi.positions(kin["x"], kin["theta"]) - pi.reference_positions()
+    for face, z0 in (("top", H / 2), ("bottom", -H / 2)):
+        m = pi.wetted[face]
+        fm = plate.face_motion(u, pi.local[m, :2], face)                  # local (x, y, z) components
+        z = pi.local[m, 2:3]
+        want = np.column_stack([fm[:, :2] * z / z0, fm[:, 2]]) @ AXES
+        assert np.allclose(d[m], want, rtol=0, atol=1e-15)
+    vp = pi.velocities(kin["theta"], kin["v"], kin["omega"])
+    assert np.allclose(vp, (pi.P @ v).reshape(-1, 3) @ AXES, rtol=0, atol=1e-14)
+
+
+def test_loads_are_the_transpose_and_conserve_force_and_moment():
+    rng = np.random.default_rng(7)
+    pi = _iface()
+    kin, u, _ = _deformed(pi)
+    f = rng.normal(0.0, 10.0, (pi.n_particles, 3))
+    L = pi.nodal_loads(kin["x"], kin["theta"], f)
+    # virtual work: the nodal loads do the work of the particle forces for every dof vector
+    d = pi.displacements(u)
+    assert float(L.ravel() @ u) == pytest.approx(float(np.sum(f * d)), rel=1e-12)
+    # and equal structure_fem.Plate.face_load on the top layer (its height scaled to h/2)
+    plate = sf.Plate(a=A, b=B, thickness=H, nx=8, ny=6)
+    m = pi.wetted["top"]
+    f_top = np.where(m[:, None], f, 0.0)
+    f_loc = f_top[m] @ AXES.T
+    z = pi.local[m, 2:3]
+    ref = plate.face_load(pi.local[m, :2], np.column_stack([f_loc[:, :2] * z / (H / 2), f_loc[:, 2]]), "top")
+    assert np.allclose(pi.nodal_loads(kin["x"], kin["theta"], f_top).ravel(), ref, rtol=0, atol=1e-12)
+    # general forces: the normal force and the moments about the in-plane axes through any point of the
+    # mid-plane are kept to round-off; what is dropped is exactly the in-plane force and the drilling moment
+    pts = pi.reference_positions()
+    n, e1, e2 = AXES[2], AXES[0], AXES[1]
+    drop = pi.dropped(f)
+    for about in (ORIGIN, pi.frame.to_global([[0.13, -0.4, 0.0]])[0]):
+        Fp, Mp = resultant3(pts, f, about)
+        Fn, Mn = pi.frame.nodal_resultant(L, about)
+        assert Fn @ n == pytest.approx(Fp @ n, rel=1e-12)
+        for e in (e1, e2):
+            assert Mn @ e == pytest.approx(Mp @ e, rel=1e-12, abs=1e-10 * np.abs(Mp).max())
+        assert np.allclose(Fp - Fn, drop["force"], rtol=1e-12, atol=1e-10)
+    Fp, Mp = resultant3(pts, f, ORIGIN)
+    Fn, Mn = pi.frame.nodal_resultant(L, ORIGIN)
+    assert (Mp - Mn) @ n == pytest.approx(drop["moment"], rel=1e-12)
+    assert np.linalg.norm(drop["force"]) > 1.0          # random forces do have an in-plane part
+
+
+def test_normal_pressure_drops_nothing():
+    """A pressure on the top face of the undeformed plate: all of it reaches the plate, force and moment
+    about any point (in or off the mid-plane) equal to round-off, the dropped share is zero."""
+    pi = _iface(faces=("top",), closed=("x0", "x1", "y0", "y1"))
+    kin0 = pi.frame.kinematics(*(np.zeros(3 * pi.n_nodes),) * 3)
+    z = pi.reference_positions()[:, 2]
+    p = 1000.0 * 9.81 * (0.35 - z)                                       # a hydrostatic field
+    f = pi.particle_forces(kin0["theta"], p)
+    L = pi.nodal_loads(kin0["x"], kin0["theta"], f)
+    drop = pi.dropped(f)
+    share = np.linalg.norm(drop["force"]) / drop["total"]
+    assert share < 1e-14 and abs(drop["moment"]) < 1e-12 * drop["total"]
+    for about in (ORIGIN, (0.0, 0.0, 0.0), (1.0, -2.0, 3.0)):
+        Fp, Mp = resultant3(pi.reference_positions(), f, about)
+        Fn, Mn = pi.frame.nodal_resultant(L, about)
+        assert np.allclose(Fn, Fp, rtol=1e-12, atol=1e-12 * np.abs(Fp).max())
+        assert np.allclose(Mn, Mp, rtol=1e-12, atol=1e-12 * np.abs(Mp).max())
+    # the total force is the integral of p over the face, along -n (the top face pushes towards the bottom)
+    exact = 1000.0 * 9.81 * (0.35 * A - A * A / 2) * B
+    assert -(Fp @ AXES[2]) == pytest.approx(exact, rel=1e-12)
+    # a pressure on a free edge is in-plane: all of its force is dropped
+    pe = _iface(faces=())
+    fe = pe.particle_forces(kin0["theta"], np.full(pe.n_particles, 100.0))
+    de = pe.dropped(fe)
+    assert np.allclose(de["force"], fe.sum(axis=0), rtol=1e-12, atol=1e-12)
+    assert de["force"] @ AXES[0] == pytest.approx(-100.0 * B * H, rel=1e-12)   # edge x1 pushes along -e1
+
+
+def test_normals_turn_with_the_plate():
+    pi = _iface()
+    kin, u, _ = _deformed(pi)
+    n = pi.normals(kin["theta"])
+    top = pi.wetted["top"] & ~pi.wetted["x1"] & ~pi.wetted["y0"] & ~pi.wetted["y1"]
+    rot = pi._rotations(kin["theta"])
+    want = np.column_stack([rot[:, 1], -rot[:, 0], np.ones(len(rot))])
+    want = (want / np.linalg.norm(want, axis=1)[:, None]) @ AXES
+    assert np.allclose(n[top], want[top], atol=1e-15)
+    inner = ~np.any(np.stack(list(pi.wetted.values())), axis=0)
+    assert inner.sum() > 0 and np.all(n[inner] == 0.0)
+    assert np.allclose(np.linalg.norm(n[~inner], axis=1), 1.0)
+
+
+# ------------------------------------------------------------------------------------ the adapter
+def _table(**kw):
+    t = {"name": "gate", "kind": "plate", "origin": list(ORIGIN), "axis_a": [0.0, 0.0, 1.0],
+         "axis_b": [0.0, 1.0, 0.0], "length": A, "width": B, "thickness": H, "density": 2000.0,
+         "youngs_modulus": 5.0e7, "poisson_ratio": 0.3, "elements": 8, "elements_width": 6,
+         "clamped": ["x0"], "simply_supported": [], "faces": ["top", "bottom"], "rayleigh": [0.0, 0.0],
+         "loads": []}
+    t.update(kw)
+    return t
+
+
+_SETTINGS = {"dt": 1e-3, "static": False, "integrator": "newmark", "beta": 0.25, "gamma": 0.5, "rho_inf": 0.9,
+             "hht_alpha": -0.05, "newton_tolerance": 1e-8, "newton_max_iterations": 20, "load_steps": 1,
+             "initial": "rest", "output_every": 1, "adapter": "plate", "command": []}
+
+
+def _config(dt=1e-3, **kw):
+    return {"scene": {"scene": {"dim": 3}, "structure": dict(_SETTINGS, dt=dt), "structures": [_table(**kw)]},
+            "dt": dt}
+
+
+def _hydrostatic_loads(desc, spacing=0.01):
+    """Nodal loads of a one-sided hydrostatic pressure on the top face, through the particle forces."""
+    pi = plate_interface(desc["structures"][0], spacing)
+    kin = desc["kinematics"]["gate"]
+    z = pi.reference_positions()[:, 2]
+    p = np.where(pi.wetted["top"], 1000.0 * 9.81 * (0.35 - z), 0.0)
+    return pi.pressure_loads(kin["x"], kin["theta"], p), pi
+
+
+def test_registered_and_initialized():
+    assert registry.BUILTIN["structure"]["plate"] == "adapters.plate:PlateAdapter"
+    ad = registry.create("structure", "plate")
+    desc = ad.initialize(_config())
+    st = desc["structures"][0]
+    assert st["kind"] == "plate" and st["nodes"].shape == (63, 3) and st["n_elements"] == 8
+    k = desc["kinematics"]["gate"]
+    assert set(k) == {"x", "theta", "v", "omega", "a", "alpha"} and k["x"].shape == (63, 3)
+    assert desc["output"]["gate"]["tip"].shape == (3,)
+    with pytest.raises(AdapterError, match=r"structures\.0\.youngs_modulus") as e:
+        PlateAdapter().initialize(_config(youngs_modulus=-1.0))
+    assert e.value.code == "bad_config"
+    with pytest.raises(AdapterError, match=r"structures\.0\.width: is missing"):
+        cfg = _config()
+        del cfg["scene"]["structures"][0]["width"]
+        PlateAdapter().initialize(cfg)
+    with pytest.raises(AdapterError, match=r"scene\.dim"):
+        cfg = _config()
+        cfg["scene"]["scene"]["dim"] = 2
+        PlateAdapter().initialize(cfg)
+
+
+def test_settles_on_the_static_deflection_under_mapped_pressure():
+    """A uniform pressure on the top face as particle forces -> nodal loads -> the adapter, critically
+    damped in its first mode: the mapped loads are the plate's consistent pressure load to round-off
+    (the particle lattice is aligned with the elements), and the tip deflection settles on
+    Plate.solve_static within 0.5 %."""
+    cfg = _config()
+    plate = sf.Plate(a=A, b=B, thickness=H, E=5.0e7, nu=0.3, density=2000.0, nx=8, ny=6)
+    f1 = plate.natural_frequencies(1)[0][0]
+    om = 2 * np.pi * f1
+    cfg["scene"]["structures"][0]["rayleigh"] = [2.0 * om, 0.0]            # zeta = 1 in mode 1
+    ad = PlateAdapter()
+    desc = ad.initialize(cfg)
+    pi = plate_interface(desc["structures"][0], 0.01)
+    kin = desc["kinematics"]["gate"]
+    top = pi.wetted["top"]
+    f = -(1000.0 * pi.area["top"]) * top[:, None] * pi.face_normals(kin["theta"])["top"]   # -p n dA, top face
+    L = pi.nodal_loads(kin["x"], kin["theta"], f)
+    assert np.allclose(L.ravel(), plate.pressure_load(-1000.0), rtol=0, atol=1e-12)
+    static = plate.solve_static(plate.pressure_load(-1000.0))
+    w_tip = ad.plates["gate"].point(static, (A, B / 2))[0]
+    assert w_tip < -1e-3                                                   # pushed along -n, a real deflection
+    T = 1.0 / f1
+    dt_w = T / 40
+    n = int(round(8 * T / dt_w))
+    for w in range(n):
+        data = ad.advance(w, w * dt_w, dt_w, {"loads": {"gate": L}})
+    out = ad.output()["output"]["gate"]
+    assert out["tip_deflection"] == pytest.approx(w_tip, rel=0.005)
+    assert np.allclose(out["tip"], w_tip * AXES[2], rtol=0.005)
+    # the kinematics handed back are those of the solver, in the global frame
+    x = data["kinematics"]["gate"]["x"]
+    assert np.allclose((x - pi.nodes_ref) @ AXES[2], ad.plates["gate"].solver.deflections(), rtol=0, atol=1e-15)
+
+
+def test_save_restore_repeats_a_window_bit_for_bit():
+    ad = PlateAdapter()
+    desc = ad.initialize(_config(dt=5e-4))
+    L, _ = _hydrostatic_loads(desc)
+    for w in range(3):
+        ad.advance(w, w * 1e-3, 1e-3, {"loads": {"gate": L}})
+    ad.save_state("w3")
+    a = ad.advance(3, 3e-3, 1e-3, {"loads": {"gate": 1.5 * L}})
+    out_a = ad.output()
+    ad.restore_state("w3")
+    assert ad.phase == "initialized"
+    b = ad.advance(3, 3e-3, 1e-3, {"loads": {"gate": 1.5 * L}})
+    for k in a["kinematics"]["gate"]:
+        assert np.array_equal(a["kinematics"]["gate"][k], b["kinematics"]["gate"][k])
+    assert out_a["stats"]["steps"] == 2                                   # two structure steps a window
+    assert np.array_equal(out_a["output"]["gate"]["nodes"], ad.output()["output"]["gate"]["nodes"])
+    with pytest.raises(AdapterError) as e:
+        ad.restore_state("never")
+    assert e.value.code == "no_state"
+
+
+def test_phase_guard_and_bad_loads():
+    ad = PlateAdapter()
+    with pytest.raises(AdapterError, match="advance called before initialize") as e:
+        ad.advance(0, 0.0, 1e-3, {})
+    assert e.value.code == "out_of_order"
+    ad.initialize(_config())
+    with pytest.raises(AdapterError, match="output called before advance"):
+        ad.output()
+    with pytest.raises(AdapterError, match="initialize called twice"):
+        ad.initialize(_config())
+    with pytest.raises(AdapterError, match="189") as e:
+        ad.advance(0, 0.0, 1e-3, {"loads": {"gate": np.zeros((10, 3))}})
+    assert e.value.code == "bad_load" and ad.phase == "initialized"
+    bad = np.zeros((63, 3))
+    bad[5, 0] = np.nan
+    with pytest.raises(AdapterError, match="non-finite") as e:
+        ad.advance(0, 0.0, 1e-3, {"loads": {"gate": bad}})
+    assert e.value.code == "bad_load"
+    ad.finalize()
+    with pytest.raises(AdapterError, match="after finalize"):
+        ad.advance(0, 0.0, 1e-3, {})
+
+
+def test_export_import_round_trip():
+    a = PlateAdapter()
+    desc = a.initialize(_config())
+    L, _ = _hydrostatic_loads(desc)
+    for w in range(4):
+        a.advance(w, w * 1e-3, 1e-3, {"loads": {"gate": L}})
+    blob = a.export_state()
+    b = PlateAdapter()
+    b.initialize(_config())
+    b.import_state(blob)
+    assert b.phase == "initialized"
+    ka = a.advance(4, 4e-3, 1e-3, {"loads": {"gate": L}})["kinematics"]["gate"]
+    kb = b.advance(4, 4e-3, 1e-3, {"loads": {"gate": L}})["kinematics"]["gate"]
+    assert all(np.array_equal(ka[k], kb[k]) for k in ka)
+    with pytest.raises(AdapterError) as e:
+        b.import_state(b"\x80\x04not a state")
+    assert e.value.code == "bad_state"
+    c = PlateAdapter()
+    c.initialize(_config(elements=4))                                      # another mesh: another shape
+    with pytest.raises(AdapterError) as e:
+        c.import_state(blob)
+    assert e.value.code == "bad_state"
+
+
+def test_eq16_moves_the_particles_of_the_plate():
+    """eq. 16 extrapolation applies unchanged to the plate's global kinematics, and the particles follow."""
+    ad = PlateAdapter()
+    desc = ad.initialize(_config())
+    L, pi = _hydrostatic_loads(desc)
+    k = ad.advance(0, 0.0, 1e-3, {"loads": {"gate": L}})["kinematics"]["gate"]
+    k2 = extrapolate(k, 1e-4)
+    x_p = pi.positions(k2["x"], k2["theta"])
+    u2 = pi.frame.dofs(k2["x"], k2["theta"])
+    assert np.allclose(x_p - pi.reference_positions(), pi.displacements(u2), rtol=0, atol=1e-15)
+    s = ad.plates["gate"].solver
+    assert np.allclose(u2, s.u + 1e-4 * (s.v + 1e-4 * s.a), rtol=0, atol=1e-15)
+
+
+def test_scene_pressure_load_matches_the_plate():
+    """The plate's own ``pressure`` load (no interface load): the static-deflection limit of the adapter."""
+    load = {"kind": "pressure", "value": 500.0, "face": "bottom", "ramp_time": 0.0, "release_time": "never"}
+    ad = PlateAdapter()
+    cfg = _config(loads=[load])
+    ad.initialize(cfg)
+    p = ad.plates["gate"]
+    F = p.scene_load(1.0)
+    assert np.array_equal(F, p.plate.pressure_load(500.0))
+    ad.advance(0, 0.0, 1e-3, {})
+    assert ad.output()["output"]["gate"]["tip_deflection"] > 0.0            # bottom pushes along +n
