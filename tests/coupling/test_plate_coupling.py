@@ -74,6 +74,26 @@ def test_motion_is_the_plates_face_motion():
     assert np.allclose(vp, (pi.P @ v).reshape(-1, 3) @ AXES, rtol=0, atol=1e-14)
 
 
+def test_a_small_rigid_motion_moves_the_particles_rigidly():
+    """w = c + alpha y - beta x with theta = (alpha, beta): the bilinear shape functions reproduce it, so
+    every particle moves by c n + theta x r (the linearised rigid motion), whatever its height."""
+    pi = _iface()
+    c, al, be = 2e-3, 0.01, -0.02
+    xy = pi.frame.nodes_local
+    u = np.column_stack([c + al * xy[:, 1] - be * xy[:, 0], np.full(pi.n_nodes, al), np.full(pi.n_nodes, be)])
+    kin = pi.frame.kinematics(u.ravel(), u.ravel(), 0 * u.ravel())
+    rot = al * AXES[0] + be * AXES[1]
+    r = pi.reference_positions() - np.asarray(ORIGIN)
+    want = c * AXES[2] + np.cross(rot, r)
+    assert np.allclose(pi.positions(kin["x"], kin["theta"]) - pi.reference_positions(), want, rtol=0, atol=1e-15)
+    assert np.allclose(pi.velocities(kin["theta"], kin["v"], kin["omega"]), want, rtol=0, atol=1e-15)
+    n = pi.normals(kin["theta"])
+    n0 = pi.normals(0 * kin["theta"])
+    turned = n0 + np.cross(rot, n0)
+    norm = np.linalg.norm(turned, axis=1)
+    assert np.allclose(n, np.divide(turned, norm[:, None], out=np.zeros_like(n), where=norm[:, None] > 0), atol=1e-15)
+
+
 def test_loads_are_the_transpose_and_conserve_force_and_moment():
     rng = np.random.default_rng(7)
     pi = _iface()
