@@ -23,7 +23,8 @@ support) and carry no load; interior particles neither.
 (``Plate.face_motion`` at ``z = +-h/2``; here each particle at its own height ``z``), ``X_p = X_p^0 +
 R^T d_loc`` with ``R`` the rows ``e1, e2, n``; velocities likewise from the nodal rates. This is one
 sparse matrix ``P`` (3 n_p x ndof), ``d_loc = P u``. A face normal ``n0`` turns with the interpolated
-rotation vector ``theta = (theta_x, theta_y, 0)``: ``n = normalise(n0 + theta x n0)``.
+rotation vector ``theta = (theta_x, theta_y, 0)`` (Rodrigues' rotation by ``|theta|`` about ``theta``;
+to first order ``n0 + theta x n0``), so the normals stay unit and a corner's faces stay orthogonal.
 
 **Loads** (conservative, by virtual work): the nodal loads of particle forces ``f_p`` are
 ``F = P^T f_loc`` (``Plate.face_load``), so ``F . u = sum_p f_p . d_p`` for every ``u``::
@@ -281,11 +282,14 @@ class PlateInterface:
         """{face: global outward normals (n_p, 3) of that face, turned with the plate}; each face's
         array is meaningful where the particle is wetted through it (``self.wetted[face]``)."""
         rot = self._rotations(theta)
+        phi = np.linalg.norm(rot, axis=1)[:, None]
+        k = np.divide(rot, phi, out=np.zeros_like(rot), where=phi > 0)
+        cos, sin = np.cos(phi), np.sin(phi)
         out = {}
         for f in self.wetted:
             n0 = np.broadcast_to(np.asarray(_FACE_NORMALS[f]), rot.shape)
-            n = n0 + np.cross(rot, n0)
-            out[f] = (n / np.linalg.norm(n, axis=1)[:, None]) @ self.frame.R
+            n = n0 * cos + np.cross(k, n0) * sin + k * (k @ np.asarray(_FACE_NORMALS[f]))[:, None] * (1 - cos)
+            out[f] = n @ self.frame.R
         return out
 
     def normals(self, theta) -> np.ndarray:

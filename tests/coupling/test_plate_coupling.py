@@ -87,11 +87,12 @@ def test_a_small_rigid_motion_moves_the_particles_rigidly():
     want = c * AXES[2] + np.cross(rot, r)
     assert np.allclose(pi.positions(kin["x"], kin["theta"]) - pi.reference_positions(), want, rtol=0, atol=1e-15)
     assert np.allclose(pi.velocities(kin["theta"], kin["v"], kin["omega"]), want, rtol=0, atol=1e-15)
+    # the normals turn with it, to first order n0 + theta x n0 (corners included), and stay unit
     n = pi.normals(kin["theta"])
     n0 = pi.normals(0 * kin["theta"])
-    turned = n0 + np.cross(rot, n0)
-    norm = np.linalg.norm(turned, axis=1)
-    assert np.allclose(n, np.divide(turned, norm[:, None], out=np.zeros_like(n), where=norm[:, None] > 0), atol=1e-15)
+    wet = np.linalg.norm(n0, axis=1) > 0
+    assert np.allclose(n[wet], n0[wet] + np.cross(rot, n0[wet]), rtol=0, atol=0.6 * (al**2 + be**2))
+    assert np.allclose(np.linalg.norm(n[wet], axis=1), 1.0, rtol=0, atol=1e-15) and np.all(n[~wet] == 0)
 
 
 def test_loads_are_the_transpose_and_conserve_force_and_moment():
@@ -163,9 +164,10 @@ def test_normals_turn_with_the_plate():
     n = pi.normals(kin["theta"])
     top = pi.wetted["top"] & ~pi.wetted["x1"] & ~pi.wetted["y0"] & ~pi.wetted["y1"]
     rot = pi._rotations(kin["theta"])
-    want = np.column_stack([rot[:, 1], -rot[:, 0], np.ones(len(rot))])
-    want = (want / np.linalg.norm(want, axis=1)[:, None]) @ AXES
-    assert np.allclose(n[top], want[top], atol=1e-15)
+    want = np.column_stack([rot[:, 1], -rot[:, 0], np.ones(len(rot))]) @ AXES          # n0 + theta x n0
+    phi2 = np.sum(rot**2, axis=1)
+    assert np.all(np.linalg.norm(n[top] - want[top], axis=1) <= 0.6 * phi2[top] + 1e-15)
+    assert phi2.max() > 1e-4                                                  # rotations that show
     inner = ~np.any(np.stack(list(pi.wetted.values())), axis=0)
     assert inner.sum() > 0 and np.all(n[inner] == 0.0)
     assert np.allclose(np.linalg.norm(n[~inner], axis=1), 1.0)
