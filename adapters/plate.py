@@ -77,7 +77,12 @@ class PlateSpec(_Section):
 
 
 def _entry(st, i: int) -> PlateSpec:
-    return st if isinstance(st, PlateSpec) else PlateSpec.from_dict(st, f"structures.{i}")
+    if isinstance(st, PlateSpec):
+        return st
+    if not isinstance(st, dict):  # e.g. a beam's StructureSpec
+        raise SceneError(f"structures.{i}.kind", f"the plate adapter needs kind = \"plate\", got "
+                         f"{getattr(st, 'kind', type(st).__name__)!r}")
+    return PlateSpec.from_dict(st, f"structures.{i}")
 
 
 def build_plate(st: PlateSpec, i: int):
