@@ -136,7 +136,15 @@ class MPSSolver:
         self.n0, self.lam, self.f0 = ref.n0, ref.lam, ref.f0
         self.g = np.asarray(params.gravity, dtype=float)
         self.domain = (np.asarray(domain[0], float), np.asarray(domain[1], float))
+        # the particle order's cells (edge re); the neighbour search's: in 3D cells of edge re/2, 5^3 of them
+        # around a particle (15.6 re^3 of candidates against 27 re^3, 42 % fewer), and the rows of the walls
+        # that no fluid is near (most of a tank's walls) left empty; in 2D the cells of edge re and every row
         self.grid = CellGrid(self.domain[0], self.domain[1], params.re)
+        self._search_reach = 2 if self.dim == 3 else 1
+        self._search_grid = (self.grid if self._search_reach == 1 else
+                             CellGrid(self.domain[0], self.domain[1], params.re / self._search_reach,
+                                      self._search_reach))
+        self._dry_walls = self.dim == 3
         self.ppe = PPESolver(params.ppe_method, params.ppe_tolerance, params.ppe_maxiter,
                              params.warm_start, params.amg_rebuild_interval)
         # PPE solves that ended above ppe_tolerance (at ppe_maxiter), those above the limit too,
@@ -206,7 +214,8 @@ class MPSSolver:
         self._nbr = None
 
     def _neighbours(self):
-        nbr, count, self._width = neighbour_table(self.pos, self.grid, self.p.re, self._width, rows=self._m)
+        nbr, count, self._width = neighbour_table(self.pos, self._search_grid, self.p.re, self._width, rows=self._m,
+                                                  kind=self.kind if self._dry_walls else None)
         self._nbr, self._count = nbr, count
         return nbr, count
 

@@ -1,0 +1,49 @@
+"""The cell-list neighbour search (fluid_mps.neighbors): cells of edge re/reach with reach 1 and 2 in 2D and
+3D give the brute-force neighbour sets (the table growing when too narrow), and the table that
+leaves the dry walls' rows empty (kind given) keeps every other row as it was and empties exactly the walls
+with no fluid within re."""
+import numpy as np
+import pytest
+
+from fluid_mps import FLUID, WALL
+from fluid_mps.neighbors import CellGrid, neighbour_table
+
+L0 = 0.01
+RE = 2.1 * L0
+
+
+def _brute(pos):
+    d = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=2)
+    return [set(np.flatnonzero((d[i] < RE) & (np.arange(len(pos)) != i))) for i in range(len(pos))]
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("reach", [1, 2, 3])
+def test_neighbour_sets_match_brute_force_for_any_cell_size(dim, reach):
+    rng = np.random.default_rng(11 + dim)
+    pos = rng.uniform(0.0, 0.08, size=(600, dim))
+    pos[:5] = pos[5]  # coincident particles are neighbours at r = 0
+    grid = CellGrid(pos.min(0) - L0, pos.max(0) + L0, RE / reach, reach)
+    nbr, count, width = neighbour_table(pos, grid, RE, 4)  # too narrow: the table grows
+    assert width > 4
+    for i, brute in enumerate(_brute(pos)):
+        assert count[i] == len(brute)
+        assert set(nbr[i, :count[i]]) == brute
+
+
+def test_dry_wall_rows_are_empty_and_the_others_unchanged():
+    rng = np.random.default_rng(3)
+    pos = rng.uniform(0.0, 0.1, size=(900, 3))
+    kind = np.full(len(pos), WALL, np.int8)
+    kind[pos[:, 0] < 0.04] = FLUID  # fluid on one side: walls far from it are dry
+    grid = CellGrid(pos.min(0) - L0, pos.max(0) + L0, RE / 2, 2)
+    nbr, count, _ = neighbour_table(pos, grid, RE, 64)
+    nbr2, count2, _ = neighbour_table(pos, grid, RE, 64, kind=kind)
+    wet = np.zeros(len(pos), bool)
+    for i, brute in enumerate(_brute(pos)):
+        wet[i] = kind[i] != WALL or any(kind[j] == FLUID for j in brute)
+    assert 100 < np.count_nonzero(~wet) < len(pos) - 100
+    np.testing.assert_array_equal(count2[~wet], 0)
+    np.testing.assert_array_equal(count2[wet], count[wet])
+    for i in np.flatnonzero(wet):
+        np.testing.assert_array_equal(nbr2[i, :count2[i]], nbr[i, :count[i]])
