@@ -220,8 +220,23 @@ class PlateInterface:
                 "y0": self.ds[0] * self.ds[2], "y1": self.ds[0] * self.ds[2]}
         self.wetted = {f: on[f] for f in (*faces, *free)}
         self.area = {f: area[f] for f in self.wetted}
-        self.P = self._motion_matrix()
+        # the interpolation S (n_p, nn): row p holds N_a(r_p, s_p) at the element's nodes
+        nodes = self.frame.elements[self.elem]
+        self.S = sp.csr_matrix((self.N.ravel(), (np.repeat(np.arange(self.n_particles), 4), nodes.ravel())),
+                               shape=(self.n_particles, self.frame.n_nodes))
+        self._ST = self.S.T.tocsr()
+        self._z = self.local[:, 2].copy()
         self._x_ref = self.frame.to_global(self.local)
+        # the wetted particles, the sum of their faces' reference normals (normalised: normals) and the
+        # sum of area times normal (particle_forces), local frame; a rotation carries both
+        n0 = np.zeros((self.n_particles, 3))
+        a0 = np.zeros((self.n_particles, 3))
+        for f, m in self.wetted.items():
+            n0[m] += _FACE_NORMALS[f]
+            a0[m] += self.area[f] * np.asarray(_FACE_NORMALS[f])
+        self._wet = np.flatnonzero(np.linalg.norm(n0, axis=1) > 0)
+        self._n0 = n0[self._wet] / np.linalg.norm(n0[self._wet], axis=1)[:, None]
+        self._a0 = a0[self._wet]
 
     # ------------------------------------------------------------------ geometry
     @property
@@ -236,8 +251,10 @@ class PlateInterface:
     def nodes_ref(self) -> np.ndarray:
         return self.frame.nodes_ref
 
-    def _motion_matrix(self):
-        """``P`` (3 n_p, ndof): ``d_loc = P u`` (module docstring), rows ``3p + (0, 1, 2)``."""
+    @property
+    def P(self):
+        """The motion matrix (3 n_p, ndof): ``d_loc = P u`` (module docstring), rows ``3p + (0, 1, 2)``;
+        built on demand (the mapping itself works with the interpolation ``S``)."""
         n_p = self.n_particles
         nodes = self.frame.elements[self.elem]                               # (n_p, 4)
         z = self.local[:, 2:3]
@@ -256,9 +273,14 @@ class PlateInterface:
         return ((q[:, 0] > -margin) & (q[:, 0] < self.length + margin) & (q[:, 1] > -margin)
                 & (q[:, 1] < self.width + margin) & (np.abs(q[:, 2]) < 0.5 * self.thickness + margin))
 
+    def _local_motion(self, u) -> np.ndarray:
+        """``d_loc = (z theta_y, -z theta_x, w)`` (n_p, 3) of a dof vector: ``P u`` through ``S``."""
+        q = self.S @ np.asarray(u, float).reshape(-1, 3)                     # (w, theta_x, theta_y) at p
+        return np.column_stack([self._z * q[:, 2], -self._z * q[:, 1], q[:, 0]])
+
     def displacements(self, u) -> np.ndarray:
         """Particle displacements (n_p, 3), global, of a dof vector ``u`` (or velocities of a rate vector)."""
-        return (self.P @ np.asarray(u, float)).reshape(-1, 3) @ self.frame.R
+        return self._local_motion(u) @ self.frame.R
 
     def positions(self, x, theta) -> np.ndarray:
         """Particle positions from global node positions x (nn, 3) and rotation vectors theta (nn, 3)."""
@@ -269,37 +291,36 @@ class PlateInterface:
         (``theta`` is not needed by the linear theory; kept for the beam's signature)."""
         return self.displacements(self.frame.rates(v, omega))
 
-    def _rotations(self, theta) -> np.ndarray:
-        """Interpolated local rotation vectors (theta_x, theta_y, 0) at the particles (n_p, 3)."""
+    def _rotations(self, theta, rows=None) -> np.ndarray:
+        """Interpolated local rotation vectors (theta_x, theta_y, 0) at the particles (n_p, 3) (or at
+        the particles ``rows``)."""
         u = self.frame.dofs(None, theta).reshape(-1, 3)
-        q = u[self.frame.elements[self.elem]]                                 # (n_p, 4, 3)
-        out = np.zeros((self.n_particles, 3))
-        out[:, 0] = np.sum(self.N * q[:, :, 1], axis=1)
-        out[:, 1] = np.sum(self.N * q[:, :, 2], axis=1)
+        S = self.S if rows is None else self.S[rows]
+        out = np.zeros((S.shape[0], 3))
+        out[:, :2] = S @ u[:, 1:]
         return out
+
+    def _turn(self, rot, vec) -> np.ndarray:
+        """``vec`` (n, 3) turned by the rotation vectors ``rot`` (n, 3) (Rodrigues, local frame), global:
+        ``v cos phi + (sin phi / phi) rot x v + ((1 - cos phi) / phi^2) rot (rot . v)``."""
+        phi = np.linalg.norm(rot, axis=1)
+        s1 = np.sinc(phi / np.pi)[:, None]                                   # sin(phi) / phi
+        c1 = 0.5 * np.sinc(phi / (2.0 * np.pi))[:, None] ** 2                # (1 - cos phi) / phi^2
+        out = vec * np.cos(phi)[:, None] + s1 * np.cross(rot, vec) + c1 * rot * np.sum(rot * vec, axis=1)[:, None]
+        return out @ self.frame.R
 
     def face_normals(self, theta) -> dict:
         """{face: global outward normals (n_p, 3) of that face, turned with the plate}; each face's
         array is meaningful where the particle is wetted through it (``self.wetted[face]``)."""
         rot = self._rotations(theta)
-        phi = np.linalg.norm(rot, axis=1)[:, None]
-        k = np.divide(rot, phi, out=np.zeros_like(rot), where=phi > 0)
-        cos, sin = np.cos(phi), np.sin(phi)
-        out = {}
-        for f in self.wetted:
-            n0 = np.broadcast_to(np.asarray(_FACE_NORMALS[f]), rot.shape)
-            n = n0 * cos + np.cross(k, n0) * sin + k * (k @ np.asarray(_FACE_NORMALS[f]))[:, None] * (1 - cos)
-            out[f] = n @ self.frame.R
-        return out
+        return {f: self._turn(rot, np.broadcast_to(np.asarray(_FACE_NORMALS[f]), rot.shape)) for f in self.wetted}
 
     def normals(self, theta) -> np.ndarray:
         """Outward unit normals of the wetted particles (n_particles, 3); zero inside the plate and on
         closed edges. A particle on several faces gets the normalised sum of their normals."""
         out = np.zeros((self.n_particles, 3))
-        for f, n in self.face_normals(theta).items():
-            out += self.wetted[f][:, None] * n
-        norm = np.linalg.norm(out, axis=1)
-        return np.divide(out, norm[:, None], out=np.zeros_like(out), where=norm[:, None] > 0)
+        out[self._wet] = self._turn(self._rotations(theta, self._wet), self._n0)
+        return out
 
     # --------------------------------------------------------------------- loads
     def particle_forces(self, theta, pressure) -> np.ndarray:
@@ -307,15 +328,14 @@ class PlateInterface:
         particle's faces (dA: ds_1 ds_2 on the top and bottom faces, ds ds_h on an edge)."""
         p = np.asarray(pressure, float).reshape(-1)
         f = np.zeros((self.n_particles, 3))
-        for face, n in self.face_normals(theta).items():
-            f -= (self.wetted[face] * p * self.area[face])[:, None] * n
+        f[self._wet] = -p[self._wet, None] * self._turn(self._rotations(theta, self._wet), self._a0)
         return f
 
     def nodal_loads(self, x, theta, forces) -> np.ndarray:
         """Work-consistent nodal loads (nn, 3) = (F_w, M_x, M_y) of global particle forces (n_p, 3):
         ``P^T f_loc`` (module docstring; ``x`` and ``theta`` unused by the linear theory)."""
         f_loc = np.asarray(forces, float).reshape(-1, 3) @ self.frame.R.T
-        return (self.P.T @ f_loc.ravel()).reshape(-1, 3)
+        return self._ST @ np.column_stack([f_loc[:, 2], -self._z * f_loc[:, 1], self._z * f_loc[:, 0]])
 
     def pressure_loads(self, x, theta, pressure) -> np.ndarray:
         """Nodal loads (nn, 3) of the particle pressures (n_particles,)."""
