@@ -212,6 +212,14 @@ def test_registered_and_initialized():
     k = desc["kinematics"]["gate"]
     assert set(k) == {"x", "theta", "v", "omega", "a", "alpha"} and k["x"].shape == (63, 3)
     assert desc["output"]["gate"]["tip"].shape == (3,)
+    # a typed scene whose structures are PlateSpecs gives the same plate
+    from adapters.plate import PlateSpec
+    from adapters.spec import Scene, SceneInfo, StructureSettings
+
+    typed = Scene(scene=SceneInfo("s", "", 3, 1.0, 0.1), structures=(PlateSpec.from_dict(_table(), "structures.0"),),
+                  structure=StructureSettings.from_dict(_SETTINGS, "structure"))
+    desc2 = PlateAdapter().initialize({"scene": typed, "dt": 1e-3})
+    assert np.array_equal(desc2["structures"][0]["nodes"], st["nodes"])
     with pytest.raises(AdapterError, match=r"structures\.0\.youngs_modulus") as e:
         PlateAdapter().initialize(_config(youngs_modulus=-1.0))
     assert e.value.code == "bad_config"
