@@ -22,7 +22,8 @@ processes of a run (user + system of the waited children) and the machine's load
 runs, from /proc/stat: the share of the two cores busy, and the part of it not ours.  A second
 measure that bursts of load do not reach: the median over a run's windows of the window's wall
 time less the participants' own advance times ("rest", from results.h5: ``wall - wall_fluid -
-wall_structure``), three processes against one, of the long runs.
+wall_structure``), three processes against one, of the long runs; and the median of the fluid's
+own advance time a window ("fluid"), to see whether the fluid itself runs slower in its own process.
 
 ``--load`` starts ``python -c "while 1: pass"`` (same niceness as this script) for the whole
 measurement: one core taken by another job, the situation in which the three processes once
@@ -99,11 +100,12 @@ def run_once(scene, t_end, single, sets, folder):
         # a window's wall time less the participants' own (advance measured where it ran): messages,
         # encoding, waiting for a core, and the coupler's bookkeeping; median, so bursts of load drop out
         rest = float(np.median(w["wall"][()] - w["wall_fluid"][()] - w["wall_structure"][()]))
+        fluid = float(np.median(w["wall_fluid"][()]))  # the fluid's own advance, where it ran
     tick = os.sysconf("SC_CLK_TCK")
     ncpu = os.cpu_count() or 1
     busy = (b1 - b0) / max(1, j1 - j0)
     others = max(0.0, ((b1 - b0) / tick - cpu) / (wall * ncpu))
-    return wall, cpu, windows, busy, others, rest
+    return wall, cpu, windows, busy, others, rest, fluid
 
 
 def overhead(args) -> None:
@@ -120,7 +122,7 @@ def overhead(args) -> None:
                 print(f"\n{scene}: t_end {args.long} and {args.short}, {args.pairs} pairs, "
                       f"load average before {os.getloadavg()[0]:.2f}")
                 print(f"{'pair':>4} {'processes':>9} {'t_end':>6} {'windows':>7} {'wall s':>7} {'cpu s':>7} "
-                      f"{'busy':>5} {'others':>6} {'rest ms':>7}")
+                      f"{'busy':>5} {'others':>6} {'rest ms':>7} {'fluid ms':>8}")
                 per, cpu_per, rest = [], [], {False: [], True: []}
                 for i in range(args.pairs):
                     got = {}
@@ -128,7 +130,7 @@ def overhead(args) -> None:
                     for single, t_end in order:
                         got[single, t_end] = r = run_once(scene, t_end, single, args.set, folder)
                         print(f"{i:>4} {1 if single else 3:>9} {t_end:>6g} {r[2]:>7} {r[0]:>7.3f} {r[1]:>7.3f} "
-                              f"{r[3]:>5.0%} {r[4]:>6.0%} {1e3 * r[5]:>7.3f}", flush=True)
+                              f"{r[3]:>5.0%} {r[4]:>6.0%} {1e3 * r[5]:>7.3f} {1e3 * r[6]:>8.3f}", flush=True)
                         if t_end == args.long:
                             rest[single].append(r[5])
                     (w3l, c3l, nl, *_), (w3s, c3s, ns, *_) = got[False, args.long], got[False, args.short]
