@@ -6,7 +6,7 @@ import pytest
 
 import structure_fem as sf
 from adapters import registry
-from adapters.base import AdapterError
+from adapters.base import Adapter, AdapterError
 from adapters.mapping import MappingError, extrapolate
 from adapters.plate import PlateAdapter, plate_interface
 from adapters.plate_interface import PlateInterface, plate_frame, resultant3
@@ -360,3 +360,78 @@ def test_scene_pressure_load_matches_the_plate():
     assert np.array_equal(F, p.plate.pressure_load(500.0))
     ad.advance(0, 0.0, 1e-3, {})
     assert ad.output()["output"]["gate"]["tip_deflection"] > 0.0            # bottom pushes along +n
+
+
+# ------------------------------------------------------------------------ through the coupling engine
+class _HydrostaticFluid(Adapter):
+    """A stand-in fluid for the structure side of a 3D coupled run: still water of depth ``depth`` on the
+    top side of the plate (pressure rho g (depth - z) on the wetted top-face particles, at their moved
+    positions), k sub-steps a window, the particles moved by eq. 16 and the loads the window mean (eq. 15)."""
+
+    role = "fluid"
+    name = "hydrostatic_stand_in"
+
+    def initialize(self, config):
+        self.k = int(config["k"])
+        self.depth = float(config["depth"])
+        self.ifaces = {st["name"]: plate_interface(st, float(config["spacing"])) for st in config["structures"]}
+        self.kin = config["kinematics"]
+        return {"n_particles": sum(pi.n_particles for pi in self.ifaces.values()), "frames": []}
+
+    def advance(self, window, t, dt, data_in):
+        loads = {}
+        for name, pi in self.ifaces.items():
+            s = data_in["kinematics"][name]
+            top = pi.wetted["top"]
+            total = np.zeros((pi.n_nodes, 3))
+            for _ in range(self.k):
+                s = extrapolate(s, dt / self.k)
+                z = pi.positions(s["x"], s["theta"])[:, 2]
+                p = np.where(top, 1000.0 * 9.81 * np.maximum(self.depth - z, 0.0), 0.0)
+                f = -(p * pi.area["top"])[:, None] * pi.face_normals(s["theta"])["top"]
+                total += pi.nodal_loads(s["x"], s["theta"], f)
+            loads[name] = total / self.k
+        self.last_output = {"frames": [], "stats": {"steps": self.k, "wall": 0.0}}
+        return {"loads": loads}
+
+    def _state(self):
+        return {}
+
+    def _set_state(self, state):
+        pass
+
+
+def test_serial_explicit_coupling_settles_on_the_hydrostatic_static_deflection():
+    """The plate adapter behind the coupling engine (serial-explicit, k = 5) with a hydrostatic stand-in
+    fluid (0.35 m of water against the top face of the 0.4 m cantilever plate), critically damped in
+    mode 1: the tip settles on the static solution of the pressures at the settled particle positions
+    (the fixed point) within 1e-4, and within 1 % of that of the undeformed plate (measured 0.42 %: the
+    face particles rise by z theta_y as the plate bends, so they see a little less pressure)."""
+    from coupler.schemes.coupling import Coupling
+    from coupler.schemes.handles import LocalHandle
+    from coupler.schemes.settings import Settings
+
+    plate = sf.Plate(a=A, b=B, thickness=H, E=5.0e7, nu=0.3, density=2000.0, nx=8, ny=6)
+    f1 = plate.natural_frequencies(1)[0][0]
+    dt_w = 1.0 / f1 / 40
+    cfg = _config(dt=dt_w, rayleigh=[4.0 * np.pi * f1, 0.0])                 # zeta = 1 in mode 1
+    s = Settings(k=5, dt_fluid=dt_w / 5, t_end=6.0 / f1, scheme="serial-explicit", accelerator="constant")
+    c = Coupling(s, LocalHandle("fluid", _HydrostaticFluid()), LocalHandle("structure", PlateAdapter()))
+    c.initialize({"k": 5, "depth": 0.35, "spacing": 0.02}, cfg)
+    recs = c.run()
+    assert len(recs) == 240 and all(r.fluid_steps == 5 and r.structure_steps == 1 for r in recs)
+    assert max(r.residual for r in recs) < 0.01                               # eq. 16 tracks the plate
+    pi = plate_interface(c.s_desc["structures"][0], 0.02)
+    tip = plate.edge_nodes("x1")
+    w_tip = ((c.kin["gate"]["x"] - pi.nodes_ref) @ AXES[2])[tip].mean()
+
+    def static_tip(kin):
+        z = pi.positions(kin["x"], kin["theta"])[:, 2]
+        p = np.where(pi.wetted["top"], 1000.0 * 9.81 * np.maximum(0.35 - z, 0.0), 0.0)
+        f = -(p * pi.area["top"])[:, None] * pi.face_normals(kin["theta"])["top"]
+        return plate.solve_static(pi.nodal_loads(None, None, f).ravel())[0::3][tip].mean()
+
+    w_fixed = static_tip(c.kin["gate"])
+    w_flat = static_tip(c.s_desc["kinematics"]["gate"])
+    assert w_flat < -1e-3
+    assert w_tip == pytest.approx(w_fixed, rel=1e-4) and w_tip == pytest.approx(w_flat, rel=0.01)
