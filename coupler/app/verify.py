@@ -67,26 +67,36 @@ def case_operators():
 
 def case_hydrostatic():
     """Still tank: bottom pressure (mean over 0.1 s after t = 1 s) against rho g h; nothing leaves the tank."""
-    sc, path, res = _run_scene("hydrostatic", ["scene.t_end=1.1", "output.frames=false"])
+    return _hydrostatic_rows("hydrostatic", "hydrostatic")
+
+
+def case_hydrostatic_3d():
+    """3D still tank (0.3 m deep, 0.3 m x 0.3 m, l0 = 0.02 m): bottom pressure against rho g h; nothing lost."""
+    return _hydrostatic_rows("hydrostatic_3d", "hydrostatic_3d")
+
+
+def _hydrostatic_rows(case, scene):
+    sc, path, res = _run_scene(scene, ["scene.t_end=1.1", "output.frames=false"])
     from coupler.app.analysis import probe_series
 
     t, p = probe_series(path, "bottom")
     sel = (t >= 1.0) & (t <= 1.1)
     fl = sc["fluid"]
-    h = sc["fluid"]["regions"][0]["box"][1][1] - sc["tank"]["interior"][0][1]
-    ref = fl["density"] * abs(fl["gravity"][1]) * h
+    h = sc["fluid"]["regions"][0]["box"][1][-1] - sc["tank"]["interior"][0][-1]  # the last axis is vertical
+    ref = fl["density"] * abs(fl["gravity"][-1]) * h
     import h5py
 
     with h5py.File(path, "r") as f:
         removed = int(f.attrs["removed_particles"])
     return [
-        row("hydrostatic", f"bottom pressure [Pa], mean over t in [1.0, 1.1] s (status {res.status})", ref,
+        row(case, f"bottom pressure [Pa], mean over t in [1.0, 1.1] s (status {res.status})", ref,
             p[sel].mean() if sel.any() else float("nan"), 0.02),
-        row("hydrostatic", "particles that left the tank (absolute)", 0, removed, 0, relative=False),
+        row(case, "particles that left the tank (absolute)", 0, removed, 0, relative=False),
     ]
 
 
-def _front_rows(case, scene, ref_sets, overrides=()):
+def _front(scene, overrides=()):
+    """(scene, T, Z, T at which the front reaches the far wall) of a dam-break run."""
     from coupler.app.analysis import front_history
 
     sc, path, res = _run_scene(scene, overrides)
@@ -98,7 +108,11 @@ def _front_rows(case, scene, ref_sets, overrides=()):
     # once the front reaches the opposite wall it no longer measures the surge: stop comparing there
     z_wall = (sc["tank"]["interior"][1][0] - sc["tank"]["interior"][0][0]) / a
     hit = np.flatnonzero(Z >= z_wall - 1.5 * sc["fluid"]["spacing"] / a)
-    t_hit = T[hit[0]] if len(hit) else np.inf
+    return sc, T, Z, (T[hit[0]] if len(hit) else np.inf)
+
+
+def _front_rows(case, scene, ref_sets, overrides=(), front=None):
+    _, T, Z, t_hit = front or _front(scene, overrides)
     rows = []
     for label, (tr, zr) in ref_sets.items():
         sel = (tr >= 1.5) & (tr <= min(3.5, t_hit))
@@ -134,11 +148,81 @@ def case_dam_break_ko():
     return _front_rows("dam_break_ko", "dam_break_ko", martin_moyce())
 
 
+DAM_BREAK_3D_SPACING = 0.02  # the fast case (CI); `mpsfem verify dam_break_3d_fine` runs the scene's 0.01 m
+
+
+def case_dam_break_3d(spacing=DAM_BREAK_3D_SPACING, case="dam_break_3d"):
+    """The column of dam_break across the full width (0.1 m) of a narrow tank, frictionless walls
+    (fluid.viscosity = 0: the walls act on the fluid through the pressure only), against the 2D
+    scene at the same spacing and viscosity (front Z(T) within 3 % for T in [1.5, 3.5]) and, as
+    ``dam_break``, against Martin & Moyce (1952)."""
+    from coupler.app.analysis import martin_moyce
+
+    over = [f"fluid.spacing={spacing}", "fluid.viscosity=0.0"]
+    sc3, T3, Z3, hit3 = front3 = _front("dam_break_3d", over)
+    _, T2, Z2, hit2 = _front("dam_break", over)
+    sel = (T2 >= 1.5) & (T2 <= min(3.5, hit2, hit3))
+    z3 = np.interp(T2[sel], T3, Z3)
+    err = np.abs(z3 - Z2[sel]) / Z2[sel]
+    k = int(np.argmax(err))
+    rows = [row(case, f"front Z = z/a at T = {T2[sel][k]:.2f}, worst of T in [1.5, 3.5], 3D across the width "
+                f"vs 2D, both at l0 = {spacing:g} m", Z2[sel][k], z3[k], 0.03)]
+    mm3 = _front_rows(case, "dam_break_3d", martin_moyce(), front=front3)
+    mm2 = _front_rows(case, "dam_break", martin_moyce(), front=(None, T2, Z2, hit2))
+    worst3, worst2 = (max(r["error"] for r in mm[::2]) for mm in (mm3, mm2))
+    as_2d = row(case, "worst front error vs Martin & Moyce: 3D (computed) at most 0.03 above 2D (reference), same l0",
+                worst2, worst3, 0.03, relative=False)
+    as_2d["error"] = max(0.0, worst3 - worst2)
+    as_2d["pass"] = bool(as_2d["error"] <= 0.03)
+    return rows + mm3 + [as_2d]
+
+
+def case_dam_break_3d_fine():
+    """dam_break_3d at the scene's own spacing, 0.01 m (about 8000 fluid, 63000 particles; minutes)."""
+    return case_dam_break_3d(0.01, "dam_break_3d_fine")
+
+
+def case_operators_3d():
+    """Gradient, divergence and Laplacian of linear / quadratic fields on the cubic lattice (3D), exact to
+    round-off as in 2D; the interior number density equals n0."""
+    from fluid_mps import operators as ops
+    from fluid_mps.geometry import lattice_in_box
+    from fluid_mps.kernel import lattice_reference
+    from fluid_mps.neighbors import CellGrid, neighbour_table
+
+    l0, re = 0.02, 0.042
+    pos = lattice_in_box([0, 0, 0], [0.2, 0.2, 0.2], l0)
+    ref = lattice_reference(l0, re, 3)
+    grid = CellGrid(pos.min(0) - l0, pos.max(0) + l0, re)
+    nbr, count, _ = neighbour_table(pos, grid, re)
+    kind = np.zeros(len(pos), np.int8)
+    inner = np.all((pos > 0.05) & (pos < 0.15), axis=1)
+    a = np.array([3.0, -2.0, 0.5])
+    grad = ops.pressure_gradient(pos, pos @ a + 1.0, nbr, count, re, ref.n0, kind, False)
+    vel = pos * np.array([2.0, -0.5, 1.0])  # div = 2.5
+    div = ops.divergence(pos, vel, nbr, count, re, ref.n0)
+    quad = np.zeros_like(pos)
+    quad[:, 0] = (pos ** 2).sum(1)  # lap = 6
+    lap = ops.velocity_laplacian(pos, quad, nbr, count, re, ref.n0, ref.lam, kind)[:, 0]
+    nd = ops.number_density(pos, nbr, count, re)
+    rows = [row("operators_3d", f"gradient of 3x - 2y + z/2 + 1, {c}-component (eq. 3)", a[d],
+                a[d] + np.max(np.abs(grad[inner, d] - a[d])), 1e-9) for d, c in enumerate("xyz")]
+    return rows + [
+        row("operators_3d", "divergence of (2x, -y/2, z) (eq. 4)", 2.5, 2.5 + np.max(np.abs(div[inner] - 2.5)), 1e-9),
+        row("operators_3d", "Laplacian of x^2 + y^2 + z^2 (eqs. 5-6)", 6.0, 6 + np.max(np.abs(lap[inner] - 6)), 1e-9),
+        row("operators_3d", "interior number density / n0 (eq. 7)", 1.0, np.max(nd[inner]) / ref.n0, 1e-12),
+    ]
+
+
 CASES = {
     "operators": (case_operators, "MPS models on the initial lattice (exact for linear / quadratic fields)"),
     "hydrostatic": (case_hydrostatic, "still tank: bottom pressure vs rho g h, no particle lost"),
     "dam_break": (case_dam_break, "Martin & Moyce (1952) surge front"),
     "dam_break_ko": (case_dam_break_ko, "Koshizuka & Oka (1996) column: surge front vs Martin & Moyce"),
+    "operators_3d": (case_operators_3d, "3D: MPS models on the cubic lattice (exact for linear / quadratic fields)"),
+    "hydrostatic_3d": (case_hydrostatic_3d, "3D still tank: bottom pressure vs rho g h, no particle lost"),
+    "dam_break_3d": (case_dam_break_3d, "3D column across a narrow tank (l0 0.02 m) vs 2D front, Martin & Moyce"),
+    "dam_break_3d_fine": (case_dam_break_3d_fine, "dam_break_3d at l0 = 0.01 m (minutes)"),
 }
 
 # --------------------------------------------------------------------------- structure cases
