@@ -137,6 +137,29 @@ def test_xdmf_of_a_3d_run_is_an_xyz_time_series_for_vtk(run_3d):
     assert frames[-1][1]["pressure"].max() > 1000.0  # a real hydrostatic field
 
 
+def test_paraview_xdmf3_readers_open_a_3d_run_as_a_time_series(run_3d, tmp_path):
+    from test_xdmf_readers import PV_SCRIPT, _paraview_python  # tests/app is on sys.path (no __init__.py)
+
+    exe = _paraview_python()
+    if exe is None:
+        pytest.skip("ParaView's readers need pvpython or pvbatch; not installed")
+    script = tmp_path / "pv.py"
+    script.write_text(PV_SCRIPT)
+    res = subprocess.run([exe, str(script), str(run_3d / "results.xdmf")], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    got = json.loads(next(line for line in res.stdout.splitlines() if line.startswith("JSON"))[4:])
+    with h5py.File(run_3d / "results.h5", "r") as f:
+        g = f["fluid/frames"]
+        frames = [(float(g[k].attrs["time"]), g[k]["velocity"][()], g[k]["pressure"][()]) for k in sorted(g)]
+    for reader, rows in got.items():
+        assert len(rows) == len(frames) == 3, reader
+        for (_, t, npts, ncells, arrays), (th, vel, p) in zip(rows, frames):
+            assert t == pytest.approx(th) and npts == ncells == len(p), reader
+            assert arrays["velocity"][0] == [len(p), 3], reader
+            assert arrays["velocity"][1] == pytest.approx(np.abs(vel).sum(), rel=1e-12), reader
+            assert arrays["pressure"][1] == pytest.approx(np.abs(p).sum(), rel=1e-12), reader
+
+
 def test_plot_of_a_3d_run_writes_side_and_plan_views(run_3d, mpsfem):
     pytest.importorskip("matplotlib")
     rc, out, err = mpsfem("plot", run_3d, "--no-animation")
