@@ -56,8 +56,13 @@ class MPSAdapter(Adapter):
         n_struct = 0
         try:
             for st in config.get("structures", []):
-                bi = BeamInterface(st["root"], st["direction"], st["length"], st["thickness"],
-                                   st["n_elements"], l0, st["name"])
+                if st.get("kind") == "plate":  # a 3D plate (adapters/plate.py), imported only then
+                    from .plate import plate_interface
+
+                    bi = plate_interface(st, l0)
+                else:
+                    bi = BeamInterface(st["root"], st["direction"], st["length"], st["thickness"],
+                                       st["n_elements"], l0, st["name"])
                 self.interfaces.append(bi)
                 self.offsets.append((n_struct, n_struct + bi.n_particles))
                 n_struct += bi.n_particles

@@ -435,3 +435,46 @@ def test_serial_explicit_coupling_settles_on_the_hydrostatic_static_deflection()
     w_flat = static_tip(c.s_desc["kinematics"]["gate"])
     assert w_flat < -1e-3
     assert w_tip == pytest.approx(w_fixed, rel=1e-4) and w_tip == pytest.approx(w_flat, rel=0.01)
+
+
+def test_a_plate_in_the_3d_mps_fluid_buoyancy_and_force_balance():
+    """The real 3D MPS fluid (built-in hydrostatic_3d, l0 = 0.02 m) and the plate adapter behind the coupling
+    engine (serial-explicit, k = 5, 40 windows): a stiff horizontal plate 0.2 x 0.2 x 0.04 m clamped on all
+    edges, submerged at mid-depth. Every window, the nodal loads carry exactly the force the fluid exerts on
+    the plate's particles (eq. 3 reaction; normal part to round-off, the in-plane part nil); its mean over
+    windows 10-39 is the buoyancy rho g V within 15 % (measured -0.6 %), and the plate's mean centre deflection
+    is the static one of the mean load within 2 % (measured 0.07 %: the stiff plate follows quasi-statically)."""
+    from adapters.mps import MPSAdapter
+    from adapters.spec import Scene
+    from coupler.app.scene import load_scene
+    from coupler.schemes.coupling import Coupling
+    from coupler.schemes.handles import LocalHandle
+    from coupler.schemes.settings import Settings
+
+    sc = Scene.coerce(load_scene("hydrostatic_3d", ["output.frames=false"]))
+    tab = _table(origin=[0.05, 0.05, 0.14], axis_a=[1.0, 0.0, 0.0], axis_b=[0.0, 1.0, 0.0], length=0.2, width=0.2,
+                 thickness=0.04, elements=8, elements_width=8, clamped=["x0", "x1", "y0", "y1"], density=1000.0,
+                 youngs_modulus=1e9)
+    got = []
+    plate = PlateAdapter()
+    c = Coupling(Settings(k=5, dt_fluid=1e-3, t_end=0.2, scheme="serial-explicit", accelerator="constant"),
+                 LocalHandle("fluid", MPSAdapter()), LocalHandle("structure", plate),
+                 on_window=lambda rec, fo, so: got.append((fo["loads"]["gate"], fo["interface"]["gate"]["force_fluid"],
+                                                           so["output"]["gate"]["centre_deflection"])))
+    c.initialize({"scene": sc.to_dict(("scene", "fluid", "tank", "walls", "probes", "output")), "dt": 1e-3},
+                 {"scene": {"scene": {"dim": 3}, "structure": dict(_SETTINGS, dt=5e-3), "structures": [tab]},
+                  "dt": 5e-3})
+    assert c.f_desc["n_structure_particles"] == 200                          # 10 x 10 stations, 2 layers
+    c.run()
+    assert len(got) == 40
+    p = plate.plates["gate"]
+    for loads, force_fluid, _ in got:
+        F, _ = p.frame.nodal_resultant(loads)
+        assert F[2] == pytest.approx(force_fluid[2], rel=1e-12, abs=1e-12)
+        assert np.abs(force_fluid[:2]).max() < 1e-3 * abs(force_fluid[2])
+    Fz = np.array([g[1][2] for g in got[10:]])
+    assert Fz.mean() == pytest.approx(1000.0 * 9.81 * 0.2 * 0.2 * 0.04, rel=0.15)
+    mean_load = np.mean([g[0] for g in got[10:]], axis=0)
+    w_static = p.point(p.plate.solve_static(mean_load.ravel()), (0.1, 0.1))[0]
+    w_mean = np.mean([g[2] for g in got[10:]])
+    assert w_static > 0.0 and w_mean == pytest.approx(w_static, rel=0.02)
