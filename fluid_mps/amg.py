@@ -223,6 +223,31 @@ def _gauss_seidel(indptr, indices, data, dinv, b, x, off, forward):
         x[off + i] += acc * dinv[i]
 
 
+@njit(cache=True)
+def _smooth_from_zero(indptr, indices, data, dinv, b, x, res, off):
+    """A forward Gauss-Seidel sweep from x = 0 and the residual res = b - A x after it, in one pass.
+
+    For a symmetric A (the fine PPE matrix is: w_ij = w_ji bit for bit): after the sweep row i's
+    residual is the part the sweep had not seen, -sum_{j > i} a_ij x_j, which row j adds as
+    -a_ji x_j once it has its x_j (a_ji = a_ij), while the row is still in cache. The same sweep
+    as :func:`_gauss_seidel` (x zero on entry; later entries multiply zeros); the residual equal to
+    the one computed afterwards but for its rounding.
+    """
+    n = indptr.size - 1
+    for i in range(n):
+        res[off + i] = 0.0
+    for i in range(n):
+        acc = b[off + i]
+        for k in range(indptr[i], indptr[i + 1]):
+            acc -= data[k] * x[off + indices[k]]
+        xi = x[off + i] + acc * dinv[i]
+        x[off + i] = xi
+        for k in range(indptr[i], indptr[i + 1]):
+            j = indices[k]
+            if j < i:
+                res[off + j] -= data[k] * xi
+
+
 @njit(cache=True, inline="always")
 def _level(lev, fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, dinv, v_off):
     """Views of level lev's CSR arrays and inverse diagonal: the fine matrix, or a stacked coarse one."""
@@ -235,8 +260,11 @@ def _level(lev, fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, dinv, v_off):
 
 @njit(cache=True)
 def _vcycle(fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn_off,
-            r_p, r_i, r_d, rp_off, rn_off, dinv, coarse_inv, sizes, v_off, b, x, res):
+            r_p, r_i, r_d, rp_off, rn_off, dinv, coarse_inv, sizes, v_off, b, x, res, fused_fine):
     """x = V(b): the V(1,1) cycle over the stacked level arrays (see :class:`Hierarchy`).
+
+    ``fused_fine``: the fine pre-smoothing and its residual in one pass (:func:`_smooth_from_zero`,
+    for a fine matrix symmetric bit for bit; the same cycle but for rounding).
 
     (fp, fi, fd) is the fine matrix; coarse matrix k (level k + 1) is
     a_p[ap_off[k]:ap_off[k+1]] etc., and prolongator/restriction k maps level
@@ -250,13 +278,16 @@ def _vcycle(fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn
         A_p, A_i, A_d, D = _level(lev, fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, dinv, v_off)
         for i in range(n):
             x[o + i] = 0.0
-        _gauss_seidel(A_p, A_i, A_d, D, b, x, o, True)
-        # residual and restriction b_{l+1} = R (b - A x)
-        for i in range(n):
-            s = b[o + i]
-            for k in range(A_p[i], A_p[i + 1]):
-                s -= A_d[k] * x[o + A_i[k]]
-            res[o + i] = s
+        if lev == 0 and fused_fine:
+            _smooth_from_zero(A_p, A_i, A_d, D, b, x, res, o)
+        else:
+            _gauss_seidel(A_p, A_i, A_d, D, b, x, o, True)
+            # residual and restriction b_{l+1} = R (b - A x)
+            for i in range(n):
+                s = b[o + i]
+                for k in range(A_p[i], A_p[i + 1]):
+                    s -= A_d[k] * x[o + A_i[k]]
+                res[o + i] = s
         oc = v_off[lev + 1]
         spmv(r_p[rp_off[lev]:rp_off[lev + 1]], r_i[rn_off[lev]:rn_off[lev + 1]],
               r_d[rn_off[lev]:rn_off[lev + 1]], res, o, b, oc, False)
@@ -291,7 +322,7 @@ def _dot(a, b):
 @njit(cache=True)
 def _pcg(indptr, indices, data, b, x, tol, maxiter,
          a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn_off,
-         r_p, r_i, r_d, rp_off, rn_off, dinv, coarse_inv, sizes, v_off):
+         r_p, r_i, r_d, rp_off, rn_off, dinv, coarse_inv, sizes, v_off, fused_fine):
     """Conjugate gradients on A x = b preconditioned by one V-cycle per iteration.
 
     Stops when |r| <= tol |b| (the recursively updated residual, as scipy's
@@ -321,7 +352,7 @@ def _pcg(indptr, indices, data, b, x, tol, maxiter,
     p = np.empty(m)
     vb[:m] = r
     _vcycle(indptr, indices, data, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn_off,
-            r_p, r_i, r_d, rp_off, rn_off, dinv, coarse_inv, sizes, v_off, vb, vx, vr)
+            r_p, r_i, r_d, rp_off, rn_off, dinv, coarse_inv, sizes, v_off, vb, vx, vr, fused_fine)
     z[:] = vx[:m]
     p[:] = z
     rz = _dot(r, z)
@@ -341,7 +372,7 @@ def _pcg(indptr, indices, data, b, x, tol, maxiter,
             break
         vb[:m] = r
         _vcycle(indptr, indices, data, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn_off,
-                r_p, r_i, r_d, rp_off, rn_off, dinv, coarse_inv, sizes, v_off, vb, vx, vr)
+                r_p, r_i, r_d, rp_off, rn_off, dinv, coarse_inv, sizes, v_off, vb, vx, vr, fused_fine)
         z[:] = vx[:m]
         rz_new = _dot(r, z)
         beta = rz_new / rz
@@ -416,17 +447,20 @@ class Hierarchy:
     def levels(self) -> int:
         return len(self.sizes)
 
-    def solve(self, indptr, indices, data, b, x, tol, maxiter):
+    def solve(self, indptr, indices, data, b, x, tol, maxiter, fused_fine=False):
         """CG on the (current) fine matrix, in place on x; returns (iterations, relative residual).
 
         The fine Gauss-Seidel sweeps and CG use this matrix; the coarse levels
-        are those of the last build or refresh.
+        are those of the last build or refresh. ``fused_fine`` (for a fine matrix
+        symmetric bit for bit): the fine pre-smoothing sweep also gives its residual,
+        one pass over the fine matrix fewer a cycle (:func:`_smooth_from_zero`).
         """
         if indptr.size - 1 != self.size:
             raise ValueError("matrix size differs from the hierarchy's")
         # unsigned indices spare numba the negative-index check in every gather (about 25 % faster)
         return _pcg(indptr.astype(np.uint32), indices.astype(np.uint32), data, b, x, tol, maxiter,
-                    *self._A, *self._P, *self._R, self._dinv, self._coarse, self._sizes, self._voff)
+                    *self._A, *self._P, *self._R, self._dinv, self._coarse, self._sizes, self._voff,
+                    fused_fine)
 
 
 def _stack(mats):

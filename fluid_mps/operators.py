@@ -60,6 +60,53 @@ def density_and_asymmetry(pos, nbr, count, re, n0):
     return nd, fmag
 
 
+@njit(cache=True, parallel=True)
+def density_asymmetry_divergence(pos, vel, nbr, count, re, n0):
+    """:func:`density_and_asymmetry` and :func:`divergence` in one pass over the pairs.
+
+    Each pair's distance and weight are computed once for the three sums, each sum the same
+    expression in the same order as in its own kernel (the same bits in 2D). In 3D the unit
+    vector's components take one division for the three, (r_ij)_d (W/r), where
+    :func:`density_and_asymmetry` divides each by r (the 3D |F| differs by rounding).
+    """
+    n, dim = pos.shape
+    nd = np.zeros(n)
+    fmag = np.zeros(n)
+    div = np.zeros(n)
+    for i in prange(n):
+        s = 0.0
+        f0 = 0.0
+        f1 = 0.0
+        f2 = 0.0
+        sd = 0.0
+        for c in range(count[i]):
+            j = nbr[i, c]
+            r2 = 0.0
+            dot = 0.0
+            for d in range(dim):
+                dx = pos[j, d] - pos[i, d]
+                r2 += dx * dx
+                dot += (vel[j, d] - vel[i, d]) * dx
+            r = np.sqrt(r2)
+            w = weight(r, re)
+            s += w
+            if r > 0.0:
+                if dim == 3:
+                    q = w / r
+                    f0 -= (pos[j, 0] - pos[i, 0]) * q
+                    f1 -= (pos[j, 1] - pos[i, 1]) * q
+                    f2 -= (pos[j, 2] - pos[i, 2]) * q
+                else:
+                    f0 -= (pos[j, 0] - pos[i, 0]) / r * w
+                    f1 -= (pos[j, 1] - pos[i, 1]) / r * w
+            if r2 > 0.0:
+                sd += dot / r2 * w
+        nd[i] = s
+        fmag[i] = dim / n0 * np.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+        div[i] = dim / n0 * sd
+    return nd, fmag, div
+
+
 @njit(cache=True)
 def free_surface(kind, nd, fmag, n0, f0, threshold, beta, beta_low):
     """Free-surface flags (eq. 10 combined with a number-density test).

@@ -268,6 +268,7 @@ class PPESolver:
     warm_start: bool = True
     rebuild_interval: int = 20
     rebuild_growth: float = 3.0
+    fused_fine: bool = False  # amg: fine pre-smoothing and residual in one pass (Hierarchy.solve)
 
     def __post_init__(self):
         if self.method not in self.METHODS:
@@ -352,7 +353,7 @@ class PPESolver:
         """CG preconditioned by the numba hierarchy of :mod:`fluid_mps.amg`, reused as :meth:`_reuse` says."""
 
         def cg(limit):
-            it, res = self._ml.solve(indptr, indices, data, b, x, self.tol, limit)
+            it, res = self._ml.solve(indptr, indices, data, b, x, self.tol, limit, self.fused_fine)
             return it, res > self.tol and it >= limit
 
         it = self._reuse(b.size, lambda: Hierarchy(indptr, indices, data), cg)

@@ -145,8 +145,10 @@ class MPSSolver:
                              CellGrid(self.domain[0], self.domain[1], params.re / self._search_reach,
                                       self._search_reach))
         self._dry_walls = self.dim == 3
+        # in 3D the AMG cycle's fine pre-smoothing gives its residual too (one pass over the matrix fewer);
+        # 2D keeps the separate residual pass and its rounding
         self.ppe = PPESolver(params.ppe_method, params.ppe_tolerance, params.ppe_maxiter,
-                             params.warm_start, params.amg_rebuild_interval)
+                             params.warm_start, params.amg_rebuild_interval, fused_fine=self.dim == 3)
         # PPE solves that ended above ppe_tolerance (at ppe_maxiter), those above the limit too,
         # and the largest such residual
         self.ppe_missed = self.ppe_failed = 0
@@ -256,10 +258,9 @@ class MPSSolver:
         if p.collision:
             hits = ops.collision(pos, vel, nbr, count, self.kind, p.collision_distance * p.spacing, p.restitution, dt)
         # 3. number density and free surface
-        nd, fmag = ops.density_and_asymmetry(pos, nbr, count, p.re, self.n0)
+        nd, fmag, div = ops.density_asymmetry_divergence(pos, vel, nbr, count, p.re, self.n0)
         surface = ops.free_surface(self.kind, nd, fmag, self.n0, self.f0, p.surface_threshold,
                                    p.surface_beta, p.surface_beta_low)
-        div = ops.divergence(pos, vel, nbr, count, p.re, self.n0)
         dry = ops.structure_dry(pos, nbr, count, self.kind, self._struct_idx, self._struct_normal)
         t3 = time.perf_counter()
         tm["explicit"] += t3 - t2

@@ -106,3 +106,28 @@ def test_build_is_deterministic():
     H2 = amg.Hierarchy(*as_arrays(A))
     for (p1, i1, d1), (p2, i2, d2) in zip(H1.P, H2.P):
         assert np.array_equal(p1, p2) and np.array_equal(i1, i2) and np.array_equal(d1, d2)
+
+
+def test_fused_fine_smoothing_gives_the_same_residual_and_solve():
+    """The one-pass fine pre-smoothing with its residual (fused_fine, the 3D PPE's) is the V-cycle of the
+    separate passes but for rounding: the same sweep, a residual equal to b - A x to round-off, and CG
+    converging in the same iterations to the same solution within its tolerance."""
+    A = poisson2d(40, shift=0.01, identity_rows=(0, 7, 333, 1599))
+    ip, ii, dd = as_arrays(A)
+    rng = np.random.default_rng(4)
+    b = rng.standard_normal(A.shape[0])
+    b[[0, 7, 333, 1599]] = 0.0
+    u, ui = ip.astype(np.uint32), ii.astype(np.uint32)
+    dinv = 1.0 / A.diagonal()
+    x1 = np.zeros_like(b)
+    amg._gauss_seidel(u, ui, dd, dinv, b, x1, 0, True)
+    x2, res = np.zeros_like(b), np.zeros_like(b)
+    amg._smooth_from_zero(u, ui, dd, dinv, b, x2, res, 0)
+    np.testing.assert_array_equal(x2, x1)
+    np.testing.assert_allclose(res, b - A @ x1, rtol=0, atol=1e-12 * np.abs(b).max())
+    H = amg.Hierarchy(ip, ii, dd, max_coarse=100)
+    xa, xb = np.zeros_like(b), np.zeros_like(b)
+    ita, resa = H.solve(ip, ii, dd, b, xa, 1e-10, 200)
+    itb, resb = H.solve(ip, ii, dd, b, xb, 1e-10, 200, fused_fine=True)
+    assert ita == itb and resa <= 1e-10 and resb <= 1e-10
+    assert np.abs(xa - xb).max() <= 1e-8 * np.abs(xa).max()

@@ -1,7 +1,7 @@
 """The cell-list neighbour search (fluid_mps.neighbors): cells of edge re/reach with reach 1 and 2 in 2D and
-3D give the brute-force neighbour sets (the table growing when too narrow), and the table that
+3D give the brute-force neighbour sets (the table growing when too narrow), the table that
 leaves the dry walls' rows empty (kind given) keeps every other row as it was and empties exactly the walls
-with no fluid within re."""
+with no fluid within re, and the one-pass density, asymmetry and divergence kernel against the separate ones."""
 import numpy as np
 import pytest
 
@@ -47,3 +47,26 @@ def test_dry_wall_rows_are_empty_and_the_others_unchanged():
     np.testing.assert_array_equal(count2[wet], count[wet])
     for i in np.flatnonzero(wet):
         np.testing.assert_array_equal(nbr2[i, :count2[i]], nbr[i, :count[i]])
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_fused_density_asymmetry_divergence_matches_the_separate_kernels(dim):
+    """One pass for <n>, |F| and <div u>: bit for bit the separate kernels' values, but the 3D |F|, whose
+    unit vectors take one division for three (equal to round-off)."""
+    from fluid_mps import operators as ops
+    from fluid_mps.kernel import lattice_reference
+
+    rng = np.random.default_rng(8)
+    pos = rng.uniform(0.0, 0.06, size=(500, dim))
+    vel = rng.standard_normal((500, dim))
+    grid = CellGrid(pos.min(0) - L0, pos.max(0) + L0, RE)
+    nbr, count, _ = neighbour_table(pos, grid, RE)
+    n0 = lattice_reference(L0, RE, dim).n0
+    nd, fmag, div = ops.density_asymmetry_divergence(pos, vel, nbr, count, RE, n0)
+    nd1, fmag1 = ops.density_and_asymmetry(pos, nbr, count, RE, n0)
+    np.testing.assert_array_equal(nd, nd1)
+    np.testing.assert_array_equal(div, ops.divergence(pos, vel, nbr, count, RE, n0))
+    if dim == 2:
+        np.testing.assert_array_equal(fmag, fmag1)
+    else:
+        np.testing.assert_allclose(fmag, fmag1, rtol=1e-13, atol=1e-13 * fmag1.max())
