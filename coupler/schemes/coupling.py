@@ -73,14 +73,18 @@ def _pack(kin: dict, names, scale) -> np.ndarray:
                                            scale[n] * np.asarray(kin[n]["theta"], float).ravel()]) for n in names])
 
 
-def _unpack(d: np.ndarray, names, sizes, scale) -> dict:
+def _unpack(d: np.ndarray, names, sizes, scale, shapes=None) -> dict:
+    """The inverse of :func:`_pack`: per structure x (nn, 2) and theta (nn,) of a 2D beam, or the shapes
+    ``shapes[name] = (x shape, theta shape)`` (a 3D plate: (nn, 3) each, adapters/plate.py)."""
     out, i = {}, 0
     for n in names:
         nn = sizes[n]
-        x = d[i:i + 2 * nn].reshape(nn, 2)
-        th = d[i + 2 * nn:i + 3 * nn] / scale[n]
+        sx, sth = shapes[n] if shapes and n in shapes else ((nn, 2), (nn,))
+        nx, nth = int(np.prod(sx)), int(np.prod(sth))
+        x = d[i:i + nx].reshape(sx)
+        th = d[i + nx:i + nx + nth].reshape(sth) / scale[n]
         out[n] = {"x": x.copy(), "theta": th.copy()}
-        i += 3 * nn
+        i += nx + nth
     return out
 
 
@@ -127,8 +131,13 @@ class Coupling:
                       for st in s_desc.get("structures", [])}
         self.thickness = min([float(st["thickness"]) for st in s_desc.get("structures", [])] or [1.0])
         self.last_loads = {n: np.zeros((self.sizes[n], 3)) for n in self.names}
+        self.shapes = {n: (np.shape(self.kin[n]["x"]), np.shape(self.kin[n]["theta"])) for n in self.names
+                       if "x" in self.kin.get(n, {}) and "theta" in self.kin.get(n, {})}
         self.normals = {}
         for st in s_desc.get("structures", []):
+            if st.get("kind") == "plate":  # loads (F_w, M_x, M_y): the normal load is the first column
+                self.normals[st["name"]] = np.array([1.0, 0.0])
+                continue
             t_ = np.asarray(st.get("direction", (0.0, 1.0)), float)
             t_ = t_ / max(float(np.hypot(*t_)), 1e-300)
             self.normals[st["name"]] = np.array([-t_[1], t_[0]])
@@ -145,6 +154,8 @@ class Coupling:
     def _field_groups(self, structures):
         """Orthonormal bases of the normal displacement, tangential displacement and rotation of
         each structure in the packed vector d: the fields of :class:`Aitken`."""
+        if any(st.get("kind") == "plate" for st in structures):
+            return None  # fields of a 2D beam's packed vector; a 3D plate gets one Aitken factor
         n = sum(3 * self.sizes[nm] for nm in self.names)
         groups, i = [], 0
         for st in structures:
@@ -383,7 +394,7 @@ class Coupling:
             if it > 1:
                 self.fluid.restore_state()
                 self.structure.restore_state()
-            end = _unpack(d, self.names, self.sizes, self.scale)
+            end = _unpack(d, self.names, self.sizes, self.scale, self.shapes)
             try:
                 fo = self._result(self.fluid, w, t, dt, {"kinematics": start, "end": end})
                 so = self._result(self.structure, w, t, dt, {"loads": fo["loads"]})
@@ -416,7 +427,8 @@ class Coupling:
             self.fluid.restore_state()
             self.structure.restore_state()
             fo = self._result(self.fluid, w, t, dt, {"kinematics": start,
-                                                     "end": _unpack(best[1], self.names, self.sizes, self.scale)})
+                                                     "end": _unpack(best[1], self.names, self.sizes, self.scale,
+                                                                    self.shapes)})
             so = self._result(self.structure, w, t, dt, {"loads": fo["loads"]})
             wf += fo["stats"].get("wall", 0.0)
             ws += so["stats"].get("wall", 0.0)

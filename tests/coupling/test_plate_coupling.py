@@ -7,7 +7,7 @@ import pytest
 import structure_fem as sf
 from adapters import registry
 from adapters.base import Adapter, AdapterError
-from adapters.mapping import MappingError, extrapolate
+from adapters.mapping import MappingError, extrapolate, interpolate
 from adapters.plate import PlateAdapter, plate_interface
 from adapters.plate_interface import PlateInterface, plate_frame, resultant3
 
@@ -380,12 +380,13 @@ class _HydrostaticFluid(Adapter):
 
     def advance(self, window, t, dt, data_in):
         loads = {}
+        end = data_in.get("end")
         for name, pi in self.ifaces.items():
-            s = data_in["kinematics"][name]
+            s = start = data_in["kinematics"][name]
             top = pi.wetted["top"]
             total = np.zeros((pi.n_nodes, 3))
-            for _ in range(self.k):
-                s = extrapolate(s, dt / self.k)
+            for i in range(1, self.k + 1):    # eq. 16, or the implicit iterate's motion through the window
+                s = extrapolate(s, dt / self.k) if end is None else interpolate(start, end[name], i * dt / self.k, dt)
                 z = pi.positions(s["x"], s["theta"])[:, 2]
                 p = np.where(top, 1000.0 * 9.81 * np.maximum(self.depth - z, 0.0), 0.0)
                 f = -(p * pi.area["top"])[:, None] * pi.face_normals(s["theta"])["top"]
@@ -421,20 +422,47 @@ def test_serial_explicit_coupling_settles_on_the_hydrostatic_static_deflection()
     recs = c.run()
     assert len(recs) == 240 and all(r.fluid_steps == 5 and r.structure_steps == 1 for r in recs)
     assert max(r.residual for r in recs) < 0.01                               # eq. 16 tracks the plate
-    pi = plate_interface(c.s_desc["structures"][0], 0.02)
-    tip = plate.edge_nodes("x1")
-    w_tip = ((c.kin["gate"]["x"] - pi.nodes_ref) @ AXES[2])[tip].mean()
-
-    def static_tip(kin):
-        z = pi.positions(kin["x"], kin["theta"])[:, 2]
-        p = np.where(pi.wetted["top"], 1000.0 * 9.81 * np.maximum(0.35 - z, 0.0), 0.0)
-        f = -(p * pi.area["top"])[:, None] * pi.face_normals(kin["theta"])["top"]
-        return plate.solve_static(pi.nodal_loads(None, None, f).ravel())[0::3][tip].mean()
-
-    w_fixed = static_tip(c.kin["gate"])
-    w_flat = static_tip(c.s_desc["kinematics"]["gate"])
+    w_tip, w_fixed = _tips(c, plate)
+    w_flat = _tips(c, plate, c.s_desc["kinematics"]["gate"])[1]
     assert w_flat < -1e-3
     assert w_tip == pytest.approx(w_fixed, rel=1e-4) and w_tip == pytest.approx(w_flat, rel=0.01)
+
+
+def _tips(c, plate, kin=None):
+    """(the coupled run's tip deflection, the static tip deflection under the stand-in's pressures at the
+    particle positions of ``kin``, by default the run's last)."""
+    pi = plate_interface(c.s_desc["structures"][0], 0.02)
+    tip = plate.edge_nodes("x1")
+    kin = c.kin["gate"] if kin is None else kin
+    z = pi.positions(kin["x"], kin["theta"])[:, 2]
+    p = np.where(pi.wetted["top"], 1000.0 * 9.81 * np.maximum(0.35 - z, 0.0), 0.0)
+    f = -(p * pi.area["top"])[:, None] * pi.face_normals(kin["theta"])["top"]
+    w_static = plate.solve_static(pi.nodal_loads(None, None, f).ravel())[0::3][tip].mean()
+    return ((c.kin["gate"]["x"] - pi.nodes_ref) @ AXES[2])[tip].mean(), w_static
+
+
+@pytest.mark.parametrize("accelerator", ["iqn-ils", "aitken"])
+def test_implicit_coupling_of_the_plate_converges_and_settles_alike(accelerator):
+    """The implicit scheme with the plate's (nn, 3) kinematics packed and unpacked by the coupling engine:
+    every window converges to coupling.tolerance, and the tip settles on the same fixed point as the
+    explicit run (the static solution of the pressures at the settled particle positions)."""
+    from coupler.schemes.coupling import Coupling
+    from coupler.schemes.handles import LocalHandle
+    from coupler.schemes.settings import Settings
+
+    plate = sf.Plate(a=A, b=B, thickness=H, E=5.0e7, nu=0.3, density=2000.0, nx=8, ny=6)
+    f1 = plate.natural_frequencies(1)[0][0]
+    dt_w = 1.0 / f1 / 20
+    cfg = _config(dt=dt_w, rayleigh=[4.0 * np.pi * f1, 0.0])
+    s = Settings(k=5, dt_fluid=dt_w / 5, t_end=6.0 / f1, scheme="implicit", accelerator=accelerator,
+                 tolerance=1e-6, max_iterations=30)
+    c = Coupling(s, LocalHandle("fluid", _HydrostaticFluid()), LocalHandle("structure", PlateAdapter()))
+    c.initialize({"k": 5, "depth": 0.35, "spacing": 0.02}, cfg)
+    recs = c.run()
+    assert len(recs) == 120 and all(r.converged for r in recs) and max(r.residual for r in recs) <= 1e-6
+    assert max(r.iterations for r in recs) < 30 and sum(r.iterations for r in recs) > len(recs)
+    w_tip, w_fixed = _tips(c, plate)
+    assert w_fixed < -1e-3 and w_tip == pytest.approx(w_fixed, rel=1e-4)
 
 
 def test_a_plate_in_the_3d_mps_fluid_buoyancy_and_force_balance():
