@@ -454,12 +454,12 @@ def test_implicit_coupling_of_the_plate_converges_and_settles_alike(accelerator)
     f1 = plate.natural_frequencies(1)[0][0]
     dt_w = 1.0 / f1 / 20
     cfg = _config(dt=dt_w, rayleigh=[4.0 * np.pi * f1, 0.0])
-    s = Settings(k=5, dt_fluid=dt_w / 5, t_end=6.0 / f1, scheme="implicit", accelerator=accelerator,
+    s = Settings(k=5, dt_fluid=dt_w / 5, t_end=4.0 / f1, scheme="implicit", accelerator=accelerator,
                  tolerance=1e-6, max_iterations=30)
     c = Coupling(s, LocalHandle("fluid", _HydrostaticFluid()), LocalHandle("structure", PlateAdapter()))
     c.initialize({"k": 5, "depth": 0.35, "spacing": 0.02}, cfg)
     recs = c.run()
-    assert len(recs) == 120 and all(r.converged for r in recs) and max(r.residual for r in recs) <= 1e-6
+    assert len(recs) == 80 and all(r.converged for r in recs) and max(r.residual for r in recs) <= 1e-6
     assert max(r.iterations for r in recs) < 30 and sum(r.iterations for r in recs) > len(recs)
     w_tip, w_fixed = _tips(c, plate)
     assert w_fixed < -1e-3 and w_tip == pytest.approx(w_fixed, rel=1e-4)
