@@ -336,7 +336,11 @@ def _pcg(indptr, indices, data, b, x, tol, maxiter,
     vb = np.zeros(total)
     vx = np.zeros(total)
     vr = np.zeros(total)
-    r = np.empty(m)
+    # the residual r is the V-cycle's fine right-hand side and z its fine solution (views: no copies; the
+    # cycle reads the fine level of vb and writes that of vx); the dot products p.q and r.r are summed in
+    # the loops that make q and r, in the order of _dot (the same bits)
+    r = vb[:m]
+    z = vx[:m]
     csr_matvec(indptr, indices, data, x, r)
     for i in range(m):
         r[i] = b[i] - r[i]
@@ -347,33 +351,35 @@ def _pcg(indptr, indices, data, b, x, tol, maxiter,
     res = np.sqrt(_dot(r, r)) / bnorm
     if res <= tol:
         return 0, res
-    z = np.empty(m)
     q = np.empty(m)
     p = np.empty(m)
-    vb[:m] = r
     _vcycle(indptr, indices, data, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn_off,
             r_p, r_i, r_d, rp_off, rn_off, dinv, coarse_inv, sizes, v_off, vb, vx, vr, fused_fine)
-    z[:] = vx[:m]
     p[:] = z
     rz = _dot(r, z)
     it = 0
     while it < maxiter:
-        csr_matvec(indptr, indices, data, p, q)
-        pq = _dot(p, q)
+        pq = 0.0
+        for i in range(m):  # q = A p and p.q
+            s = 0.0
+            for k in range(indptr[i], indptr[i + 1]):
+                s += data[k] * p[indices[k]]
+            q[i] = s
+            pq += p[i] * s
         if pq <= 0.0:
             break
         alpha = rz / pq
+        rr = 0.0
         for i in range(m):
             x[i] += alpha * p[i]
             r[i] -= alpha * q[i]
+            rr += r[i] * r[i]
         it += 1
-        res = np.sqrt(_dot(r, r)) / bnorm
+        res = np.sqrt(rr) / bnorm
         if res <= tol:
             break
-        vb[:m] = r
         _vcycle(indptr, indices, data, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn_off,
                 r_p, r_i, r_d, rp_off, rn_off, dinv, coarse_inv, sizes, v_off, vb, vx, vr, fused_fine)
-        z[:] = vx[:m]
         rz_new = _dot(r, z)
         beta = rz_new / rz
         rz = rz_new
