@@ -135,10 +135,16 @@ def build_scene_load(st: PlateSpec, i: int, plate, frame: PlateFrame):
     return load
 
 
-def interface_entry(st: PlateSpec, frame: PlateFrame) -> dict:
+def interface_entry(st: PlateSpec, frame: PlateFrame, root_xy=None, tip_xy=None) -> dict:
     """The interface description of one plate for the fluid (what :func:`plate_interface` reads back).
-    ``n_elements`` and ``length`` give the coupler its rotation scale (element length along e1)."""
-    return {"name": st.name, "kind": "plate", "origin": frame.origin.tolist(), "axes": frame.R.tolist(),
+    ``n_elements`` and ``length`` give the coupler its rotation scale (element length along e1); ``root``
+    and ``direction`` (3-vectors: the centre of the clamped edge, the unit vector from it to the tip
+    point of the samples) describe it as the beam's entry does."""
+    root = frame.to_global([[*(root_xy if root_xy is not None else (0.0, 0.0)), 0.0]])[0]
+    tip = frame.to_global([[*(tip_xy if tip_xy is not None else (st.length, 0.0)), 0.0]])[0]
+    return {"name": st.name, "kind": "plate", "root": root.tolist(),
+            "direction": ((tip - root) / np.linalg.norm(tip - root)).tolist(),
+            "origin": frame.origin.tolist(), "axes": frame.R.tolist(),
             "length": float(st.length), "width": float(st.width), "thickness": float(st.thickness),
             "n_elements": int(st.elements), "elements": [int(st.elements), int(st.elements_width)],
             "closed": [*st.clamped, *st.simply_supported], "faces": list(st.faces),
@@ -249,7 +255,7 @@ class PlateAdapter(Adapter):
         except (sf.StructureInputError, SceneError) as exc:
             raise AdapterError(f"structure: {exc}", ErrorCode.BAD_CONFIG) from None
         self.steps = 0
-        return {"structures": [interface_entry(p.spec, p.frame) for p in self.plates.values()],
+        return {"structures": [interface_entry(p.spec, p.frame, p.root_xy, p.tip_xy) for p in self.plates.values()],
                 "kinematics": self.kinematics(), "output": self.samples()}
 
     def kinematics(self) -> dict:

@@ -209,6 +209,7 @@ def test_registered_and_initialized():
     desc = ad.initialize(_config())
     st = desc["structures"][0]
     assert st["kind"] == "plate" and st["nodes"].shape == (63, 3) and st["n_elements"] == 8
+    assert np.allclose(st["root"], [0.6, 0.25, 0.0]) and np.allclose(st["direction"], [0.0, 0.0, 1.0])
     k = desc["kinematics"]["gate"]
     assert set(k) == {"x", "theta", "v", "omega", "a", "alpha"} and k["x"].shape == (63, 3)
     assert desc["output"]["gate"]["tip"].shape == (3,)
