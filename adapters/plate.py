@@ -203,11 +203,16 @@ class _One:
             raise SceneError(f"structure.{exc.key}", exc.reason) from None
         self.scene_load = build_scene_load(st, i, self.plate, self.frame)
         a, b = st.length, st.width
-        # the tip: the centre of the edge opposite the first clamped (or supported) one; else the centre
-        first = (*st.clamped, *st.simply_supported)[:1]
+        # the tip: the centre of the edge opposite the first clamped (or supported) one when that edge is
+        # free (a cantilever), else the centre of the plate
+        supported = (*st.clamped, *st.simply_supported)
+        first = supported[:1]
         pts = {"x0": ((0.0, 0.5 * b), (a, 0.5 * b)), "x1": ((a, 0.5 * b), (0.0, 0.5 * b)),
                "y0": ((0.5 * a, 0.0), (0.5 * a, b)), "y1": ((0.5 * a, b), (0.5 * a, 0.0))}
+        opposite = {"x0": "x1", "x1": "x0", "y0": "y1", "y1": "y0"}
         root, tip = pts[first[0]] if first else ((0.0, 0.0), (0.5 * a, 0.5 * b))
+        if first and opposite[first[0]] in supported:
+            tip = (0.5 * a, 0.5 * b)
         self.root_xy, self.tip_xy, self.centre_xy = np.array(root), np.array(tip), np.array([0.5 * a, 0.5 * b])
         self.tip_rotation = 2 if not first or first[0] in ("x0", "x1") else 1   # theta_y about e2, else theta_x
 

@@ -111,7 +111,8 @@ class Recorder:
                 from coupler.runs.structure import build_beam
 
                 attrs["EI"] = build_beam(self.scene.structures[i], i).EI
-            w.add_structure(st["name"], len(st["nodes"]), attrs, rotation="theta" in kin.get(st["name"], {}))
+            theta = kin.get(st["name"], {}).get("theta")  # a beam's nodal rotations; a 3D plate's are vectors
+            w.add_structure(st["name"], len(st["nodes"]), attrs, rotation=theta is not None and np.ndim(theta) == 1)
         if self.restarting:  # the samples come from the earlier file (replay)
             return
         self._structure(s_desc.get("output", {}), kin)

@@ -507,3 +507,37 @@ def test_a_plate_in_the_3d_mps_fluid_buoyancy_and_force_balance():
     w_static = p.point(p.plate.solve_static(mean_load.ravel()), (0.1, 0.1))[0]
     w_mean = np.mean([g[2] for g in got[10:]])
     assert w_static > 0.0 and w_mean == pytest.approx(w_static, rel=0.02)
+
+
+def test_run_coupled_writes_a_3d_plate_run(tmp_path):
+    """run_coupled (one process, the results recorder) of a typed 3D scene with a plate: results.h5 holds the
+    plate's samples in 3D (nodes (nn, 3), the centre of an all-clamped plate as its tip) and the window load
+    column is the plate's normal load."""
+    import dataclasses
+
+    import h5py
+
+    from adapters.plate import PlateSpec
+    from adapters.spec import Scene
+    from coupler.app.scene import load_scene
+    from coupler.runs.coupled import run_coupled
+
+    sc = Scene.coerce(load_scene("hydrostatic_3d", ["output.frames=false", "scene.t_end=0.03"]))
+    ref = Scene.coerce(load_scene("dam_break_plate"))            # [structure] and [coupling] of a built-in scene
+    tab = _table(origin=[0.05, 0.05, 0.14], axis_a=[1.0, 0.0, 0.0], axis_b=[0.0, 1.0, 0.0], length=0.2, width=0.2,
+                 thickness=0.04, elements=8, elements_width=8, clamped=["x0", "x1", "y0", "y1"], density=1000.0,
+                 youngs_modulus=1e9)
+    scene = dataclasses.replace(
+        sc, fluid=dataclasses.replace(sc.fluid, dt=1e-3), structures=(PlateSpec.from_dict(tab, "structures.0"),),
+        structure=dataclasses.replace(ref.structure, adapter="plate", dt=5e-3),
+        coupling=dataclasses.replace(ref.coupling, k=5, checkpoint_interval=0.0),
+        order=(*sc.order, "structures", "structure", "coupling"))
+    res = run_coupled(scene, tmp_path, quiet=True)
+    assert res.status == "completed" and res.steps == 30
+    with h5py.File(tmp_path / "results.h5") as f:
+        g = f["structure/gate"]
+        assert g["nodes"].shape == (7, 81, 3) and g["tip"].shape == (7, 3) and "rotation" not in g
+        assert np.allclose(g["tip"][-1][:2], 0.0) and g["tip"][-1][2] != 0.0      # the centre moves along n = z
+        assert np.allclose(np.asarray(g.attrs["root"]), [0.05, 0.15, 0.14])
+        assert f["coupling/windows/load"].shape == (6,)
+    assert (tmp_path / "structure.xdmf").exists()
