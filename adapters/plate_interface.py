@@ -13,7 +13,8 @@ layers are enough for the number density of wall-like particles, as for the beam
 wetted through the face ``z = +h/2`` (outward normal ``n``), the bottom one through ``z = -h/2``
 (``-n``), the outer stations of a free edge through that edge (in-plane normal); a corner particle
 belongs to each of its faces. Edges that are clamped or simply supported are closed (attached to a
-support) and carry no load; interior particles neither.
+support) and get no pressure force, nor do interior particles (the fluid's eq. 3 reaction, the
+default load, goes to whichever structure particle the fluid pushes, and is mapped the same way).
 
 **Kinematics** (linear, small rotations, the plate theory of structure_fem/plate.py): a particle at
 ``(x, y, z)`` in element ``e`` with natural coordinates ``(r, s)`` moves by::
@@ -21,8 +22,9 @@ support) and carry no load; interior particles neither.
     d_loc = (z theta_y, -z theta_x, w),   (w, theta_x, theta_y) = sum_a N_a(r, s) (w, theta_x, theta_y)_a
 
 (``Plate.face_motion`` at ``z = +-h/2``; here each particle at its own height ``z``), ``X_p = X_p^0 +
-R^T d_loc`` with ``R`` the rows ``e1, e2, n``; velocities likewise from the nodal rates. This is one
-sparse matrix ``P`` (3 n_p x ndof), ``d_loc = P u``. A face normal ``n0`` turns with the interpolated
+R^T d_loc`` with ``R`` the rows ``e1, e2, n``; velocities likewise from the nodal rates. As one matrix
+this is ``d_loc = P u`` (``P``: 3 n_p x ndof); the code applies it as the interpolation ``S`` (n_p x nn,
+the shape functions) and the factors ``z``. A face normal ``n0`` turns with the interpolated
 rotation vector ``theta = (theta_x, theta_y, 0)`` (Rodrigues' rotation by ``|theta|`` about ``theta``;
 to first order ``n0 + theta x n0``), so the normals stay unit and a corner's faces stay orthogonal.
 
