@@ -64,7 +64,9 @@ STORED = {
                          'load': -194.9491030511957},
 }
 
-# the 3D scenes came after the refactor: their numbers are from the commit that added them (2D unaffected)
+# the 3D scenes came after the refactor: their numbers are from the commit that added them (2D unaffected),
+# held to rel 1e-6, not 1e-9: the 3D kernels are still being made faster, and a change of the summation
+# order (the AMG-CG's, 42c61f0) moves their digits at 1e-9 (p_max 1794.56998942 -> 1794.56999202)
 STORED_3D = {
     'dam_break_3d': {'steps': 44, 't_final': 0.05, 'p_max': 1794.5699894207387, 'y_mean': 0.19075889009359953,
                      'speed_max': 0.8290521048916526, 'probe_right_wall': 0.0},
@@ -73,6 +75,7 @@ STORED_3D = {
                        'probe_mid_depth': 1590.52356979225},
 }
 STORED.update(STORED_3D)
+REL = {name: 1e-6 for name in STORED_3D}
 
 
 def measure(main, name, out) -> dict:
@@ -117,7 +120,7 @@ def test_builtin_scene_matches_stored_numbers(name, tmp_path):
     assert sorted(got) == sorted(want)
     assert got["steps"] == want["steps"]
     for key, value in want.items():
-        assert got[key] == pytest.approx(value, rel=1e-9, abs=1e-300), key
+        assert got[key] == pytest.approx(value, rel=REL.get(name, 1e-9), abs=1e-300), key
 
 
 if __name__ == "__main__":
