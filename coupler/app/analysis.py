@@ -106,12 +106,18 @@ def scene_kind(sc: dict) -> str:
     return "generic"
 
 
+def gravity_magnitude(g) -> float:
+    """|g| of a 2D or 3D gravity vector (np.hypot in 2D, as before; np.hypot(*g) of three would take
+    the third as its output array)."""
+    return float(np.hypot(*g)) if len(g) == 2 else float(np.sqrt(sum(float(v) * float(v) for v in g)))
+
+
 def dam_break_front(path):
     """(T, Z, T_wall) of a dam-break run: the front history in Martin & Moyce's variables
     Z = z/a, T = t sqrt(2g/a), and the T at which the front reaches the opposite wall (inf if not)."""
     sc = scene_of(path)
     a = sc["fluid"]["regions"][0]["box"][1][0] - sc["tank"]["interior"][0][0]
-    g = float(np.hypot(*sc["fluid"]["gravity"]))
+    g = gravity_magnitude(sc["fluid"]["gravity"])
     t, z = front_history(path)
     T, Z = t * np.sqrt(2 * g / a), z / a
     z_wall = (sc["tank"]["interior"][1][0] - sc["tank"]["interior"][0][0]) / a
@@ -181,7 +187,7 @@ def hydrostatic_errors(path, reference_path=None, fraction=0.25):
     if reference_path is None:
         fl = sc["fluid"]
         h = fl["regions"][0]["box"][1][-1] - sc["tank"]["interior"][0][-1]
-        ref = fl["density"] * float(np.hypot(*fl["gravity"])) * h
+        ref = fl["density"] * gravity_magnitude(fl["gravity"]) * h
     else:
         ref = mean_late_pressure(reference_path, name, fraction)
     err = abs(p - ref) / abs(ref)

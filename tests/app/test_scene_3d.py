@@ -198,3 +198,13 @@ def test_verify_dam_break_3d_matches_2d_and_martin_moyce():
 @pytest.mark.slow
 def test_verify_dam_break_3d_fine():
     _rows_pass(verify.case_dam_break_3d_fine())
+
+
+def test_study_analysis_of_a_3d_run_takes_the_vertical_gravity(run_3d):
+    """mpsfem study's hydrostatic measure on a 3D run: rho g h from the 3-component gravity."""
+    from coupler.app import analysis
+
+    m = analysis.hydrostatic_errors(run_3d / "results.h5", None)
+    assert m["bottom_reference"] == pytest.approx(1000.0 * 9.81 * 0.3, rel=1e-12)
+    assert np.isfinite(m["bottom_error"])
+    assert analysis.gravity_magnitude([0.0, -9.81]) == 9.81 and analysis.gravity_magnitude([3.0, 0.0, -4.0]) == 5.0
