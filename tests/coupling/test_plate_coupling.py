@@ -541,3 +541,50 @@ def test_run_coupled_writes_a_3d_plate_run(tmp_path):
         assert np.allclose(np.asarray(g.attrs["root"]), [0.05, 0.15, 0.14])
         assert f["coupling/windows/load"].shape == (6,)
     assert (tmp_path / "structure.xdmf").exists()
+
+
+def test_one_sided_hydrostatic_plate_in_the_3d_mps_fluid():
+    """Water 0.3 m deep on one side of a vertical cantilever plate (0.4 m tall, clamped at the floor, spanning
+    the 0.2 m width of the tank) in the 3D MPS fluid at l0 = 0.02 m, serial-explicit k = 5, critically damped in
+    mode 1 (4 periods). The settled normal load is the hydrostatic force of the depth H - l0/2 (the free surface
+    of the particles sits half a spacing below the fluid block's top), rho g b (H - l0/2)^2 / 2, within 2 %
+    (measured -0.25 %; -0.14 % at l0 = 0.01 m); the tip deflection lies between the static ones of the depths
+    H - l0/2 and H (measured 0.908 of the latter; 0.939 at l0 = 0.01 m, a plate of h = 2 l0, not run here)."""
+    from adapters.mps import MPSAdapter
+    from adapters.spec import Scene
+    from coupler.app.scene import load_scene
+    from coupler.schemes.coupling import Coupling
+    from coupler.schemes.handles import LocalHandle
+    from coupler.schemes.settings import Settings
+
+    l0, depth, a, b, h = 0.02, 0.3, 0.4, 0.2, 0.04
+    sc = Scene.coerce(load_scene("hydrostatic_3d", [
+        "output.frames=false", f"fluid.regions.0.box=[[0.0, 0.0, 0.0], [0.2, {b}, {depth}]]",
+        f"tank.interior=[[0.0, 0.0, 0.0], [0.3, {b}, 0.45]]"]))
+    plate = sf.Plate(a=a, b=b, thickness=h, E=1e9, nu=0.3, density=8000.0, nx=8, ny=4)
+    f1 = plate.natural_frequencies(1)[0][0]
+    tab = _table(origin=[0.2 + h / 2, 0.0, 0.0], length=a, width=b, thickness=h, elements=8, elements_width=4,
+                 density=8000.0, youngs_modulus=1e9, rayleigh=[4.0 * np.pi * f1, 0.0])   # top face towards -x
+    got = []
+    c = Coupling(Settings(k=5, dt_fluid=1e-3, t_end=4.0 / f1, scheme="serial-explicit", accelerator="constant"),
+                 LocalHandle("fluid", MPSAdapter()), LocalHandle("structure", PlateAdapter()),
+                 on_window=lambda rec, fo, so: got.append((fo["loads"]["gate"][:, 0].sum(),
+                                                           so["output"]["gate"]["tip_deflection"])))
+    c.initialize({"scene": sc.to_dict(("scene", "fluid", "tank", "walls", "probes", "output")), "dt": 1e-3},
+                 {"scene": {"scene": {"dim": 3}, "structure": dict(_SETTINGS, dt=5e-3), "structures": [tab]},
+                  "dt": 5e-3})
+    c.run()
+    late = got[len(got) // 2:]
+    F_w = np.mean([g[0] for g in late])
+    assert -F_w == pytest.approx(1000.0 * 9.81 * b * (depth - l0 / 2) ** 2 / 2, rel=0.02)
+    pi = plate_interface(c.s_desc["structures"][0], l0)
+    z = pi.reference_positions()[:, 2]
+
+    def static_tip(H):
+        p = np.where(pi.wetted["top"], 1000.0 * 9.81 * np.maximum(H - z, 0.0), 0.0)
+        f = -(p * pi.area["top"])[:, None] * pi.face_normals(np.zeros((pi.n_nodes, 3)))["top"]
+        return c.structure.p.plates["gate"].point(plate.solve_static(pi.nodal_loads(None, None, f).ravel()),
+                                                  (a, b / 2))[0]
+
+    w = np.mean([g[1] for g in late])
+    assert static_tip(depth) < w < static_tip(depth - l0 / 2) < 0.0
