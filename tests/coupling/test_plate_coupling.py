@@ -511,9 +511,10 @@ def test_a_plate_in_the_3d_mps_fluid_buoyancy_and_force_balance():
 
 def test_run_coupled_writes_a_3d_plate_run(tmp_path):
     """run_coupled (one process, the results recorder) of a typed 3D scene with a plate: results.h5 holds the
-    plate's samples in 3D (nodes (nn, 3), the centre of an all-clamped plate as its tip) and the window load
-    column is the plate's normal load."""
+    plate's samples in 3D (nodes (nn, 3), the centre of an all-clamped plate as its tip) and its checkpoints,
+    from which a restart repeats the run bit for bit."""
     import dataclasses
+    import shutil
 
     import h5py
 
@@ -530,17 +531,25 @@ def test_run_coupled_writes_a_3d_plate_run(tmp_path):
     scene = dataclasses.replace(
         sc, fluid=dataclasses.replace(sc.fluid, dt=1e-3), structures=(PlateSpec.from_dict(tab, "structures.0"),),
         structure=dataclasses.replace(ref.structure, adapter="plate", dt=5e-3),
-        coupling=dataclasses.replace(ref.coupling, k=5, checkpoint_interval=0.0),
+        coupling=dataclasses.replace(ref.coupling, k=5, checkpoint_interval=0.01, checkpoint_keep=5),
         order=(*sc.order, "structures", "structure", "coupling"))
-    res = run_coupled(scene, tmp_path, quiet=True)
+    first, again = tmp_path / "first", tmp_path / "again"
+    res = run_coupled(scene, first, quiet=True)
     assert res.status == "completed" and res.steps == 30
-    with h5py.File(tmp_path / "results.h5") as f:
+    with h5py.File(first / "results.h5") as f:
         g = f["structure/gate"]
         assert g["nodes"].shape == (7, 81, 3) and g["tip"].shape == (7, 3) and "rotation" not in g
         assert np.allclose(g["tip"][-1][:2], 0.0) and g["tip"][-1][2] != 0.0      # the centre moves along n = z
         assert np.allclose(np.asarray(g.attrs["root"]), [0.05, 0.15, 0.14])
         assert f["coupling/windows/load"].shape == (6,)
-    assert (tmp_path / "structure.xdmf").exists()
+    assert (first / "structure.xdmf").exists()
+    # a restart from the earliest checkpoint repeats the rest of the run bit for bit
+    shutil.copytree(first, again)
+    ckpt = sorted((again / "checkpoints").glob("*.ckpt"))[0]
+    assert run_coupled(scene, again, quiet=True, restart=ckpt).status == "completed"
+    with h5py.File(first / "results.h5") as a, h5py.File(again / "results.h5") as b:
+        for key in ("structure/gate/nodes", "structure/gate/tip", "coupling/windows/load"):
+            assert np.array_equal(a[key][()], b[key][()]), key
 
 
 def test_one_sided_hydrostatic_plate_in_the_3d_mps_fluid():
