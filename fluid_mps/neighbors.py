@@ -89,11 +89,12 @@ def _bucket(keys, ncells):
 
 
 @njit(cache=True, inline="always")
-def _fill_row(i, pos, spos, keys, cell_start, order, runs, span, re2, nbr, width):
+def _fill_row(i, pos, spos, keys, cell_start, order, runs, span, re2, nbr, width, close2, near):
     """Neighbours of particle i into nbr[i] (up to ``width``); returns how many there are.
 
     The candidates are read run by run (cells consecutive along the last axis), from the
-    positions ``spos`` stored in bucket order, so the scan streams through memory.
+    positions ``spos`` stored in bucket order, so the scan streams through memory. With
+    ``close2`` > 0, near[i] is set when a neighbour lies at 0 < r^2 < close2.
     """
     dim = pos.shape[1]
     ki = keys[i]
@@ -112,18 +113,20 @@ def _fill_row(i, pos, spos, keys, cell_start, order, runs, span, re2, nbr, width
                 if c < width:
                     nbr[i, c] = j
                 c += 1
+                if r2 < close2 and r2 > 0.0:
+                    near[i] = True
     return c
 
 
 @njit(cache=True, parallel=True)
-def _fill_table(pos, keys, cell_start, order, runs, span, re, width, rows, kind, dry_walls):
+def _fill_table(pos, keys, cell_start, order, runs, span, re, width, rows, kind, dry_walls, close2, near):
     """Rows 0..rows-1 of the table (later particles get count 0 and no row); returns (nbr, count, largest count).
 
     With ``dry_walls`` false every row is filled. With it true, the rows of the wall particles
     (``kind`` 1) that no other particle's row names are left empty (count 0): a wall particle
     with no fluid within re. The other rows are filled first, then the walls they name:
     the neighbour relation is symmetric, so a wall row is filled whenever fluid lies within re,
-    and filled rows are the same as with ``dry_walls`` false.
+    and filled rows are the same as with ``dry_walls`` false. ``close2``, ``near``: see :func:`_fill_row`.
     """
     n, dim = pos.shape
     nbr = np.empty((rows, width), dtype=np.int32)
@@ -135,13 +138,13 @@ def _fill_table(pos, keys, cell_start, order, runs, span, re, width, rows, kind,
             spos[s, d] = pos[order[s], d]
     if not dry_walls:
         for i in prange(rows):
-            count[i] = _fill_row(i, pos, spos, keys, cell_start, order, runs, span, re2, nbr, width)
+            count[i] = _fill_row(i, pos, spos, keys, cell_start, order, runs, span, re2, nbr, width, close2, near)
         return nbr, count, count.max() if n > 0 else 0
     wet = np.zeros(rows, dtype=np.bool_)
     for i in prange(rows):
         if kind[i] == 1:
             continue
-        c = _fill_row(i, pos, spos, keys, cell_start, order, runs, span, re2, nbr, width)
+        c = _fill_row(i, pos, spos, keys, cell_start, order, runs, span, re2, nbr, width, close2, near)
         count[i] = c
         for q in range(min(c, width)):
             j = nbr[i, q]
@@ -149,11 +152,12 @@ def _fill_table(pos, keys, cell_start, order, runs, span, re, width, rows, kind,
                 wet[j] = True  # the same value from any thread
     for i in prange(rows):
         if wet[i]:
-            count[i] = _fill_row(i, pos, spos, keys, cell_start, order, runs, span, re2, nbr, width)
+            count[i] = _fill_row(i, pos, spos, keys, cell_start, order, runs, span, re2, nbr, width, close2, near)
     return nbr, count, count.max() if n > 0 else 0
 
 
-def neighbour_table(pos, grid: CellGrid, re: float, width: int = 32, rows: int | None = None, kind=None):
+def neighbour_table(pos, grid: CellGrid, re: float, width: int = 32, rows: int | None = None, kind=None,
+                    near=None, close=0.0):
     """Neighbours j != i with |r_j - r_i| < re, as ``(nbr, count)``.
 
     ``nbr`` has shape (rows, width) and row i is valid up to ``count[i]`` (shape N).
@@ -163,8 +167,10 @@ def neighbour_table(pos, grid: CellGrid, re: float, width: int = 32, rows: int |
     beyond ``rows``, so their rows need no memory: half the particles
     of a 3D tank), though any particle can appear as a neighbour. With ``kind``
     (particle kinds), wall particles with no non-wall particle within re get
-    count 0 too (see :func:`_fill_table`). Returns the table and the width
-    actually used (grown when needed).
+    count 0 too (see :func:`_fill_table`). ``near`` (a boolean array of N, optional)
+    is set True for the rows with a neighbour at 0 < r < ``close`` (the pairs the
+    collision model can act on, found by the distances the search computes).
+    Returns the table and the width actually used (grown when needed).
     """
     n = len(pos)
     rows = n if rows is None else int(rows)
@@ -173,11 +179,13 @@ def neighbour_table(pos, grid: CellGrid, re: float, width: int = 32, rows: int |
     dry_walls = kind is not None
     kind = np.zeros(0, np.int8) if kind is None else kind
     span = 2 * grid.reach + 1
+    close2 = float(close) * float(close) if near is not None else 0.0
+    near = np.zeros(0, np.bool_) if near is None else near
     args = (pos, keys, cell_start, order, grid.runs, span, re)
-    nbr, count, most = _fill_table(*args, width, rows, kind, dry_walls)
+    nbr, count, most = _fill_table(*args, width, rows, kind, dry_walls, close2, near)
     if most > width:
         width = int(most * 1.25) + 4
-        nbr, count, most = _fill_table(*args, width, rows, kind, dry_walls)
+        nbr, count, most = _fill_table(*args, width, rows, kind, dry_walls, close2, near)
     return nbr, count, width
 
 

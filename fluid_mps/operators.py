@@ -218,7 +218,7 @@ def pressure_gradient(pos, p, nbr, count, re, n0, kind, use_min):
 
 
 @njit(cache=True, parallel=True)
-def collision(pos, vel, nbr, count, kind, distance, restitution, dt):
+def collision(pos, vel, nbr, count, kind, distance, restitution, dt, near):
     """Collision model of Lee et al. (2011), applied to fluid particles.
 
     Pairs closer than ``distance`` that approach each other lose part of their
@@ -228,14 +228,17 @@ def collision(pos, vel, nbr, count, kind, distance, restitution, dt):
     infinite mass (m_j/(m_i+m_j) = 1) and equal fluid masses give 1/2.
     The position follows, dr_i = dt du_i. Velocities are updated from the
     old values (Jacobi-style), so the result does not depend on the order.
+    ``near`` (boolean, N): only the rows marked there can hold a pair closer than ``distance``
+    (:func:`fluid_mps.neighbors.neighbour_table` marks them as it searches); an empty array: any.
     Returns the number of collisions corrected.
     """
     n, dim = pos.shape
     dv = np.zeros((n, dim))
     d2 = distance * distance
     hits = 0
+    every = near.size == 0
     for i in prange(n):
-        if kind[i] != FLUID:
+        if kind[i] != FLUID or not (every or near[i]):
             continue
         for c in range(count[i]):
             j = nbr[i, c]

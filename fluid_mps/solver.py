@@ -216,8 +216,12 @@ class MPSSolver:
         self._nbr = None
 
     def _neighbours(self):
+        """The neighbour table at the current positions; self._near marks the rows with a pair the
+        collision model can act on (closer than collision_distance l0)."""
+        self._near = np.zeros(len(self.pos), dtype=np.bool_)
         nbr, count, self._width = neighbour_table(self.pos, self._search_grid, self.p.re, self._width, rows=self._m,
-                                                  kind=self.kind if self._dry_walls else None)
+                                                  kind=self.kind if self._dry_walls else None, near=self._near,
+                                                  close=self.p.collision_distance * self.p.spacing)
         self._nbr, self._count = nbr, count
         return nbr, count
 
@@ -256,7 +260,8 @@ class MPSSolver:
         tm["neighbours"] = t2 - t1
         hits = 0
         if p.collision:
-            hits = ops.collision(pos, vel, nbr, count, self.kind, p.collision_distance * p.spacing, p.restitution, dt)
+            hits = ops.collision(pos, vel, nbr, count, self.kind, p.collision_distance * p.spacing, p.restitution, dt,
+                                 self._near)
         # 3. number density and free surface
         nd, fmag, div = ops.density_asymmetry_divergence(pos, vel, nbr, count, p.re, self.n0)
         surface = ops.free_surface(self.kind, nd, fmag, self.n0, self.f0, p.surface_threshold,

@@ -221,7 +221,7 @@ def test_collision_3d_conserves_momentum_and_applies_restitution():
     p0 = vel.sum(axis=0).copy()
     vt0 = (vel[0] - vel[1]) - ((vel[0] - vel[1]) @ n) * n
     vn0 = (vel[0] - vel[1]) @ n
-    hits = ops.collision(pos, vel, nbr, count, kind, 0.85 * L0, 0.2, 1e-4)
+    hits = ops.collision(pos, vel, nbr, count, kind, 0.85 * L0, 0.2, 1e-4, np.zeros(0, bool))
     assert hits == 2
     np.testing.assert_allclose(vel.sum(axis=0), p0, atol=1e-14)
     rel = vel[0] - vel[1]

@@ -143,7 +143,7 @@ def test_collision_conserves_momentum_and_applies_restitution():
     kind = np.zeros(2, np.int8)
     nbr, count, _ = _table(pos)
     p0 = vel.sum(axis=0).copy()
-    hits = ops.collision(pos, vel, nbr, count, kind, 0.85 * L0, 0.2, 1e-4)
+    hits = ops.collision(pos, vel, nbr, count, kind, 0.85 * L0, 0.2, 1e-4, np.zeros(0, bool))
     assert hits == 2
     np.testing.assert_allclose(vel.sum(axis=0), p0, atol=1e-14)
     # normal relative velocity reversed and scaled by the restitution coefficient

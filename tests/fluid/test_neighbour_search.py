@@ -70,3 +70,16 @@ def test_fused_density_asymmetry_divergence_matches_the_separate_kernels(dim):
         np.testing.assert_array_equal(fmag, fmag1)
     else:
         np.testing.assert_allclose(fmag, fmag1, rtol=1e-13, atol=1e-13 * fmag1.max())
+
+
+def test_near_rows_are_exactly_those_with_a_pair_closer_than_the_collision_distance():
+    rng = np.random.default_rng(6)
+    pos = rng.uniform(0.0, 0.1, size=(800, 3))
+    pos[1] = pos[0]  # r = 0 is no collision pair
+    grid = CellGrid(pos.min(0) - L0, pos.max(0) + L0, RE / 2, 2)
+    near = np.zeros(len(pos), bool)
+    nbr, count, _ = neighbour_table(pos, grid, RE, 64, near=near, close=0.85 * L0)
+    d = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=2)
+    expect = ((d > 0) & (d < 0.85 * L0)).any(axis=1)
+    assert 10 < np.count_nonzero(expect) < len(pos) - 10
+    np.testing.assert_array_equal(near, expect)
