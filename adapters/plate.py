@@ -11,24 +11,22 @@ the mean over the k fluid steps of the window (eq. 15), held over the step; the 
 nodal kinematics of :class:`~adapters.plate_interface.PlateFrame` at ``t + dt`` (x, theta, v, omega,
 a, alpha; (nn, 3) each), from which the fluid places the face particles.
 
-The plate's typed entry, :class:`PlateSpec`, holds the keys a plate needs; until the scene schema
-knows them, a participant's ``config["scene"]`` may carry the plate tables as plain dicts (every key
-given) or a :class:`~adapters.spec.Scene` whose ``structures`` are PlateSpecs.
+The plate's typed entry is :class:`adapters.spec.PlateSpec` (re-exported here); a participant's
+``config["scene"]`` carries the plate tables as plain dicts (every key given, as the application's
+resolve fills them) or a :class:`~adapters.spec.Scene` whose ``structures`` are PlateSpecs.
 """
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
-
 import numpy as np
 
 from .base import Adapter, AdapterError, ErrorCode, SceneError
 from .mapping import MappingError
 from .plate_interface import PlateFrame, PlateInterface, plate_frame
-from .spec import LoadSpec, Scene, StructureSettings, Vector, _Section
+from .spec import PlateSpec, Scene, StructureSettings
 
-__all__ = ["PlateAdapter", "PlateSpec", "build_plate", "interface_entry", "plate_interface"]
+__all__ = ["PlateAdapter", "PlateSpec", "build_plate", "interface_entry", "plate_axes", "plate_interface"]
 
 # structure_fem.Plate argument -> key of the plate's [[structures]] entry
 _PLATE_KEYS = {"a": "length", "b": "width", "thickness": "thickness", "E": "youngs_modulus",
@@ -37,43 +35,13 @@ _PLATE_KEYS = {"a": "length", "b": "width", "thickness": "thickness", "E": "youn
                "rayleigh.alpha1": "rayleigh", "rayleigh.alpha2": "rayleigh"}
 
 
-@dataclass(frozen=True)
-class PlateSpec(_Section):
-    """``[[structures]]`` with ``kind = "plate"``: a rectangular plate ``length x width`` whose mid-surface
-    corner ``(0, 0)`` is ``origin``, side ``length`` along ``axis_a``, side ``width`` along ``axis_b`` (or
-    ``e2 = normal x e1``: give one of the two), ``elements x elements_width`` MITC4 elements, edges
-    ``x0, x1`` (the sides ``width`` at 0 and ``length`` along e1) and ``y0, y1`` clamped, simply supported
-    or free, the wetted ``faces`` (``"top"`` = the side of ``e1 x e2``, ``"bottom"``)."""
-    name: str
-    kind: str
-    origin: Vector
-    axis_a: Vector
-    axis_b: Vector | None
-    normal: Vector | None
-    length: float
-    width: float
-    thickness: float
-    density: float
-    youngs_modulus: float
-    poisson_ratio: float
-    elements: int
-    elements_width: int
-    clamped: tuple
-    simply_supported: tuple
-    faces: tuple
-    rayleigh: tuple
-    loads: tuple
-
-    NESTED = {"loads": LoadSpec}
-    OPTIONAL = ("axis_b", "normal")
-
-    def axes(self, prefix: str) -> np.ndarray:
-        """The rows e1, e2, n of the plate's frame (errors name ``prefix.axis_a`` / ``.axis_b``)."""
-        try:
-            return plate_frame(self.axis_a, self.axis_b, self.normal)
-        except (MappingError, ValueError) as exc:
-            key = "axis_b" if "axis_b" in str(exc) or "second" in str(exc) else "axis_a"
-            raise SceneError(f"{prefix}.{key}", str(exc)) from None
+def plate_axes(st: PlateSpec, prefix: str) -> np.ndarray:
+    """The rows e1, e2, n of a plate's frame (errors name ``prefix.axis_a`` / ``.axis_b``)."""
+    try:
+        return plate_frame(st.axis_a, st.axis_b, st.normal)
+    except (MappingError, ValueError) as exc:
+        key = "axis_b" if "axis_b" in str(exc) or "second" in str(exc) else "axis_a"
+        raise SceneError(f"{prefix}.{key}", str(exc)) from None
 
 
 def _entry(st, i: int) -> PlateSpec:
@@ -192,7 +160,7 @@ class _One:
 
         self.spec = st
         self.plate = build_plate(st, i)
-        self.frame = PlateFrame(st.origin, st.axes(f"structures.{i}"), st.length, st.width, st.elements,
+        self.frame = PlateFrame(st.origin, plate_axes(st, f"structures.{i}"), st.length, st.width, st.elements,
                                 st.elements_width)
         if np.shape(self.frame.origin) != (3,) or not np.all(np.isfinite(self.frame.origin)):
             raise SceneError(f"structures.{i}.origin", "must be a finite 3-vector")

@@ -204,6 +204,37 @@ class StructureSpec(_Section):
 
 
 @dataclass(frozen=True)
+class PlateSpec(_Section):
+    """``[[structures]]`` of kind ``"plate"`` (adapters/plate.py): a rectangular plate ``length x width`` whose
+    mid-surface corner ``(0, 0)`` is ``origin``, side ``length`` along ``axis_a``, side ``width`` along
+    ``axis_b`` (or ``e2 = normal x e1``: one of the two), ``elements x elements_width`` MITC4 elements, edges
+    ``x0, x1`` (the sides of width b at 0 and a along e1) and ``y0, y1`` clamped, simply supported or free,
+    the wetted ``faces`` (``"top"``: the side of ``e1 x e2``; ``"bottom"``)."""
+    name: str
+    kind: str
+    origin: Vector
+    axis_a: Vector
+    axis_b: Vector | None
+    normal: Vector | None
+    length: float
+    width: float
+    thickness: float
+    density: float
+    youngs_modulus: float
+    poisson_ratio: float
+    elements: int
+    elements_width: int
+    clamped: tuple
+    simply_supported: tuple
+    faces: tuple
+    rayleigh: tuple
+    loads: tuple
+
+    NESTED = {"loads": LoadSpec}
+    OPTIONAL = ("axis_b", "normal")
+
+
+@dataclass(frozen=True)
 class StructureSettings(_Section):
     """``[structure]``: the time integration and the participant of every structure."""
     dt: float
