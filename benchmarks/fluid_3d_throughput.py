@@ -11,7 +11,9 @@ MPSSolver at the spacing that gives about the asked number of fluid particles, o
 ``--steps`` steps of the dam break's dt (Courant 0.2) are timed: the median ms a step of each phase
 (MPSSolver.step's timings), the mean PPE iterations, fluid particle-steps per second (from the median
 total; "(CPU)" from the CPU time a step, which a machine shared with other jobs inflates less) and,
-with ``--t-start``, after that much simulated time. Each size runs in its own process,
+with ``--t-start``, after that much simulated time. ``--clock cpu`` times the phases in CPU time of the
+process (fluid_mps.solver.clock = time.process_time), which other jobs on the machine inflate less than
+the wall time of the default ``--clock wall``. Each size runs in its own process,
 so that its resident memory, less the process's memory before the particles were built (every kernel
 loaded on a small tank first), gives the memory per particle (of all particles, solids included): at
 its peak (ru_maxrss: set-up and AMG build included) and held after the timed steps (/proc/self/statm).
@@ -33,6 +35,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from fluid_mps import PHASES, MPSParameters, MPSSolver, geometry  # noqa: E402
+from fluid_mps import solver as fluid_solver  # noqa: E402
 
 from _timing import time_steps  # noqa: E402  (benchmarks/_timing.py)
 
@@ -68,7 +71,9 @@ def _rss_now():
         return _rss_bytes()
 
 
-def measure(n_fluid, steps, warmup, t_start, width, ppe):
+def measure(n_fluid, steps, warmup, t_start, width, ppe, clock="wall"):
+    if clock == "cpu":
+        fluid_solver.clock = time.process_time
     small = dam_break_3d(300, width=width, ppe=ppe)  # load every kernel first: its memory is not per particle
     for _ in range(3):
         small.step(small.stable_dt(0.2))
@@ -104,12 +109,13 @@ def main(argv=None):
     ap.add_argument("--t-start", type=float, default=0.0, help="simulated time to run before timing")
     ap.add_argument("--width", type=float, default=0.2, help="tank and column width w [m]")
     ap.add_argument("--ppe", default="amg")
+    ap.add_argument("--clock", choices=("wall", "cpu"), default="wall", help="the clock of the phase times")
     ap.add_argument("--one", type=int, help=argparse.SUPPRESS)  # a child process: one size, JSON out
     args = ap.parse_args(argv)
     if args.one:
-        print(json.dumps(measure(args.one, args.steps, args.warmup, args.t_start, args.width, args.ppe)))
+        print(json.dumps(measure(args.one, args.steps, args.warmup, args.t_start, args.width, args.ppe, args.clock)))
         return 0
-    cols = (["n_fluid", "n_all", "l0 [mm]"] + list(PHASES)
+    cols = (["n_fluid", "n_all", "l0 [mm]"] + [f"{k} ({args.clock})" for k in PHASES]
             + ["total ms", "CPU ms", "PPE it", "fluid p-steps/s", "(CPU)", "all p-steps/s", "peak RSS MB",
                "B/particle peak", "B/particle held"])
     print(" | ".join(cols))
@@ -117,7 +123,7 @@ def main(argv=None):
     for n in (int(s) for s in args.sizes.split(",")):
         cmd = [sys.executable, os.path.abspath(__file__), "--one", str(n), "--steps", str(args.steps),
                "--warmup", str(args.warmup), "--t-start", str(args.t_start), "--width", str(args.width),
-               "--ppe", args.ppe]
+               "--ppe", args.ppe, "--clock", args.clock]
         r = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.splitlines()[-1])
         cells = [str(r["n_fluid"]), str(r["n_all"]), f"{1e3 * r['spacing']:.2f}"]
         cells += [f"{r['ms'][k]:.1f}" for k in PHASES]

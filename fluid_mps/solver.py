@@ -37,6 +37,8 @@ from .neighbors import CellGrid, cell_order, neighbour_table
 from .ppe import PPESolver, build_system
 
 _log = logging.getLogger("mpsfem.fluid")  # records only; the application decides where they go
+# the clock of StepStats.timings: wall time; a benchmark on a shared machine may set time.process_time
+clock = time.perf_counter
 
 
 def _use_threads(threads: int) -> None:
@@ -242,7 +244,7 @@ class MPSSolver:
         p = self.p
         _use_threads(p.threads)
         tm = {}
-        t0 = time.perf_counter()
+        t0 = clock()
         if self._nbr is None:
             self._neighbours()
         # 1. explicit prediction: viscosity and gravity
@@ -251,12 +253,12 @@ class MPSSolver:
         else:
             lap = np.zeros((0, self.dim))  # inviscid: the viscous kernel is skipped
         pos, vel = predict(self.pos, self.vel, lap, self.kind, dt, p.viscosity, self.g)
-        t1 = time.perf_counter()
+        t1 = clock()
         tm["explicit"] = t1 - t0
         # 2. neighbours at r*
         self.pos = pos
         nbr, count = self._neighbours()
-        t2 = time.perf_counter()
+        t2 = clock()
         tm["neighbours"] = t2 - t1
         hits = 0
         if p.collision:
@@ -267,7 +269,7 @@ class MPSSolver:
         surface = ops.free_surface(self.kind, nd, fmag, self.n0, self.f0, p.surface_threshold,
                                    p.surface_beta, p.surface_beta_low)
         dry = ops.structure_dry(pos, nbr, count, self.kind, self._struct_idx, self._struct_normal)
-        t3 = time.perf_counter()
+        t3 = clock()
         tm["explicit"] += t3 - t2
         # 4. PPE
         m = self.m
@@ -275,10 +277,10 @@ class MPSSolver:
             pos, self.kind, surface, nbr, count, p.re, m, div, nd, self.n0, self.lam,
             p.density, dt, p.gamma, p.compressibility,
             self.g if p.wall_neumann else None, dry)
-        t4 = time.perf_counter()
+        t4 = clock()
         tm["ppe_assembly"] = t4 - t3
         x, iters, res = self.ppe.solve(indptr, indices, data, b, self.pressure_raw[:m])
-        t5 = time.perf_counter()
+        t5 = clock()
         tm["ppe_solve"] = t5 - t4
         if not np.isfinite(res):
             raise Divergence(f"pressure Poisson equation failed at t = {self.time + dt:.6g} s (residual {res})")
@@ -326,7 +328,7 @@ class MPSSolver:
         # so one rebuild an interval serves both; PPESolver._reuse's age rule serves a PPESolver used alone
         if self.steps % p.amg_rebuild_interval == 0 and not removed:
             self._reorder()
-        tm["correction"] = time.perf_counter() - t5
+        tm["correction"] = clock() - t5
         return StepStats(dt, iters, res, hits, removed, tm)
 
     def _dummy_pressure(self, pressure, pos):
