@@ -75,7 +75,8 @@ def from_wire(obj):
             shape = obj["shape"]
             if not isinstance(shape, list) or not all(isinstance(n, int) and n >= 0 for n in shape):
                 raise ValueError("bad array shape")
-            if not isinstance(obj["data"], bytes) or len(obj["data"]) != math.prod(shape) * np.dtype(obj["dtype"]).itemsize:
+            size = math.prod(shape) * np.dtype(obj["dtype"]).itemsize
+            if not isinstance(obj["data"], bytes) or len(obj["data"]) != size:
                 raise ValueError("array data does not match its shape")
             return np.frombuffer(obj["data"], dtype=obj["dtype"]).reshape(tuple(shape)).copy()
         return {k: from_wire(v) for k, v in obj.items()}
@@ -222,10 +223,14 @@ class LinearBeam:
         ml[np.ix_(ax, ax)] = m * le / 6.0 * np.array([[2, 1], [1, 2]])
         bd = [1, 2, 4, 5]
         L = le
-        kl[np.ix_(bd, bd)] = EI / L ** 3 * np.array([[12, 6 * L, -12, 6 * L], [6 * L, 4 * L * L, -6 * L, 2 * L * L],
-                                                    [-12, -6 * L, 12, -6 * L], [6 * L, 2 * L * L, -6 * L, 4 * L * L]])
-        ml[np.ix_(bd, bd)] = m * L / 420.0 * np.array([[156, 22 * L, 54, -13 * L], [22 * L, 4 * L * L, 13 * L, -3 * L * L],
-                                                      [54, 13 * L, 156, -22 * L], [-13 * L, -3 * L * L, -22 * L, 4 * L * L]])
+        kl[np.ix_(bd, bd)] = EI / L ** 3 * np.array([[12, 6 * L, -12, 6 * L],
+                                                    [6 * L, 4 * L * L, -6 * L, 2 * L * L],
+                                                    [-12, -6 * L, 12, -6 * L],
+                                                    [6 * L, 2 * L * L, -6 * L, 4 * L * L]])
+        ml[np.ix_(bd, bd)] = m * L / 420.0 * np.array([[156, 22 * L, 54, -13 * L],
+                                                      [22 * L, 4 * L * L, 13 * L, -3 * L * L],
+                                                      [54, 13 * L, 156, -22 * L],
+                                                      [-13 * L, -3 * L * L, -22 * L, 4 * L * L]])
         ke, me = T.T @ kl @ T, T.T @ ml @ T
         n = 3 * nn
         K, M = np.zeros((n, n)), np.zeros((n, n))

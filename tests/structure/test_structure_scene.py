@@ -66,7 +66,8 @@ def test_builtin_structure_scenes_load_and_round_trip():
         assert "fluid" not in sc and sc["structures"]
         assert resolve(parse_toml(to_toml(sc), "round trip")) == sc
     st = load_scene("plate_vibration")["structures"][0]
-    assert (st["length"], st["thickness"], st["youngs_modulus"], st["density"], st["elements"]) == (3.0, 0.15, 1e9, 2700.0, 60)
+    got = (st["length"], st["thickness"], st["youngs_modulus"], st["density"], st["elements"])
+    assert got == (3.0, 0.15, 1e9, 2700.0, 60)
 
 
 def test_fluid_scenes_resolve_without_structure_keys():
