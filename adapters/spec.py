@@ -320,7 +320,7 @@ class Scene:
             if array:
                 if not isinstance(sc[key], (list, tuple)):
                     raise SceneError(key, "must be an array of tables")
-                kw[key] = tuple(spec.from_dict(t, f"{key}.{i}") for i, t in enumerate(sc[key]))
+                kw[key] = tuple(_array_spec(spec, t).from_dict(t, f"{key}.{i}") for i, t in enumerate(sc[key]))
             else:
                 kw[key] = spec.from_dict(sc[key], key)
         return cls(order=tuple(sc), **kw)
@@ -351,6 +351,14 @@ class Scene:
     @property
     def coupled(self) -> bool:
         return self.fluid is not None and bool(self.structures)
+
+
+def _array_spec(spec, table):
+    """The spec class of one entry of an array of tables: a ``[[structures]]`` entry of kind "plate" (a 3D
+    scene's) is a :class:`PlateSpec`."""
+    if spec is StructureSpec and isinstance(table, dict) and table.get("kind") == "plate":
+        return PlateSpec
+    return spec
 
 
 def scene_toml(table: dict) -> str:

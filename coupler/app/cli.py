@@ -395,14 +395,24 @@ def _validate(args) -> int:
     need, have = memory_estimate(info.dim, len(pos), n_fluid), available_memory()
     print(f"  memory: about {need / 1e6:.0f} MB estimated for {info.dim}D ({have / 1e9:.3g} GB available; "
           f"scenes above {MEMORY_FRACTION:.0%} of it are refused)")
-    if sc.structures:
+    if sc.structures and info.dim == 3:
+        from adapters.plate import build_plate
+
+        for i, st in enumerate(sc.structures):
+            plate = build_plate(st, i)
+            print(f"  structure {st.name}: plate {st.length:g} m x {st.width:g} m, h {st.thickness:g} m, "
+                  f"{st.elements} x {st.elements_width} MITC4 elements, clamped {', '.join(st.clamped) or '-'}, "
+                  f"f1 {plate.natural_frequencies(1)[0][0]:.4g} Hz, {len(st.loads)} load(s)")
+    elif sc.structures:
         from coupler.runs.structure import structure_summary
 
         print(structure_summary(sc))
     if sc.coupling is not None:
         cp, ss, l0 = sc.coupling, sc.structure, fl.spacing
         parts = ", ".join(f"{st.name} {int(round(st.length / l0)) * int(round(st.thickness / l0))} "
-                          f"({int(round(st.thickness / l0))} layers)" for st in sc.structures)
+                          f"({int(round(st.thickness / l0))} layers)" if getattr(st, "kind", "beam") == "beam" else
+                          f"{st.name} about {round(st.length / l0) * round(st.width / l0) * round(st.thickness / l0)}"
+                          f" ({int(round(st.thickness / l0))} layers)" for st in sc.structures)
         print(f"  coupled: {cp.scheme}, k {cp.k}, fluid dt {fl.dt:g} s, structure dt "
               f"{ss.dt:g} s, fluid {fl.adapter}, structure {ss.adapter}; "
               f"structure particles: {parts}")

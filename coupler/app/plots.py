@@ -179,6 +179,9 @@ def draw_particles(ax, fig, frame, spacing, norm, cmap, structs, t, bounds, view
     for name, d in structs.items():
         j = nearest(d["time"], t)
         xy = magnified(d["nodes"][j], d.get("reference"), _OPTS["magnify"])
+        if xy.shape[-1] == 3:  # a plate's node grid, projected on the view
+            ax.plot(xy[:, h], xy[:, v], "o", color="white", mec="black", mew=0.5, ms=2.5, zorder=4, label=name)
+            continue
         halo = [patheffects.Stroke(linewidth=4.0, foreground="black"), patheffects.Normal()]
         ax.plot(xy[:, 0], xy[:, 1], "-", color="white", lw=2.0, zorder=4, label=name, path_effects=halo)
         ax.plot(xy[-1, 0], xy[-1, 1], "o", color="white", mec="black", ms=4, zorder=5)
@@ -212,33 +215,38 @@ def _time_label(d):
 def plot_structures(structs, outdir, files):
     import matplotlib.pyplot as plt
 
-    files.append(_two_panels(structs, (lambda d: d["tip"][:, 0], "tip x displacement [m]"),
-                             (lambda d: d["tip"][:, 1], "tip y displacement [m]"), outdir / "tip_displacement.png"))
+    # the two components drawn: x and the vertical one (y in 2D, z in 3D)
+    i, j = (0, 2) if next(iter(structs.values()))["tip"].shape[-1] == 3 else (0, 1)
+    X, Y = AXES[i], AXES[j]
+    files.append(_two_panels(structs, (lambda d: d["tip"][:, i], f"tip {X} displacement [m]"),
+                             (lambda d: d["tip"][:, j], f"tip {Y} displacement [m]"), outdir / "tip_displacement.png"))
     files.append(_two_panels(structs, (lambda d: d["R"], "R [m] (root to tip)"),
                              (lambda d: d["theta"], "theta [deg]"), outdir / "R_theta.png"))
 
     fig, ax = plt.subplots(figsize=(5.5, 5))
     for name, d in structs.items():
-        ax.plot(d["tip"][:, 0], d["tip"][:, 1], "-", lw=1, label=name)
-        ax.plot(d["tip"][0, 0], d["tip"][0, 1], "o", color="green", ms=4)
-        ax.plot(d["tip"][-1, 0], d["tip"][-1, 1], "s", color="red", ms=4)
+        ax.plot(d["tip"][:, i], d["tip"][:, j], "-", lw=1, label=name)
+        ax.plot(d["tip"][0, i], d["tip"][0, j], "o", color="green", ms=4)
+        ax.plot(d["tip"][-1, i], d["tip"][-1, j], "s", color="red", ms=4)
     ax.set_title("tip trajectory (circle: start, square: end)", fontsize=9)
     ax.set_aspect("equal", adjustable="datalim")
-    files.append(_panel(fig, ax, "tip x displacement [m]", "tip y displacement [m]", outdir / "tip_trajectory.png"))
+    files.append(_panel(fig, ax, f"tip {X} displacement [m]", f"tip {Y} displacement [m]",
+                        outdir / "tip_trajectory.png"))
 
     fig, ax = plt.subplots(figsize=(6, 5))
     cmap = plt.get_cmap("viridis")
     for name, d in structs.items():
         idx = np.unique(np.round(np.linspace(0, len(d["time"]) - 1, min(6, len(d["time"])))).astype(int))
-        for c, j in enumerate(idx):
-            when = (f"load factor {d['load_factor'][j]:.3g}" if "load_factor" in d
-                    else f"t = {d['time'][j]:.3g} s")
-            xy = magnified(d["nodes"][j], d.get("reference"), _OPTS["magnify"])
-            ax.plot(xy[:, 0], xy[:, 1], "-", color=cmap(c / max(1, len(idx) - 1)), label=f"{name}, {when}")
+        for c, k in enumerate(idx):
+            when = (f"load factor {d['load_factor'][k]:.3g}" if "load_factor" in d
+                    else f"t = {d['time'][k]:.3g} s")
+            xy = magnified(d["nodes"][k], d.get("reference"), _OPTS["magnify"])
+            ax.plot(xy[:, i], xy[:, j], "-" if xy.shape[-1] == 2 else ".", color=cmap(c / max(1, len(idx) - 1)),
+                    label=f"{name}, {when}")
     ax.set_aspect("equal", adjustable="datalim")
     if _OPTS["magnify"] != 1.0:
         ax.set_title(f"centre lines (deflection x {_OPTS['magnify']:g})", fontsize=9)
-    files.append(_panel(fig, ax, "x [m]", "y [m]", outdir / "structure_shapes.png", legend=7))
+    files.append(_panel(fig, ax, f"{X} [m]", f"{Y} [m]", outdir / "structure_shapes.png", legend=7))
 
 
 def plot_probes(probes, outdir, files):

@@ -22,9 +22,9 @@ from typing import Any
 from adapters.base import SceneError  # noqa: F401 (the scene errors are the adapters' own)
 from adapters.spec import Scene, scene_toml
 
-from .scene_checks import _check_consistency, _check_plain_name, _check_structure
-from .schema import (ARRAYS, BOX_DOC, LOAD_KEYS, REQUIRED, REQUIRED_SECTIONS, SCHEMA, Key,  # noqa: F401
-                     dim_default, markdown)
+from .scene_checks import _check_consistency, _check_plain_name, _check_plate, _check_structure
+from .schema import (ARRAYS, BOX_DOC, LOAD_KEYS, OPTIONAL, PLATE_LOAD_KEYS, REQUIRED, REQUIRED_SECTIONS,  # noqa: F401
+                     SCHEMA, Key, dim_default, markdown)
 
 
 # --------------------------------------------------------------------------- loading
@@ -197,6 +197,8 @@ def _fill_table(prefix: str, table: dict, spec: dict[str, Key], dim: int, skip=(
             out[k] = _type_check(key, s, table[k], dim)
         elif s.default is REQUIRED:
             raise SceneError(key, "is required")
+        elif s.default is OPTIONAL:
+            continue
         else:
             out[k] = dim_default(copy.deepcopy(s.default), dim) if s.type == "vector" else copy.deepcopy(s.default)
     for k in skip:
@@ -229,9 +231,9 @@ def resolve(raw: dict) -> dict:
     sc: dict = {}
     sc["scene"] = _fill_table("scene", raw["scene"], SCHEMA["scene"], dim)
     _check_plain_name("scene.name", sc["scene"]["name"])
-    if dim == 3 and (raw.get("structures") or "structure" in raw or "coupling" in raw):
-        raise SceneError("scene.dim", "3 is for fluid-only scenes for now: structures and coupling in 3D are not "
-                         "wired yet (remove [[structures]] / [structure] / [coupling], or use scene.dim = 2)")
+    if dim == 3 and raw.get("structures") and "fluid" not in raw:
+        raise SceneError("scene.dim", "3 with [[structures]] needs a [fluid]: a 3D plate runs coupled (structure-only "
+                         "scenes are 2D)")
     if "fluid" in raw:
         fl = _fill_table("fluid", raw["fluid"], SCHEMA["fluid"], dim, skip=("regions",))
         fl["regions"] = _fill_array("fluid.regions", fl.get("regions", []), ARRAYS["fluid.regions"], dim)
@@ -276,24 +278,27 @@ def _resolve_structures(raw: dict, sc: dict, dim: int) -> None:
     if not items:
         return
     out = []
+    plate = dim == 3  # 3D structures are plates (adapters.plate), 2D ones beams
+    table, loads_table = ("structures.plate", "structures.plate.loads") if plate else ("structures", "structures.loads")
+    load_keys = PLATE_LOAD_KEYS if plate else LOAD_KEYS
     for i, t in enumerate(items):
         label = _structure_label(t, i)
         try:
-            st = _fill_table(f"structures.{i}", t, ARRAYS["structures"], dim, skip=("loads",))
+            st = _fill_table(f"structures.{i}", t, ARRAYS[table], dim, skip=("loads",))
             loads = st.get("loads", [])
             if not isinstance(loads, list):
                 raise SceneError(f"structures.{i}.loads", "must be an array of tables ([[structures.loads]])")
             st["loads"] = []
             for j, ld in enumerate(loads):
                 key = f"structures.{i}.loads.{j}"
-                filled = _fill_table(key, ld, ARRAYS["structures.loads"], dim)
-                allowed = LOAD_KEYS[filled["kind"]]
+                filled = _fill_table(key, ld, ARRAYS[loads_table], dim)
+                allowed = load_keys[filled["kind"]]
                 for k in ld:
                     if k not in allowed:
                         raise SceneError(f"{key}.{k}", f"does not apply to a load of kind \"{filled['kind']}\" "
                                          f"(its keys: {', '.join(allowed)})")
                 st["loads"].append({k: filled[k] for k in allowed})
-            _check_structure(f"structures.{i}", st)
+            (_check_plate if plate else _check_structure)(f"structures.{i}", st)
         except SceneError as exc:
             raise SceneError(exc.key, f"{exc.reason} ({label})") from None
         out.append(st)
@@ -303,6 +308,11 @@ def _resolve_structures(raw: dict, sc: dict, dim: int) -> None:
             raise SceneError(f"structures.{i}.name", f"structure names must be unique ({n!r} is used twice)")
     sc["structures"] = out
     sc["structure"] = _fill_table("structure", raw.get("structure", {}), SCHEMA["structure"], dim)
+    if plate and sc["structure"]["adapter"] not in ("plate", "external"):
+        raise SceneError("structure.adapter", f"a 3D scene's structures are plates: use \"plate\" (got "
+                         f"{sc['structure']['adapter']!r})")
+    if not plate and sc["structure"]["adapter"] == "plate":
+        raise SceneError("structure.adapter", "\"plate\" is the 3D plate: it needs scene.dim = 3")
 
 
 def _resolve_coupling(raw: dict, sc: dict, dim: int) -> None:

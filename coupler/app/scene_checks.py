@@ -137,6 +137,41 @@ def _check_structure(prefix: str, st: dict) -> None:
         raise SceneError(f"{prefix}.poisson_ratio", f"must lie in (-1, 0.5) (got {st['poisson_ratio']!r})")
 
 
+def _check_plate(prefix: str, st: dict) -> None:
+    """A 3D plate's edges, faces and frame (the model's own ranges are structure_fem.Plate's)."""
+    for key, allowed in (("clamped", ("x0", "x1", "y0", "y1")), ("simply_supported", ("x0", "x1", "y0", "y1")),
+                         ("faces", ("top", "bottom"))):
+        bad = [v for v in st[key] if v not in allowed]
+        if bad or len(set(st[key])) != len(st[key]):
+            raise SceneError(f"{prefix}.{key}", f"entries must be distinct, of {', '.join(allowed)} (got {st[key]!r})")
+    if set(st["clamped"]) & set(st["simply_supported"]):
+        raise SceneError(f"{prefix}.simply_supported", "an edge cannot be clamped and simply supported")
+    if not st["clamped"] and not st["simply_supported"]:
+        raise SceneError(f"{prefix}.clamped", "a plate needs at least one clamped or simply supported edge")
+    if not st["faces"]:
+        raise SceneError(f"{prefix}.faces", "a plate needs at least one wetted face")
+    if ("axis_b" in st) == ("normal" in st):
+        raise SceneError(f"{prefix}.axis_b", "give either axis_b or normal (the plate's second direction)")
+    if not -1.0 < st["poisson_ratio"] < 0.5:
+        raise SceneError(f"{prefix}.poisson_ratio", f"must lie in (-1, 0.5) (got {st['poisson_ratio']!r})")
+    plate_corners(prefix, st)
+
+
+def plate_corners(prefix: str, st: dict) -> list:
+    """The four corners of a plate's mid-surface (errors of its frame name axis_a / axis_b / normal)."""
+    from adapters.mapping import MappingError
+    from adapters.plate_interface import plate_frame
+
+    try:
+        e1, e2, _ = plate_frame(st["axis_a"], st.get("axis_b"), st.get("normal"))
+    except (MappingError, ValueError) as exc:
+        key = "axis_a" if "axis_a" in str(exc) or "first" in str(exc) else ("axis_b" if "axis_b" in st else "normal")
+        raise SceneError(f"{prefix}.{key}", str(exc)) from None
+    o = st["origin"]
+    return [[o[d] + u * st["length"] * e1[d] + v * st["width"] * e2[d] for d in range(3)]
+            for u in (0, 1) for v in (0, 1)]
+
+
 def structure_tip(st: dict) -> list:
     """Free-end centre of an undeformed structure: root + length * direction / |direction|."""
     d = st["direction"]
@@ -150,6 +185,13 @@ def _check_consistency(sc: dict) -> None:
         tlo, thi = sc["tank"]["interior"]
         tol = 1e-9 * max(1.0, *(abs(v) for c in sc["tank"]["interior"] for v in c))
         for i, st in enumerate(sc.get("structures", [])):
+            if st["kind"] == "plate":
+                for x in plate_corners(f"structures.{i}", st):
+                    if not all(tlo[d] - tol <= x[d] <= thi[d] + tol for d in range(dim)):
+                        raise SceneError(f"structures.{i}.origin", f"the corner {[round(v, 12) for v in x]} lies "
+                                         f"outside the tank interior {sc['tank']['interior']} (structure "
+                                         f"\"{st['name']}\")")
+                continue
             for what, x in (("root", st["root"]), ("free end", structure_tip(st))):
                 if not all(tlo[d] - tol <= x[d] <= thi[d] + tol for d in range(dim)):
                     raise SceneError(f"structures.{i}.root" if what == "root" else f"structures.{i}.length",

@@ -25,6 +25,7 @@ from fluid_mps import MPSParameters
 from fluid_mps.ppe import PPESolver
 
 REQUIRED = object()
+OPTIONAL = object()  # a key that may be left out (then it is absent from the resolved table)
 
 
 @dataclass(frozen=True)
@@ -372,6 +373,45 @@ ARRAYS: dict[str, dict[str, Key]] = {
 }
 
 
+EDGES = ("x0", "x1", "y0", "y1")  # a plate's edges: x0, x1 the sides of width b at 0 and a along e1; y0, y1 likewise
+ARRAYS["structures.plate"] = {  # [[structures]] of a 3D scene (scene.dim = 3): adapters.plate.PlateSpec
+    "name": Key("str", REQUIRED, "", "Structure name; output under /structure/<name>."),
+    "kind": Key("str", "plate", "",
+        "Structure model in 3D: a rectangular Mindlin-Reissner plate (structure_fem, MITC4 elements; "
+        "structure.adapter = \"plate\").", choices=("plate",)),
+    "origin": Key("vector", REQUIRED, "m", "Corner (0, 0) of the plate's mid-surface."),
+    "axis_a": Key("vector", REQUIRED, "", "Direction e1 of the side `length` from the origin (normalised)."),
+    "axis_b": Key("vector", OPTIONAL, "",
+        "Direction of the side `width` (made orthogonal to e1); give it or `normal` (then e2 = normal x e1)."),
+    "normal": Key("vector", OPTIONAL, "", "The plate's normal n (the \"top\" face is on its side), instead of axis_b."),
+    "length": Key("float", REQUIRED, "m", "Side a along e1.", positive=True),
+    "width": Key("float", REQUIRED, "m", "Side b along e2.", positive=True),
+    "thickness": Key("float", REQUIRED, "m", "Thickness h (>= 2 particle layers in a coupled scene).", positive=True),
+    "density": Key("float", REQUIRED, "kg/m^3", "Density rho.", positive=True),
+    "youngs_modulus": Key("float", REQUIRED, "Pa", "Young's modulus E.", positive=True),
+    "poisson_ratio": Key("float", 0.3, "", "Poisson's ratio nu, in (-1, 0.5).", minimum=-1.0, maximum=0.5),
+    "elements": Key("int", 8, "", "MITC4 elements along e1.", positive=True, maximum=10000),
+    "elements_width": Key("int", 8, "", "MITC4 elements along e2.", positive=True, maximum=10000),
+    "clamped": Key("strlist", ["x0"], "", "Clamped edges, of \"x0\", \"x1\" (the sides of width b at 0 and a along e1),"
+                   " \"y0\", \"y1\" (the sides of length a at 0 and b along e2)."),
+    "simply_supported": Key("strlist", [], "", "Simply supported edges (the same names); the others are free."),
+    "faces": Key("strlist", ["top", "bottom"], "",
+        "Wetted faces that get structure particles: \"top\" (the side of n = e1 x e2) and / or \"bottom\"."),
+    "rayleigh": Key("pair", [0.0, 0.0], "[1/s, s]", "[alpha1, alpha2]: Rayleigh damping C = alpha1 M + alpha2 K.",
+                    minimum=0.0),
+}
+ARRAYS["structures.plate.loads"] = {
+    "kind": Key("str", REQUIRED, "", "\"pressure\" (uniform, on one face) or \"gravity\" (self weight rho h g.n).",
+                choices=("pressure", "gravity")),
+    "value": Key("float", 0.0, "Pa", "pressure: value p, pushing on the face (towards the other face)."),
+    "face": Key("str", "top", "", "pressure: the face it acts on.", choices=("top", "bottom")),
+    "acceleration": Key("vector", [0.0, 0.0, -9.81], "m/s^2", "gravity: acceleration g."),
+    "ramp_time": ARRAYS["structures.loads"]["ramp_time"],
+    "release_time": ARRAYS["structures.loads"]["release_time"],
+}
+PLATE_LOAD_KEYS = {"pressure": ("kind", "value", "face", "ramp_time", "release_time"),
+                   "gravity": ("kind", "acceleration", "ramp_time", "release_time")}
+
 LOAD_KEYS = {  # keys of [[structures.loads]] that apply to each kind
     "tip_force": ("kind", "force", "ramp_time", "release_time"),
     "pressure": ("kind", "value", "face", "follower", "ramp_time", "release_time"),
@@ -413,7 +453,8 @@ def markdown() -> str:
         out.append("| key | type | unit | default | meaning |")
         out.append("|---|---|---|---|---|")
         for k, s in spec.items():
-            default = "*required*" if s.default is REQUIRED else f"`{_toml_value(s.default)}`"
+            default = ("*required*" if s.default is REQUIRED else "*optional*" if s.default is OPTIONAL
+                       else f"`{_toml_value(s.default)}`")
             typ = s.type.replace("_", " ")
             if s.choices:
                 typ += " (" + " \\| ".join(map(str, s.choices)) + ")"
@@ -436,6 +477,13 @@ def markdown() -> str:
             "only the keys of its kind are allowed: "
             + "; ".join(f"{k}: {', '.join(f'`{x}`' for x in v[1:])}" for k, v in LOAD_KEYS.items()) + ".", ""]
     rows("structures.loads", ARRAYS["structures.loads"], array=True)
+    out += ["### `[[structures]]` in 3D: plates", "",
+            "In a scene with `scene.dim = 3` each `[[structures]]` entry is a plate (`kind = \"plate\"`, with",
+            "`structure.adapter = \"plate\"`; the scene needs a `[fluid]`: a 3D plate runs coupled). Its loads take",
+            "the kinds " + "; ".join(f"{k}: {', '.join(f'`{x}`' for x in v[1:])}" for k, v in PLATE_LOAD_KEYS.items())
+            + ".", ""]
+    rows("structures", ARRAYS["structures.plate"], array=True)
+    rows("structures.loads", ARRAYS["structures.plate.loads"], array=True)
     out += ["## Example", "", "```toml", "[scene]", 'name = "my_dam_break"', "t_end = 0.5",
             "output_interval = 0.02", "", "[fluid]", "spacing = 0.005", 'dt = "auto"', "",
             "[[fluid.regions]]", "box = [[0.0, 0.0], [0.2, 0.4]]", "", "[tank]",

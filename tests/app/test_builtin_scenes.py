@@ -33,6 +33,7 @@ COARSE = {
     "dam_break_ko": ["fluid.spacing=0.0146", "scene.t_end=0.08"],
     "dam_break_3d": ["fluid.spacing=0.025", "scene.t_end=0.05"],
     "dam_break_plate": ["scene.t_end=0.3"],
+    "dam_break_plate_3d": ["scene.t_end=0.3"],
     "elastic_window": ["fluid.spacing=0.075", "fluid.dt=5e-4", "fluid.regions.0.box=[[2.0, 0.0], [5.0, 3.0]]",
                        "scene.t_end=0.05", "scene.output_interval=0.025"],
     "hydrostatic": ["fluid.spacing=0.03", "scene.t_end=0.1"],
@@ -70,6 +71,9 @@ STORED = {
 STORED_3D = {
     'dam_break_3d': {'steps': 44, 't_final': 0.05, 'p_max': 1794.5699894207387, 'y_mean': 0.19075889009359953,
                      'speed_max': 0.8290521048916526, 'probe_right_wall': 0.0},
+    'dam_break_plate_3d': {'steps': 300, 't_final': 0.3, 'p_max': 3079.4386097022966, 'y_mean': 0.09066070537070076,
+                           'speed_max': 2.9772173041064813, 'probe_plate_foot': 2279.9739933630617,
+                           'tip_plate': [0.005266349622409703, -0.0], 'load': -31.161399302333688},
     'hydrostatic_3d': {'steps': 21, 't_final': 0.05, 'p_max': 3134.718415153211, 'y_mean': 0.14896447914176636,
                        'speed_max': 0.0908024790999946, 'probe_bottom': 3268.1889073584866,
                        'probe_mid_depth': 1590.52356979225},
@@ -99,7 +103,7 @@ def measure(main, name, out) -> dict:
             got[f"probe_{probe}"] = float(f[f"probes/{probe}/pressure"][-1])
         for st in f.get("structure", {}):
             tip = f[f"structure/{st}/tip"][-1]
-            got[f"tip_{st}"] = [float(tip[0]), float(tip[1])]
+            got[f"tip_{st}"] = [float(tip[0]), float(tip[1] if len(tip) == 2 else tip[2])]  # x and the vertical
         if "coupling/windows" in f:
             got["load"] = float(f["coupling/windows/load"][-1])
     return got

@@ -49,9 +49,59 @@ def test_dim3_errors_name_the_key(mpsfem, argv, key):
     assert err.count("\n") == 1 and f"scene error: {key}:" in err and "Traceback" not in err
 
 
-def test_coupled_scene_in_3d_is_refused_naming_scene_dim(mpsfem):
-    rc, _, err = mpsfem("validate", "dam_break_plate", "--set", "scene.dim=3")
-    assert rc == 2 and err.count("\n") == 1 and "scene error: scene.dim:" in err and "not wired yet" in err
+def test_3d_structures_need_a_fluid_naming_scene_dim():
+    raw = {"scene": {"name": "p", "dim": 3, "t_end": 1.0}, "structures": [{"name": "p"}]}
+    with pytest.raises(SceneError) as exc:
+        resolve(raw)
+    assert exc.value.key == "scene.dim" and "needs a [fluid]" in str(exc.value)
+
+
+def test_3d_coupled_scene_has_plates():
+    from adapters.plate import PlateSpec
+    from adapters.spec import Scene
+
+    sc = load_scene("dam_break_plate_3d")
+    st = sc["structures"][0]
+    assert st["kind"] == "plate" and "normal" not in st and st["origin"] == [0.5, 0.0, 0.0]
+    typed = Scene.from_dict(sc)
+    assert isinstance(typed.structures[0], PlateSpec) and typed.structures[0].normal is None
+    assert typed.to_dict() == sc
+
+
+@pytest.mark.parametrize("argv, key", [
+    (["--set", "structure.adapter=beam"], "structure.adapter"),
+    (["--set", "structures.0.clamped=[\"z9\"]"], "structures.0.clamped"),
+    (["--set", "structures.0.origin=[0.5, 0.05, 0.0]"], "structures.0.origin"),  # a corner outside the tank
+    (["--set", "structures.0.axis_a=[0.0, 0.0, 0.0]"], "structures.0.axis_a"),
+    (["--set", "structures.0.normal=[1.0, 0.0, 0.0]"], "structures.0.axis_b"),  # both given
+    (["--set", "structures.0.faces=[]"], "structures.0.faces"),
+    (["--set", "structures.0.root=[0.5, 0.0, 0.0]"], "structures.0.root"),  # a beam's key
+    (["--set", "structures.0.thickness=0.02"], "structures.0.thickness"),  # one particle layer
+])
+def test_3d_plate_errors_name_the_key(mpsfem, argv, key):
+    rc, out, err = mpsfem("validate", "dam_break_plate_3d", *argv)
+    assert rc == 2 and out == ""
+    assert err.count("\n") == 1 and f"scene error: {key}:" in err and "Traceback" not in err
+
+
+def test_the_plate_adapter_in_a_2d_scene_is_refused(mpsfem):
+    rc, _, err = mpsfem("validate", "dam_break_plate", "--set", "structure.adapter=plate")
+    assert rc == 2 and "scene error: structure.adapter:" in err and "scene.dim = 3" in err
+
+
+def test_mpsfem_run_of_the_3d_plate_scene_in_three_processes(tmp_path, mpsfem):
+    """`mpsfem run dam_break_plate_3d` (coupler, fluid and structure peers): the plate's samples in 3D, and
+    its tip deflection against the 2D scene's beam at t = 0.3 s (measured 0.00527 vs 0.00536 m: the plate
+    spans the tank with free side edges, stiffer than the beam by up to 1/(1 - nu^2) = 1.10)."""
+    rc, _, err = mpsfem("run", "dam_break_plate_3d", "--set", "scene.t_end=0.3", "--out", tmp_path / "p3", "--quiet")
+    assert rc == 0, err
+    with h5py.File(tmp_path / "p3" / "results.h5", "r") as f:
+        assert f.attrs["status"] == "completed"
+        g = f["structure/plate"]
+        assert g["nodes"].shape[1:] == (16 * 6, 3) and g["tip"].shape[1] == 3
+        tip = float(g["tip"][-1][0])
+    assert tip == pytest.approx(0.00536, rel=0.05)
+    assert (tmp_path / "p3" / "structure.xdmf").exists()
 
 
 def test_validate_reports_counts_and_memory(mpsfem):
