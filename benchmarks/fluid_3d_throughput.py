@@ -17,6 +17,18 @@ the wall time of the default ``--clock wall``. Each size runs in its own process
 so that its resident memory, less the process's memory before the particles were built (every kernel
 loaded on a small tank first), gives the memory per particle (of all particles, solids included): at
 its peak (ru_maxrss: set-up and AMG build included) and held after the timed steps (/proc/self/statm).
+
+Measured (one thread, a 2-core machine shared with other jobs; CPU ms a step, mean of 20 steps, 12 at 200k;
+two runs each; the phases in CPU ms with ``--clock cpu``):
+
+    fluid    all      CPU ms   fluid p-steps/s (CPU)  neighbours  explicit  assembly  PPE solve  correction  B/part.
+    48,778   179,833  157-164  3.0-3.1e5              27-29       25-26     11        70-74      16          710
+    94,608   298,824  317-323  2.9-3.0e5              65-66       49-50     25        128        30          772
+    194,672  518,030  770      2.5e5                  138         99        63        410        57          720
+
+(bytes a particle, all particles, at the peak).
+
+A particle-step at 200k costs 1.2x one at 50k (the PPE solve's share grows from 45 to 53 %).
 """
 from __future__ import annotations
 
