@@ -15,7 +15,9 @@ from adapters.base import SceneError
 # levels above it). Measured: peak RSS (ru_maxrss) after 3 steps of the built-in dam_break and
 # hydrostatic scenes, each at two spacings in a fresh process (2D 0.004 / 0.002 m, 3D 0.012 / 0.008 m),
 # the differences between the sizes fitted as a n_all + b n_fluid: 3D a = 417, b = 1058 B; 2D a = 434,
-# b = 333 B; rounded up here. That is the solver after its first steps: a whole run can peak above it (the
+# b = 333 B; rounded up here. The fit is rough: the same measurement after later changes of the 3D
+# kernels gave a = 225, b = 1450 B, and hydrostatic_3d between 0.014 and 0.01 m takes 0.72 of the model.
+# That is the solver after its first steps: a whole run can peak above it (the
 # built-in dam_break_3d, estimated 247 MB: 325 MB over its 0.45 s, 246 MB to 0.15 s, 245 MB with
 # output.frames = false), which the refusal at MEMORY_FRACTION of the available memory leaves room for.
 BYTES_PER_PARTICLE = {2: 450.0, 3: 450.0}

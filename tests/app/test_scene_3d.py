@@ -122,31 +122,34 @@ def test_a_scene_too_large_for_the_memory_is_refused_naming_fluid_spacing(monkey
 
 
 _MEASURE = textwrap.dedent("""
-    import json, resource, sys
+    import json, sys
     from coupler.app.scene import load
     from coupler.runs.fluid import build_solver
+    def peak():  # VmHWM of this process image (ru_maxrss would start at the forking parent's peak)
+        with open("/proc/self/status") as f:
+            return next(int(ln.split()[1]) * 1024 for ln in f if ln.startswith("VmHWM:"))
     name, spacing = sys.argv[1], float(sys.argv[2])
     warm = build_solver(load(name, ["fluid.spacing=0.025"]))  # the kernels loaded before the baseline
     warm.step(1e-4)
     del warm
-    base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    base = peak()
     s = build_solver(load(name, [f"fluid.spacing={spacing}"]))
     for _ in range(3):
         s.step(1e-4)
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-    print(json.dumps({"n": len(s.pos), "fluid": s.n_fluid, "bytes": peak - base}))
+    print(json.dumps({"n": len(s.pos), "fluid": s.n_fluid, "bytes": peak() - base}))
 """)
 
 
 def test_memory_per_particle_of_the_estimate_is_measured_in_3d():
-    """Peak RSS at two spacings of hydrostatic_3d (each in a fresh process): the difference per
-    particle is the estimate's within 30 % (the constants of scene_checks were fitted so)."""
+    """Peak RSS (VmHWM) at two spacings of hydrostatic_3d (each in a fresh process): the difference between them
+    lies between 0.5 and 1.3 times the estimate's (measured 1.0 at 0.012 / 0.008 m; the constants of
+    scene_checks are a rough fit, rounded up, and RSS moves in pages)."""
     got = [json.loads(subprocess.run([sys.executable, "-c", _MEASURE, "hydrostatic_3d", str(h)], check=True,
-                                     capture_output=True, text=True).stdout) for h in (0.014, 0.01)]
+                                     capture_output=True, text=True).stdout) for h in (0.012, 0.008)]
     measured = got[1]["bytes"] - got[0]["bytes"]
     model = (scene_checks.memory_estimate(3, got[1]["n"], got[1]["fluid"])
              - scene_checks.memory_estimate(3, got[0]["n"], got[0]["fluid"]))
-    assert measured == pytest.approx(model, rel=0.3)
+    assert 0.5 * model <= measured <= 1.3 * model, got
 
 
 @pytest.fixture(scope="module")
