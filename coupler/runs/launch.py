@@ -20,7 +20,8 @@ import tempfile
 import threading
 import time
 
-from adapters.base import SceneError
+from adapters import registry
+from adapters.base import AdapterError, SceneError
 from adapters.spec import Scene
 from coupler.runs.fluid import RunResult
 from coupler.runtime import signals
@@ -160,6 +161,13 @@ def check_external_programs(sc: Scene) -> None:
             if shutil.which(prog) is None:
                 raise SceneError(f"{role}.command",
                                  f"program {prog!r} not found (not on PATH, not an executable file)")
+        elif part.adapter not in registry.BUILTIN[role]:
+            # a third-party adapter (entry point) is imported now, so that a broken plug-in is
+            # named in one line before any process starts
+            try:
+                registry.load(registry.adapters()[role][part.adapter])
+            except AdapterError as exc:
+                raise SceneError(f"{role}.adapter", str(exc)) from None
 
 
 def _die_with_parent():

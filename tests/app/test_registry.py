@@ -47,3 +47,22 @@ def test_unknown_adapter_and_unloadable_target_are_named():
         registry.create("structure", "nope")
     with pytest.raises(AdapterError, match="cannot load adapter 'no_such_module:X'"):
         registry.load("no_such_module:X")
+
+
+@pytest.mark.parametrize("mode", [["--single-process"], []])
+def test_a_broken_plug_in_is_named_in_one_line_before_anything_starts(tmp_path, mode):
+    """An entry point whose module cannot be imported: exit 2 and one line naming structure.adapter
+    (before: a traceback from registry.load and exit 1)."""
+    import subprocess
+
+    info = tmp_path / "broken-1.0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: broken\nVersion: 1.0\n")
+    (info / "entry_points.txt").write_text(f"[{registry.GROUP}]\nstructure.broken = no_such_module_xyz:X\n")
+    env = dict(__import__("os").environ, PYTHONPATH=str(tmp_path))
+    r = subprocess.run([sys.executable, "-m", "coupler", "run", "dam_break_plate", "--out", str(tmp_path / "run"),
+                        "--set", "structure.adapter=broken", "--set", "scene.t_end=0.01"] + mode,
+                       capture_output=True, text=True, timeout=120, cwd=ROOT, env=env)
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr
+    assert "structure.adapter: cannot load adapter 'no_such_module_xyz:X'" in r.stderr
