@@ -18,8 +18,8 @@ from adapters.base import SceneError
 # b = 333 B; rounded up here. The fit is rough: the same measurement after later changes of the 3D
 # kernels gave a = 225, b = 1450 B, and hydrostatic_3d between 0.014 and 0.01 m takes 0.72 of the model.
 # That is the solver after its first steps: a whole run can peak above it (the
-# built-in dam_break_3d, estimated 247 MB: 325 MB over its 0.45 s, 246 MB to 0.15 s, 245 MB with
-# output.frames = false), which the refusal at MEMORY_FRACTION of the available memory leaves room for.
+# built-in dam_break_3d, estimated 247 MB: 251 MB over its 0.45 s, 325 MB in an earlier run, 245 MB
+# with output.frames = false), which the refusal at MEMORY_FRACTION of the available memory leaves room for.
 BYTES_PER_PARTICLE = {2: 450.0, 3: 450.0}
 BYTES_PER_FLUID = {2: 350.0, 3: 1100.0}
 BASE_BYTES = 210e6
