@@ -238,6 +238,8 @@ class PlateAdapter(Adapter):
         """Per plate: what results.h5 records of it (:meth:`_One.samples`)."""
         return {n: p.samples() for n, p in self.plates.items()}
 
+    # the beam adapter's advance on a plate: the same window loop (sub-steps, loads per structure),
+    # kept apart since the two solvers' loads and samples differ in shape
     def advance(self, window, t, dt, data_in):
         import structure_fem as sf
 

@@ -60,6 +60,8 @@ def density_and_asymmetry(pos, nbr, count, re, n0):
     return nd, fmag
 
 
+# density_and_asymmetry's loop with the divergence fused in: one pass over the pairs a step (measured
+# faster than two), so the two loops look alike on purpose
 @njit(cache=True, parallel=True)
 def density_asymmetry_divergence(pos, vel, nbr, count, re, n0):
     """:func:`density_and_asymmetry` and :func:`divergence` in one pass over the pairs.
