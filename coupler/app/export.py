@@ -198,7 +198,7 @@ def export_csv(f, out: Path) -> list:
         files.append(_write_csv(out / f"tip_{name}.csv", header, cols))
     g = f.get("coupling/windows")
     if g is not None and "window" in g:
-        names = [k for k in WindowRecord.FIELDS if k in g]
+        names = [k for k in WindowRecord.fields(3 if "force_fluid_z" in g else 2) if k in g]
         n = min(g[k].shape[0] for k in names)
         files.append(_write_csv(out / "coupling_windows.csv", names, [g[k][:n] for k in names]))
     return files

@@ -86,7 +86,7 @@ class Recorder:
         self.writer.structure_xdmf_interval = scene.scene.output_interval
         g = self.writer.f.create_group("coupling/windows")
         self.cols = {}
-        for name in WindowRecord.FIELDS:
+        for name in WindowRecord.fields(scene.dim):  # 3D: the force columns get their z component
             ints = ("window", "fluid_steps", "structure_steps", "iterations", "bytes", "converged")
             dtype = "i8" if name in ints else "f8"
             self.cols[name] = g.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(1024,))
@@ -148,8 +148,12 @@ class Recorder:
                 self.theta[name] = float(g["theta"][()][g["time"][()] <= t + eps][-1])
             if "coupling/windows/window" in f:
                 cols = {k: f[f"coupling/windows/{k}"][()] for k in WindowRecord.FIELDS}
+                zs = {k: f[f"coupling/windows/{k}"][()] for k in WindowRecord.FIELDS_Z if f"coupling/windows/{k}" in f}
                 for k in np.flatnonzero(cols["window"] < window):
-                    self.buf.append(WindowRecord(*[cols[c][k].item() for c in WindowRecord.FIELDS]))
+                    r = WindowRecord(*[cols[c][k].item() for c in WindowRecord.FIELDS])
+                    for c, v in zs.items():
+                        setattr(r, c, v[k].item())
+                    self.buf.append(r)
         have = {r.window for r in self.buf}
         self.buf.extend(r for r in records if r.window < window and r.window not in have)
         self.buf.sort(key=lambda r: r.window)
@@ -265,8 +269,8 @@ def _drive(scene: Scene, out, fluid, structure, quiet, mode, traffic=None, resta
         totals["fluid"] += r.wall_fluid
         totals["structure"] += r.wall_structure
         extra = f"window {r.window}  it {r.iterations}  res {r.residual:.2g}"
-        for name, o in rec.last_out.items():
-            extra += f"  {name} tip ({o['tip'][0]:+.4f}, {o['tip'][1]:+.4f}) m"
+        for name, o in rec.last_out.items():  # a 3D plate's tip has three components
+            extra += f"  {name} tip (" + ", ".join(f"{c:+.4f}" for c in np.ravel(o["tip"])[:3]) + ") m"
         totals["steps"] = totals.get("steps", 0) + r.fluid_steps
         progress.update(c.time, totals["steps"], extra)
 

@@ -33,12 +33,44 @@ class WindowRecord:
     FIELDS = ("window", "t", "fluid_steps", "structure_steps", "iterations", "residual", "wall_fluid",
               "wall_structure", "bytes", "wall", "converged", "load", "force_fluid_x", "force_fluid_y",
               "force_structure_x", "force_structure_y", "force_face_x", "force_face_y")
+    # the z components of a 3D scene (dim = 3), the columns FIELDS_3D adds; plain class attributes, not
+    # dataclass fields, so that a 2D record (and its checkpoint) holds exactly the fields above
+    FIELDS_Z = ("force_fluid_z", "force_structure_z", "force_face_z")
+    force_fluid_z = 0.0
+    force_structure_z = 0.0
+    force_face_z = 0.0
 
-    def set_forces(self, interface: dict, loads: dict) -> None:
-        """Fill the force-balance fields from the fluid's ``interface`` output and the window loads."""
-        ff = sum((np.asarray(v["force_fluid"], float)[:2] for v in interface.values()), np.zeros(2))
-        fp = sum((np.asarray(v["force_face"], float)[:2] for v in interface.values()), np.zeros(2))
-        fs = sum((np.asarray(F, float)[:, :2].sum(axis=0) for F in loads.values()), np.zeros(2))
+    @classmethod
+    def fields(cls, dim: int = 2) -> tuple:
+        """The columns of ``/coupling/windows`` in a ``dim``-D scene (3D: each force's x, y, z together)."""
+        if dim != 3:
+            return cls.FIELDS
+        head = cls.FIELDS[:cls.FIELDS.index("force_fluid_x")]
+        return head + tuple(f"force_{q}_{c}" for q in ("fluid", "structure", "face") for c in "xyz")
+
+    def set_forces(self, interface: dict, loads: dict, normals: dict | None = None) -> None:
+        """Fill the force-balance fields from the fluid's ``interface`` output and the window loads.
+
+        2D: the loads are the beams' nodal ``(F_x, F_y, M)``; their x, y columns are global forces.
+        3D (the fluid's resultants are 3-vectors): the loads of a plate named in ``normals`` (its reference
+        unit normal n, global) are ``(F_w, M_x, M_y)``, whose resultant force is ``sum F_w n`` (the plate
+        carries no in-plane load; adapters/plate_interface.py), so that all three columns are forces in the
+        scene frame; other loads are taken as global ``(F_x, F_y, F_z, ...)``."""
+        ff = [np.asarray(v["force_fluid"], float).reshape(-1) for v in interface.values()]
+        d = 3 if normals or any(v.size == 3 for v in ff) else 2
+        if d == 2:
+            ff = sum((v[:2] for v in ff), np.zeros(2))
+            fp = sum((np.asarray(v["force_face"], float)[:2] for v in interface.values()), np.zeros(2))
+            fs = sum((np.asarray(F, float)[:, :2].sum(axis=0) for F in loads.values()), np.zeros(2))
+        else:
+            ff = sum(ff, np.zeros(3))
+            fp = sum((np.asarray(v["force_face"], float).reshape(3) for v in interface.values()), np.zeros(3))
+            fs = np.zeros(3)
+            for name, F in loads.items():
+                F = np.asarray(F, float).reshape(len(F), -1)
+                nrm = (normals or {}).get(name)
+                fs = fs + (F[:, 0].sum() * np.asarray(nrm, float) if nrm is not None else F[:, :3].sum(axis=0))
+            self.force_fluid_z, self.force_structure_z, self.force_face_z = float(ff[2]), float(fs[2]), float(fp[2])
         self.force_fluid_x, self.force_fluid_y = float(ff[0]), float(ff[1])
         self.force_structure_x, self.force_structure_y = float(fs[0]), float(fs[1])
         self.force_face_x, self.force_face_y = float(fp[0]), float(fp[1])
