@@ -1,0 +1,81 @@
+"""A plate narrower than the tank: the water flows around its side edges (3D coupling, issue item 4).
+
+``dam_break_plate_3d`` with a tank and a water column twice as wide (0.2 m) as the plate (0.1 m,
+centred, so 0.05 m of free passage on either side). There is no reference solution; what must hold:
+
+* force balance, window by window, from ``/coupling/windows``: the nodal loads the structure receives
+  (``force_structure_*``, for a plate ``sum F_w n`` in the scene frame) carry the whole normal force
+  the fluid exerts on the plate's particles (``force_fluid_*``, eq. 3 pair forces, window mean); the
+  plate has no membrane dofs, so the in-plane part of the fluid force is dropped
+  (adapters/plate_interface.py) and is all of the difference;
+* a bounded response: the tip deflection is finite, downstream, and below twice the static tip
+  deflection of an Euler-Bernoulli cantilever (E, the plate's b h^3 / 12, stiffer as a plate by
+  1 / (1 - nu^2)) under the peak window force applied at the tip: the actual load acts lower, and 2 is
+  the dynamic amplification of a suddenly applied load.
+"""
+import h5py
+import numpy as np
+import pytest
+
+from coupler.app.scene import load_scene
+from coupler.runs.coupled import run_coupled
+
+NARROW = ["tank.interior=[[0.0, 0.0, 0.0], [0.8, 0.2, 0.6]]", "fluid.regions.0.box=[[0.0, 0.0, 0.0], [0.2, 0.2, 0.4]]",
+          "structures.0.origin=[0.5, 0.05, 0.0]", "scene.t_end=0.6"]
+
+
+def narrow_run(tmp_path, extra=()) -> dict:
+    sc = load_scene("dam_break_plate_3d", [*NARROW, *extra])
+    res = run_coupled(sc, tmp_path, quiet=True)
+    assert res.status == "completed", res.message
+    with h5py.File(tmp_path / "results.h5") as f:
+        g = f["coupling/windows"]
+        out = {q: np.stack([g[f"force_{q}_{c}"][()] for c in "xyz"], axis=1) for q in ("fluid", "structure", "face")}
+        out["t"] = g["t"][()]
+        out["tip"] = f["structure/plate/tip"][()]
+    st = sc["structures"][0]
+    out["spec"] = (st["length"], st["width"], st["thickness"], st["youngs_modulus"])
+    return out
+
+
+@pytest.fixture(scope="module")
+def coarse(tmp_path_factory):
+    return narrow_run(tmp_path_factory.mktemp("narrow"))
+
+
+def significant(r) -> np.ndarray:
+    """Windows whose normal force is at least 10 % of the run's peak."""
+    fx = np.abs(r["fluid"][:, 0])
+    return fx >= 0.1 * fx.max()
+
+
+def test_the_water_reaches_the_plate_and_flows_past_its_edges(coarse):
+    m = significant(coarse)
+    assert m.sum() >= 10
+    assert np.abs(coarse["fluid"][:, 0]).max() > 10.0  # N: the surge hits the plate
+    assert np.all(coarse["fluid"][m, 0] > 0.0)  # downstream (+x), the plate's normal is -x
+
+
+def test_structure_receives_the_normal_fluid_force_and_no_in_plane_force(coarse):
+    r, m = coarse, significant(coarse)
+    ff, fs = r["fluid"][m], r["structure"][m]
+    # normal (x) component: the nodal loads are the transpose of the particle motion, so their resultant is
+    # the particles' to round-off -- far inside the 2 % of the issue
+    np.testing.assert_allclose(fs[:, 0], ff[:, 0], rtol=1e-9)
+    assert np.all(fs[:, 1:] == 0.0)  # a plate normal to x carries no y, z force
+    # the whole difference is the in-plane part of the fluid force (measured 1-8 % at l0 = 0.02 m)
+    gap = np.linalg.norm(ff - fs, axis=1)
+    np.testing.assert_allclose(gap, np.linalg.norm(ff[:, 1:], axis=1), rtol=1e-9, atol=1e-12)
+    # the flow around the side edges pushes them about equally in -y and +y (the scene is symmetric about
+    # y = 0.1 m): the net y force is small (measured 7e-4 of the peak normal force at l0 = 0.02 m)
+    assert np.abs(ff[:, 1]).max() < 1e-2 * np.abs(ff[:, 0]).max()
+
+
+def test_the_response_is_bounded(coarse):
+    a, b, h, E = coarse["spec"]
+    tip = coarse["tip"]
+    assert np.all(np.isfinite(tip))
+    assert tip[:, 0].max() > 0.0 and np.abs(tip[:, 1:]).max() == 0.0  # deflected downstream, along x only
+    F = np.abs(coarse["fluid"][:, 0]).max()
+    bound = 2.0 * F * a ** 3 / (3.0 * E * b * h ** 3 / 12.0)
+    assert np.abs(tip[:, 0]).max() < bound
