@@ -73,6 +73,84 @@ def case_walhorn_obstacle(overrides=()):
     return rows
 
 
+# --------------------------------------------------------------------------- Walhorn obstacle in 3D
+WALHORN_3D_COARSE = (0.006, 4, 0.26)  # (l0 [m], particles across the width, t_end [s]): the CI case, about a minute
+
+
+def plate_top_left_corner(nodes, thickness, elements, elements_width):
+    """``top_left_corner`` of a plate standing in the x-z plane: the corner of each of its width's node rows
+    (nodes j (nx+1) + i, i along the height; structure_fem.Plate) in the x-z plane, averaged across the width."""
+    X = np.asarray(nodes, float).reshape(len(nodes), elements_width + 1, elements + 1, 3)
+    return np.mean([top_left_corner(X[:, j, :, ::2], thickness) for j in range(elements_width + 1)], axis=0)
+
+
+def walhorn_3d_histories(spacing=0.004, across=4, t_end=0.3):
+    """Run walhorn_obstacle (2D, beam) and walhorn_obstacle_3d (its column and obstacle across a tank of
+    ``across`` particles' width, frictionless side walls, a plate) at the same spacing, dt, viscosity (0) and
+    span; both beam and plate are geometrically linear. Returns (t, corner dx 2D, t, corner dx 3D)."""
+    import h5py
+
+    from coupler.runs.coupled import run_coupled
+    from coupler.app.scene import load_scene
+
+    w = across * spacing
+    common = [f"fluid.spacing={spacing}", "fluid.viscosity=0.0", f"scene.t_end={t_end}", "output.frames=false"]
+    runs = {"walhorn_obstacle": [*common, "structures.0.geometry='linear'"],
+            "walhorn_obstacle_3d": [*common, f"fluid.regions.0.box=[[0.0, 0.0, 0.0], [0.146, {w}, 0.292]]",
+                                    f"tank.interior=[[0.0, 0.0, 0.0], [0.584, {w}, 0.4]]",
+                                    f"structures.0.width={w}"]}
+    got = []
+    for name, ov in runs.items():
+        sc = load_scene(name, ov)
+        out = Path(tempfile.mkdtemp(prefix=f"mpsfem-verify-{name}-"))
+        res = run_coupled(sc, out, quiet=True)
+        if res.status != "completed":
+            raise RuntimeError(f"{name}: {res.message}")
+        st = sc["structures"][0]
+        with h5py.File(out / "results.h5") as f:
+            t, X = f["structure/obstacle/time"][()], f["structure/obstacle/nodes"][()]
+        dx = (top_left_corner(X, st["thickness"]) if X.shape[-1] == 2 else
+              plate_top_left_corner(X, st["thickness"], st["elements"], st["elements_width"]))
+        got += [t, dx]
+    return tuple(got)
+
+
+def walhorn_3d_rows(case, spacing, across, t_end=0.3):
+    """3D corner history against 2D's at the same l0, dt and span: the first peak and its time within 5 %; the
+    3D impact arrives later by a delay tau (the shift in [0, 10] ms that brings the histories closest), which is
+    held within 5 % of the 2D arrival (the corner past 10 % of its peak), and the worst difference of the
+    histories shifted by tau, |dx3(t + tau) - dx2(t)| over the common span, within 5 % of the 2D peak. Unshifted,
+    the worst difference sits on the steep rise (about 1 mm/ms) and is about 10 % (docs/validation.md)."""
+    from coupler.app.verify_row import row
+
+    t2, d2, t3, d3 = walhorn_3d_histories(spacing, across, t_end)
+    peak2, peak3 = float(d2.max()), float(d3.max())
+
+    def worst(tau):
+        sel = t2 + tau <= t3[-1] + 1e-12
+        return float(np.max(np.abs(np.interp(t2[sel] + tau, t3, d3) - d2[sel])) / peak2)
+
+    tau = min(np.arange(0.0, 0.0101, 0.0005), key=worst)
+    arrival = float(t2[np.argmax(d2 > 0.1 * peak2)])
+    label = f"3D across {across} particles vs 2D, both at l0 = {spacing:g} m"
+    return [row(case, f"first peak of the top-left corner's dx [m], {label}", peak2, peak3, 0.05),
+            row(case, "time of the first peak [s]", float(t2[d2.argmax()]), float(t3[d3.argmax()]), 0.05),
+            row(case, f"arrival at the corner (dx > 10 % of the peak) [s]: 2D + 3D's delay {tau * 1e3:.1f} ms",
+                arrival, arrival + tau, 0.05),
+            row(case, f"worst |dx3(t + {tau * 1e3:.1f} ms) - dx2(t)| / 2D peak over t <= {t_end:g} s (absolute)",
+                0.0, worst(tau), 0.05, relative=False)]
+
+
+def case_walhorn_obstacle_3d():
+    """walhorn_obstacle extruded across a narrow tank (4 particles wide at l0 = 0.006 m): corner vs 2D."""
+    return walhorn_3d_rows("walhorn_obstacle_3d", *WALHORN_3D_COARSE)
+
+
+def case_walhorn_obstacle_3d_fine():
+    """walhorn_obstacle_3d at the scenes' own l0 = 0.004 m, 4 particles across (minutes)."""
+    return walhorn_3d_rows("walhorn_obstacle_3d_fine", 0.004, 4)
+
+
 # --------------------------------------------------------------------------- one-sided plate
 # A scene as TOML text: its keys repeat those of the test scenes' TOML (duplicates pairs them; data, not logic).
 ONE_SIDED_PLATE = """
@@ -200,4 +278,7 @@ COUPLED_CASES = {
                          "Walhorn et al. (2005) elastic obstacle, coupled: displacement vs Meduri/Ryzhakov band"),
     "one_sided_plate": (case_one_sided_plate,
                         "Plate wet on one side (3 layers, implicit): hydrostatic load, Euler-Bernoulli tip"),
+    "walhorn_obstacle_3d": (case_walhorn_obstacle_3d,
+                            "3D: Walhorn obstacle as a plate across a narrow tank (l0 0.006 m) vs 2D corner history"),
+    "walhorn_obstacle_3d_fine": (case_walhorn_obstacle_3d_fine, "walhorn_obstacle_3d at l0 = 0.004 m (minutes)"),
 }

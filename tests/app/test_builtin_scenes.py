@@ -40,6 +40,9 @@ COARSE = {
     "hydrostatic_3d": ["fluid.spacing=0.05", "scene.t_end=0.05", "scene.output_interval=0.025"],
     "plate_vibration": ["scene.t_end=0.1"],
     "walhorn_obstacle": ["fluid.spacing=0.006", "fluid.dt=5e-4", "scene.t_end=0.2"],
+    "walhorn_obstacle_3d": ["fluid.spacing=0.006", "fluid.dt=5e-4", "scene.t_end=0.16",    # 4 particles across
+                            "tank.interior=[[0.0, 0.0, 0.0], [0.584, 0.024, 0.4]]", "structures.0.width=0.024",
+                            "fluid.regions.0.box=[[0.0, 0.0, 0.0], [0.146, 0.024, 0.292]]"],
 }
 
 # printed by the pre-refactor code (commit 8a9b005) as the module docstring says; do not edit by hand
@@ -77,6 +80,9 @@ STORED_3D = {
     'hydrostatic_3d': {'steps': 21, 't_final': 0.05, 'p_max': 3134.718415153211, 'y_mean': 0.14896447914176636,
                        'speed_max': 0.0908024790999946, 'probe_bottom': 3268.1889073584866,
                        'probe_mid_depth': 1590.52356979225},
+    'walhorn_obstacle_3d': {'steps': 320, 't_final': 0.16, 'p_max': 3452.269050299143, 'y_mean': 0.08232511158050516,
+                            'speed_max': 3.1943173614003157, 'tip_obstacle': [0.001244817734441961, -0.0],
+                            'load': -2.1196079101625678},
 }
 STORED.update(STORED_3D)
 REL = {name: 1e-6 for name in STORED_3D}

@@ -1,0 +1,29 @@
+"""The Walhorn obstacle in 3D (coupler/app/verify_coupled.py): the column and the obstacle extruded across a
+narrow tank (frictionless side walls, the obstacle a clamped plate across the width) against the 2D scene at
+the same spacing, dt and span, both structures geometrically linear. The coarse case (l0 = 0.006 m, 4
+particles across, to 0.26 s) runs in about a minute; the fine one (l0 = 0.004 m, to 0.3 s) is slow."""
+import pytest
+
+from coupler.app.verify_coupled import case_walhorn_obstacle_3d, case_walhorn_obstacle_3d_fine
+
+
+def _check(rows, peak_2d):
+    assert all(r["pass"] for r in rows), rows
+    peak, t_peak, arrival, shifted = rows
+    assert peak["reference"] == pytest.approx(peak_2d, rel=0.01)        # the 2D run itself
+    assert peak["error"] <= 0.05 and t_peak["error"] <= 0.05
+    assert 0.0 < arrival["computed"] - arrival["reference"] <= 0.006      # 3D arrives 2.5-4.5 ms later
+    assert shifted["computed"] <= 0.05
+
+
+def test_walhorn_obstacle_3d_coarse_reproduces_the_2d_corner_history():
+    """Measured: 2D peak 39.39 mm at 0.222 s, 3D 40.17 mm (+2.0 %) at 0.228 s; 3D delayed 4.0 ms, then the
+    histories within 3.0 % of the 2D peak (unshifted: 11.4 %, on the steep rise)."""
+    _check(case_walhorn_obstacle_3d(), 0.03939)
+
+
+@pytest.mark.slow
+def test_walhorn_obstacle_3d_fine_reproduces_the_2d_corner_history():
+    """Measured: 2D peak 42.49 mm at 0.225 s, 3D 41.65 mm (-2.0 %) at 0.225 s; 3D delayed 3.0 ms, then the
+    histories within 4.6 % of the 2D peak (unshifted: 9.8 %)."""
+    _check(case_walhorn_obstacle_3d_fine(), 0.04249)
