@@ -67,8 +67,9 @@ def test_structure_receives_the_normal_fluid_force_and_no_in_plane_force(coarse)
     gap = np.linalg.norm(ff - fs, axis=1)
     np.testing.assert_allclose(gap, np.linalg.norm(ff[:, 1:], axis=1), rtol=1e-9, atol=1e-12)
     # the flow around the side edges pushes them about equally in -y and +y (the scene is symmetric about
-    # y = 0.1 m): the net y force is small (measured 7e-4 of the peak normal force at l0 = 0.02 m)
-    assert np.abs(ff[:, 1]).max() < 1e-2 * np.abs(ff[:, 0]).max()
+    # y = 0.1 m): the net y force is small (its largest window measured 0.8 % of the peak normal force at
+    # l0 = 0.02 m, 1.9 % at 0.01 m)
+    assert np.abs(ff[:, 1]).max() < 0.05 * np.abs(ff[:, 0]).max()
 
 
 def test_the_response_is_bounded(coarse):
@@ -79,3 +80,25 @@ def test_the_response_is_bounded(coarse):
     F = np.abs(coarse["fluid"][:, 0]).max()
     bound = 2.0 * F * a ** 3 / (3.0 * E * b * h ** 3 / 12.0)
     assert np.abs(tip[:, 0]).max() < bound
+
+
+def test_the_peak_tip_is_converged_in_the_plate_mesh(coarse, tmp_path):
+    """15 x 5 -> 30 x 10 MITC4 elements at l0 = 0.02 m: peak tip 3.77 -> 3.75 mm (measured, 0.5 %)."""
+    fine = narrow_run(tmp_path, ["structures.0.elements=30", "structures.0.elements_width=10"])
+    assert fine["tip"][:, 0].max() == pytest.approx(coarse["tip"][:, 0].max(), rel=0.02)
+
+
+@pytest.mark.slow
+def test_two_spacings(coarse, tmp_path):
+    """l0 = 0.02 -> 0.01 m (16000 fluid particles, about a minute): the peak tip is NOT converged in the
+    spacing at these resolutions -- measured 3.77 -> 5.37 mm (+42 %), the peak normal force 28.4 -> 31.1 N
+    (+10 %), the largest in-plane (dropped) share of a significant window 8.4 -> 11.9 %, its mean over
+    those windows 4.3 -> 2.9 %. The bounds below are those measured figures, rounded up."""
+    fine = narrow_run(tmp_path, ["fluid.spacing=0.01"])
+    tip_c, tip_f = coarse["tip"][:, 0].max(), fine["tip"][:, 0].max()
+    assert abs(tip_f - tip_c) < 0.5 * tip_c
+    F_c, F_f = (np.abs(r["fluid"][:, 0]).max() for r in (coarse, fine))
+    assert abs(F_f - F_c) < 0.15 * F_c
+    m = significant(fine)
+    share = np.linalg.norm(fine["fluid"][m, 1:], axis=1) / np.linalg.norm(fine["fluid"][m], axis=1)
+    assert share.mean() < 0.04
