@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from .base import Adapter, AdapterError, ErrorCode, SceneError
-from .structure_setup import build_beam, build_load, build_solver, structure_config
+from .structure_setup import build_beam, build_load, build_solver, structure_config, window_load
 
 
 def interface_entry(st, nodes_ref) -> dict:
@@ -71,11 +71,7 @@ class BeamAdapter(Adapter):
         h = dt / n_sub
         iters = 0
         for name, s in self.solvers.items():
-            F = loads.get(name)
-            F = np.zeros(s.beam.ndof) if F is None else np.asarray(F, float).reshape(-1)
-            if not np.all(np.isfinite(F)):
-                raise AdapterError(f"structure {name!r}: non-finite interface load in window {window}",
-                                   ErrorCode.BAD_LOAD)
+            F = window_load(loads, name, s.beam.ndof, window, "n_nodes x 3: F_x, F_y, M")
             load = sf.NodalForces(F)
             if self.scene_loads.get(name) is not None:
                 load = load + self.scene_loads[name]

@@ -25,6 +25,7 @@ from .base import Adapter, AdapterError, ErrorCode, SceneError
 from .mapping import MappingError
 from .plate_interface import PlateFrame, PlateInterface, plate_frame
 from .spec import PlateSpec, Scene, StructureSettings
+from .structure_setup import window_load
 
 __all__ = ["PlateAdapter", "PlateSpec", "build_plate", "interface_entry", "plate_axes", "plate_interface"]
 
@@ -238,8 +239,6 @@ class PlateAdapter(Adapter):
         """Per plate: what results.h5 records of it (:meth:`_One.samples`)."""
         return {n: p.samples() for n, p in self.plates.items()}
 
-    # the beam adapter's advance on a plate: the same window loop (sub-steps, loads per structure),
-    # kept apart since the two solvers' loads and samples differ in shape
     def advance(self, window, t, dt, data_in):
         import structure_fem as sf
 
@@ -249,14 +248,7 @@ class PlateAdapter(Adapter):
         h = dt / n_sub
         iters = 0
         for name, p in self.plates.items():
-            F = loads.get(name)
-            F = np.zeros(p.plate.ndof) if F is None else np.asarray(F, float).reshape(-1)
-            if F.shape != (p.plate.ndof,):
-                raise AdapterError(f"structure {name!r}: window {window} sent {F.size} interface load values, "
-                                   f"the plate has {p.plate.ndof} (n_nodes x 3: F_w, M_x, M_y)", ErrorCode.BAD_LOAD)
-            if not np.all(np.isfinite(F)):
-                raise AdapterError(f"structure {name!r}: non-finite interface load in window {window}",
-                                   ErrorCode.BAD_LOAD)
+            F = window_load(loads, name, p.plate.ndof, window, "n_nodes x 3: F_w, M_x, M_y")
             load = F if p.scene_load is None else (lambda tt, F=F, extra=p.scene_load: F + extra(tt))
             for _ in range(n_sub):
                 try:

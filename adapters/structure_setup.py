@@ -130,3 +130,17 @@ def structure_config(config: dict) -> tuple[StructureSettings, float, tuple]:
     if scene.structure is None:
         raise AdapterError("structure: the scene has no [structure] table", ErrorCode.BAD_CONFIG)
     return scene.structure, float(config.get("dt") or scene.structure.dt), scene.structures
+
+
+def window_load(loads: dict, name: str, ndof: int, window: int, layout: str = "") -> np.ndarray:
+    """The nodal load vector (ndof,) that a window sent for structure ``name`` (eq. 15's window
+    mean; zeros when none came). A load of another size or with a non-finite value is refused
+    (``bad_load``); ``layout`` says what the values are, for the message."""
+    F = loads.get(name)
+    F = np.zeros(ndof) if F is None else np.asarray(F, float).reshape(-1)
+    if F.shape != (ndof,):
+        raise AdapterError(f"structure {name!r}: window {window} sent {F.size} interface load values, "
+                           f"the structure has {ndof}{f' ({layout})' if layout else ''}", ErrorCode.BAD_LOAD)
+    if not np.all(np.isfinite(F)):
+        raise AdapterError(f"structure {name!r}: non-finite interface load in window {window}", ErrorCode.BAD_LOAD)
+    return F

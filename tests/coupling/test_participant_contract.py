@@ -237,3 +237,25 @@ def test_error_body_sends_the_code_as_a_plain_string():
     assert back.body["code"] == ErrorCode.DIVERGED
     assert AdapterError("x", "a_word_of_another_program").code == "a_word_of_another_program"
     assert AdapterError("x", "diverged").code is ErrorCode.DIVERGED
+
+
+def test_a_window_load_of_the_wrong_size_or_not_finite_is_refused_by_name():
+    """The beam checks the size of the interface load it receives, as the plate does (one helper,
+    structure_setup.window_load): bad_load naming the structure and the counts."""
+    import numpy as np
+
+    s = create("structure", "beam")
+    s.initialize(STRUCTURE_CONFIG)
+    name = STRUCTURE_CONFIG["scene"]["structures"][0]["name"]
+    with pytest.raises(AdapterError, match=rf"structure '{name}': window 0 sent 4 interface load values, the "
+                                           rf"structure has \d+ \(n_nodes x 3: F_x, F_y, M\)") as ei:
+        s.advance(0, 0.0, 0.01, {"loads": {name: np.zeros(4)}})
+    assert ei.value.code == ErrorCode.BAD_LOAD
+    s2 = create("structure", "beam")
+    s2.initialize(STRUCTURE_CONFIG)
+    n = s2.solvers[name].beam.ndof
+    bad = np.zeros(n)
+    bad[3] = np.nan
+    with pytest.raises(AdapterError, match="non-finite interface load in window 0") as ei:
+        s2.advance(0, 0.0, 0.01, {"loads": {name: bad}})
+    assert ei.value.code == ErrorCode.BAD_LOAD
