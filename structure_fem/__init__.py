@@ -12,7 +12,8 @@ A plain numerical library (arrays in, arrays out).  Main entry points:
   :class:`TipForce`, :class:`TipMoment`, :class:`Gravity`, :class:`NodalForces` and the
   plain function :func:`pressure_nodal_forces`.
 * :class:`Plate` -- a rectangular Mindlin-Reissner plate (MITC4 elements; statics, modes) and
-  :class:`PlateSolver`, its linear Newmark / generalized-alpha stepper.
+  :class:`PlateSolver`, its linear Newmark / generalized-alpha stepper; :class:`Membrane`, the plate's
+  in-plane (plane-stress) part, stepped by the same solver.
 * errors: :class:`StructureInputError`, :class:`NewtonDivergence`.
 
 See ``docs/structure.md``.
@@ -24,6 +25,7 @@ from .loads import (FacePressure, Gravity, Load, NodalForces, SamplePressure, Ti
                     pressure_nodal_forces, resultant, sample_pressure_nodal_forces)
 from .modal import cantilever_frequencies, damping_ratio, natural_frequencies
 from .newmark import BeamSolver, BeamState, StepInfo
+from .membrane import Membrane
 from .plate import Plate
 from .plate_dynamics import PlateSolver, PlateState
 from .static import StaticResult, solve_static
@@ -35,5 +37,5 @@ __all__ = [
     "Gravity", "NodalForces", "pressure_nodal_forces", "pressure_load_stiffness",
     "sample_pressure_nodal_forces", "resultant",
     "StructureError", "StructureInputError", "NewtonDivergence",
-    "Plate", "PlateSolver", "PlateState",
+    "Plate", "PlateSolver", "PlateState", "Membrane",
 ]

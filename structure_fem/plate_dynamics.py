@@ -26,6 +26,7 @@ import numpy as np
 
 from .errors import StructureInputError
 from .newmark import BeamState, SolverState, StepInfo, integrator_parameters
+from .membrane import Membrane
 from .plate import Plate, spd_lu
 
 __all__ = ["PlateSolver", "PlateState"]
@@ -35,7 +36,8 @@ PlateState = BeamState
 
 
 class PlateSolver(SolverState):
-    """Time stepper of a :class:`~structure_fem.plate.Plate` (the beam solver's API, linear only).
+    """Time stepper of a :class:`~structure_fem.plate.Plate` or of its
+    :class:`~structure_fem.membrane.Membrane` (the beam solver's API, linear only).
 
     ``load`` of :meth:`advance` and :meth:`set_initial`: ``None``, a nodal force vector (ndof,)
     (e.g. ``plate.pressure_load(q)``) held over the step, or a callable ``f(t) -> (ndof,)``
@@ -44,8 +46,8 @@ class PlateSolver(SolverState):
 
     def __init__(self, plate: Plate, scheme="newmark", beta=0.25, gamma=0.5, rho_inf=0.9, alpha=-0.05,
                  t0=0.0):
-        if not isinstance(plate, Plate):
-            raise StructureInputError("plate", "must be a structure_fem.Plate")
+        if not isinstance(plate, (Plate, Membrane)):
+            raise StructureInputError("plate", "must be a structure_fem.Plate or Membrane")
         self.plate = plate
         self.scheme = scheme
         self.beta, self.gamma, self.am, self.af = integrator_parameters(scheme, beta, gamma, rho_inf, alpha)
