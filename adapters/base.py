@@ -50,6 +50,9 @@ the same calls travel over the wire unchanged. Interface data, per structure nam
                                                     their rates and accelerations
     loads:      (nn, 3) nodal (F_x, F_y, M) per unit width [N/m, N]
 
+(a 3D plate, adapters/plate.py: x, theta and their rates (nn, 3) each, loads (nn, 3) = (F_w, M_x, M_y) or,
+with its membrane, (nn, 5) = (F_w, M_x, M_y, F_1, F_2); the entry's ``load_columns`` says which).
+
 Error codes (:class:`ErrorCode`) are one enum shared by the adapters, the coupler and the wire
 protocol's ``error`` messages (docs/protocol.md, section 7).
 """

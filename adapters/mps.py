@@ -117,7 +117,7 @@ class MPSAdapter(Adapter):
         share of the fluid's eq. 3 pressure force (MPSSolver.structure_reaction), so the
         structure gets exactly what the fluid loses. ``"pressure"``: the wetted face
         particles' pressures times their face length (BeamInterface.particle_forces).
-        Returns ({name: (nn, 3)}, {name: (force_on_structure, face_pressure_force)}).
+        Returns ({name: (nn, 3) or a plate's (nn, 5)}, {name: (force_on_structure, face_pressure_force)}).
         """
         _, _, p = self.solver.structure_state()
         p = p * self.solver.structure_wetted()  # a dry face carries no load
@@ -146,7 +146,7 @@ class MPSAdapter(Adapter):
         end = data_in.get("end")
         n_steps = max(1, int(round(dt / self.dt)))
         h = dt / n_steps
-        total = {bi.name: np.zeros((bi.n_nodes, 3)) for bi in self.interfaces}
+        total = {bi.name: np.zeros((bi.n_nodes, 5 if getattr(bi, "membrane", False) else 3)) for bi in self.interfaces}
         balance = {bi.name: np.zeros(2 * self.solver.dim) for bi in self.interfaces}
         states = start
         probe_t, probe_v, frames = [], [], []

@@ -3,13 +3,18 @@
 Each ``[[structures]]`` entry (a :class:`PlateSpec`) is one :class:`structure_fem.Plate`, placed in
 the scene by :class:`~adapters.plate_interface.PlateFrame` and stepped by its own
 :class:`structure_fem.PlateSolver` (Newmark / generalized-alpha / HHT on the sparse matrices, Rayleigh
-damping ``C = alpha1 M + alpha2 K``; structure_fem/plate_dynamics.py eqs. D1-D2). The window's
-interface loads are the nodal ``(F_w, M_x, M_y)`` the fluid side maps from its particle forces
+damping ``C = alpha1 M + alpha2 K``; structure_fem/plate_dynamics.py eqs. D1-D2), with its
+:class:`structure_fem.Membrane` (the in-plane part; ``membrane = true``, the default) stepped beside it by
+a second solver of the same scheme (flat and linear, the two are uncoupled). The window's
+interface loads are the nodal ``(F_w, M_x, M_y)`` (with the membrane ``(F_w, M_x, M_y, F_1, F_2)``) the
+fluid side maps from its particle forces
 (:meth:`~adapters.plate_interface.PlateInterface.nodal_loads`, the transpose of the particle motion),
 the mean over the k fluid steps of the window (eq. 15), held over the step; the scene's own loads
-(``pressure`` on a face, ``gravity``) are added at the end of each step. ``advance`` returns the global
+(``pressure`` on a face, ``gravity``: its normal part bends the plate, its in-plane part loads the
+membrane) are added at the end of each step. ``advance`` returns the global
 nodal kinematics of :class:`~adapters.plate_interface.PlateFrame` at ``t + dt`` (x, theta, v, omega,
-a, alpha; (nn, 3) each), from which the fluid places the face particles.
+a, alpha; (nn, 3) each; x, v, a with the membrane's in-plane motion), from which the fluid places the
+face particles.
 
 The plate's typed entry is :class:`adapters.spec.PlateSpec` (re-exported here); a participant's
 ``config["scene"]`` carries the plate tables as plain dicts (every key given, as the application's
@@ -70,11 +75,14 @@ def build_plate(st: PlateSpec, i: int):
         raise SceneError(f"structures.{i}.{key}", f"{exc.reason} (structure \"{st.name}\")") from None
 
 
-def build_scene_load(st: PlateSpec, i: int, plate, frame: PlateFrame):
+def build_scene_load(st: PlateSpec, i: int, plate, frame: PlateFrame, membrane=None):
     """The plate's own loads as ``f(t) -> (ndof,)`` (``None`` when it has none): ``pressure`` ``value`` on
     the ``face`` ("top" pushes along -n, "bottom" along +n) and ``gravity`` (its normal component, the
-    weight rho h g . n per area), each with ``ramp_time`` and ``release_time``."""
+    weight rho h g . n per area), each with ``ramp_time`` and ``release_time``. With the plate's
+    ``membrane`` the vector is (bending ndof + membrane ndof,): gravity's in-plane part, rho h g . e1 and
+    . e2 per area, as consistent nodal forces of the membrane."""
     parts = []
+    per_node = plate.pressure_load(1.0)[0::3] if membrane is not None else None    # int N_a dA
     for j, ld in enumerate(st.loads):
         key = f"structures.{i}.loads.{j}"
         if ld.kind == "pressure":
@@ -89,12 +97,18 @@ def build_scene_load(st: PlateSpec, i: int, plate, frame: PlateFrame):
         else:
             raise SceneError(f"{key}.kind", f"a plate takes \"pressure\" and \"gravity\" loads, got {ld.kind!r}")
         release = math.inf if ld.release_time == "never" else float(ld.release_time)
-        parts.append((plate.pressure_load(q), float(ld.ramp_time), release))
+        F = plate.pressure_load(q)
+        if membrane is not None:
+            gm = (plate.density * plate.thickness * np.array([g @ frame.e1, g @ frame.e2])
+                  if ld.kind == "gravity" else np.zeros(2))
+            F = np.concatenate([F, np.outer(per_node, gm).ravel()])
+        parts.append((F, float(ld.ramp_time), release))
     if not parts:
         return None
+    ndof = plate.ndof + (membrane.ndof if membrane is not None else 0)
 
     def load(t):
-        out = np.zeros(plate.ndof)
+        out = np.zeros(ndof)
         for F, ramp, release in parts:
             if math.isfinite(t) and t >= release:
                 continue
@@ -117,14 +131,15 @@ def interface_entry(st: PlateSpec, frame: PlateFrame, root_xy=None, tip_xy=None)
             "length": float(st.length), "width": float(st.width), "thickness": float(st.thickness),
             "n_elements": int(st.elements), "elements": [int(st.elements), int(st.elements_width)],
             "closed": [*st.clamped, *st.simply_supported], "faces": list(st.faces),
-            "density": float(st.density), "nodes": frame.nodes_ref.copy()}
+            "density": float(st.density), "nodes": frame.nodes_ref.copy(),
+            "membrane": st.has_membrane, "load_columns": 5 if st.has_membrane else 3}
 
 
 def plate_interface(entry: dict, spacing: float) -> PlateInterface:
     """The fluid side's :class:`PlateInterface` of an :func:`interface_entry` at particle spacing l0."""
     return PlateInterface(entry["origin"], entry["axes"], entry["length"], entry["width"], entry["thickness"],
                           entry["elements"], spacing, closed=tuple(entry["closed"]), faces=tuple(entry["faces"]),
-                          name=entry["name"])
+                          name=entry["name"], membrane=bool(entry.get("membrane", False)))
 
 
 def plate_config(config: dict) -> tuple[StructureSettings, float, tuple]:
@@ -165,12 +180,16 @@ class _One:
                                 st.elements_width)
         if np.shape(self.frame.origin) != (3,) or not np.all(np.isfinite(self.frame.origin)):
             raise SceneError(f"structures.{i}.origin", "must be a finite 3-vector")
+        self.membrane = sf.Membrane(self.plate) if st.has_membrane else None
+        scheme = dict(scheme=settings.integrator, beta=settings.beta, gamma=settings.gamma, rho_inf=settings.rho_inf,
+                      alpha=settings.hht_alpha)
         try:
-            self.solver = sf.PlateSolver(self.plate, scheme=settings.integrator, beta=settings.beta,
-                                         gamma=settings.gamma, rho_inf=settings.rho_inf, alpha=settings.hht_alpha)
+            self.solver = sf.PlateSolver(self.plate, **scheme)
+            self.msolver = sf.PlateSolver(self.membrane, **scheme) if self.membrane is not None else None
         except sf.StructureInputError as exc:
             raise SceneError(f"structure.{exc.key}", exc.reason) from None
-        self.scene_load = build_scene_load(st, i, self.plate, self.frame)
+        self.scene_load = build_scene_load(st, i, self.plate, self.frame, self.membrane)
+        self.load_columns = 5 if self.membrane is not None else 3
         a, b = st.length, st.width
         # the tip: the centre of the edge opposite the first clamped (or supported) one when that edge is
         # free (a cantilever), else the centre of the plate
@@ -186,8 +205,26 @@ class _One:
         self.tip_rotation = 2 if not first or first[0] in ("x0", "x1") else 1   # theta_y about e2, else theta_x
 
     def kinematics(self) -> dict:
-        s = self.solver
-        return self.frame.kinematics(s.u, s.v, s.a)
+        s, m = self.solver, self.msolver
+        return self.frame.kinematics(s.u, s.v, s.a, None if m is None else (m.u, m.v, m.a))
+
+    def advance(self, h, F):
+        """One step ``h`` of the plate (and of its membrane) under the window's nodal loads ``F`` (nn x
+        load_columns) plus the scene's own loads; returns the Newton iterations (1: linear)."""
+        nn = self.frame.n_nodes
+        L = F.reshape(nn, self.load_columns)
+        Fb = L[:, :3].ravel()
+        if self.scene_load is None:
+            load_b = Fb
+        else:
+            nb = self.plate.ndof
+            load_b = lambda tt: Fb + self.scene_load(tt)[:nb]                     # noqa: E731
+        its = self.solver.advance(h, load_b).iterations
+        if self.msolver is not None:
+            Fm = L[:, 3:].ravel()
+            load_m = Fm if self.scene_load is None else (lambda tt: Fm + self.scene_load(tt)[self.plate.ndof:])
+            self.msolver.advance(h, load_m)
+        return its
 
     def point(self, u, xy) -> np.ndarray:
         """(w, theta_x, theta_y) of dof vector ``u`` interpolated at the in-plane point ``xy``."""
@@ -200,15 +237,23 @@ class _One:
     def samples(self) -> dict:
         """time, nodes (nn, 3), tip (3,) displacement of the tip point, R (root to tip), theta (tip rotation
         about the clamped edge), energy, tip_deflection and centre_deflection (w) [m]."""
-        s = self.solver
+        s, ms = self.solver, self.msolver
         u = s.u
         tip = self.point(u, self.tip_xy)
         root = self.point(u, self.root_xy)
-        X_tip = self.frame.to_global([[*self.tip_xy, 0.0]])[0] + tip[0] * self.frame.n
-        X_root = self.frame.to_global([[*self.root_xy, 0.0]])[0] + root[0] * self.frame.n
-        return {"time": s.time, "nodes": self.frame.kinematics(u, u, u)["x"], "tip": tip[0] * self.frame.n,
+        d_tip, d_root = tip[0] * self.frame.n, root[0] * self.frame.n
+        energy = s.total_energy()
+        if ms is not None:                    # the membrane's in-plane motion of the two points
+            e12 = self.frame.R[:2]
+            d_tip = d_tip + self.membrane.displacement_at(ms.u, [self.tip_xy])[0] @ e12
+            d_root = d_root + self.membrane.displacement_at(ms.u, [self.root_xy])[0] @ e12
+            energy += ms.total_energy()
+        X_tip = self.frame.to_global([[*self.tip_xy, 0.0]])[0] + d_tip
+        X_root = self.frame.to_global([[*self.root_xy, 0.0]])[0] + d_root
+        m = None if ms is None else (ms.u, ms.u, ms.u)
+        return {"time": s.time, "nodes": self.frame.kinematics(u, u, u, m)["x"], "tip": d_tip,
                 "R": float(np.linalg.norm(X_tip - X_root)), "theta": float(tip[self.tip_rotation]),
-                "energy": s.total_energy(), "tip_deflection": float(tip[0]),
+                "energy": energy, "tip_deflection": float(tip[0]),
                 "centre_deflection": float(self.point(u, self.centre_xy)[0])}
 
 
@@ -248,11 +293,11 @@ class PlateAdapter(Adapter):
         h = dt / n_sub
         iters = 0
         for name, p in self.plates.items():
-            F = window_load(loads, name, p.plate.ndof, window, "n_nodes x 3: F_w, M_x, M_y")
-            load = F if p.scene_load is None else (lambda tt, F=F, extra=p.scene_load: F + extra(tt))
+            layout = "n_nodes x 5: F_w, M_x, M_y, F_1, F_2" if p.load_columns == 5 else "n_nodes x 3: F_w, M_x, M_y"
+            F = window_load(loads, name, p.frame.n_nodes * p.load_columns, window, layout)
             for _ in range(n_sub):
                 try:
-                    iters += p.solver.advance(h, load).iterations
+                    iters += p.advance(h, F)
                 except sf.StructureInputError as exc:
                     raise AdapterError(f"structure {name!r}: {exc}", ErrorCode.DIVERGED) from None
         self.steps += n_sub
@@ -266,14 +311,21 @@ class PlateAdapter(Adapter):
         return (PlateState,)
 
     def _state(self):
-        return {n: p.solver.state() for n, p in self.plates.items()}
+        out = {n: p.solver.state() for n, p in self.plates.items()}
+        out.update({f"{n}/membrane": p.msolver.state() for n, p in self.plates.items() if p.msolver is not None})
+        return out
 
     def _set_state(self, state):
-        for n, p in self.plates.items():  # every plate checked before any is touched
+        parts = [(n, p.solver, p.plate.ndof) for n, p in self.plates.items()]
+        parts += [(f"{n}/membrane", p.msolver, p.membrane.ndof) for n, p in self.plates.items() if p.msolver is not None]
+        for key_n, _, ndof in parts:  # every plate checked before any is touched
+            if key_n not in state:
+                raise AdapterError(f"structure: the state has no {key_n!r} (a plate without its membrane?)",
+                                   ErrorCode.BAD_STATE)
             for key in ("u", "v", "a", "f_int", "f_ext"):
-                shape = np.shape(getattr(state[n], key))
-                if shape != (p.plate.ndof,):
-                    raise AdapterError(f"structure {n!r}: the state's {key} has shape {shape}, the plate has "
-                                       f"{p.plate.ndof} dofs (another mesh?)", ErrorCode.BAD_STATE)
-        for n, p in self.plates.items():
-            p.solver.set_state(state[n])
+                shape = np.shape(getattr(state[key_n], key))
+                if shape != (ndof,):
+                    raise AdapterError(f"structure {key_n!r}: the state's {key} has shape {shape}, the plate has "
+                                       f"{ndof} dofs (another mesh?)", ErrorCode.BAD_STATE)
+        for key_n, solver, _ in parts:
+            solver.set_state(state[key_n])

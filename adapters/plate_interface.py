@@ -35,13 +35,21 @@ to first order ``n0 + theta x n0``), so the normals stay unit and a corner's fac
 
 The bilinear ``N_a`` reproduce 1, x and y, so the total normal force and the moments about the
 in-plane axes ``e1``, ``e2`` through any point of the mid-plane are those of the particle forces,
-exactly for the reference geometry of the linear theory. The plate has no membrane dofs: the
-in-plane resultant ``(sum f_1, sum f_2)`` and the moment about ``n`` are not carried (dropped;
-:meth:`PlateInterface.dropped` reports them). A pressure on the top or bottom face of the undeformed
-plate is normal to it, so nothing is dropped (``tests/coupling/test_plate_coupling.py`` measures it);
-a pressure on a free edge is in-plane and is dropped, keeping only its moment ``z f`` about the
-mid-surface; on a deflected plate the rotated normals give an in-plane share of order theta.
-Interface loads travel as ``(nn, 3) = (F_w, M_x, M_y)`` per node, the plate's own dof order.
+exactly for the reference geometry of the linear theory.
+
+**Membrane** (``membrane = true``, the default of a plate entry; structure_fem/membrane.py): the
+plate's plane-stress part adds the in-plane nodal displacements ``(u_1, u_2)`` (the in-plane part of
+the nodal positions ``x``), which move every particle by ``S (u_1, u_2)`` along ``e1, e2``, and by the
+same virtual work the in-plane nodal forces::
+
+    F_1,a += N_a f_1,   F_2,a += N_a f_2
+
+so all three components of the resultant and the moment about ``n`` are kept too: the structure receives
+every component of the particle forces. Loads then travel as ``(nn, 5) = (F_w, M_x, M_y, F_1, F_2)``.
+Without the membrane the in-plane resultant ``(sum f_1, sum f_2)`` and the moment about ``n`` are not
+carried (they go straight to the supports; :meth:`PlateInterface.dropped` reports them): a pressure on
+a free edge is in-plane, and only its moment ``z f`` about the mid-surface is kept; loads travel as
+``(nn, 3) = (F_w, M_x, M_y)``, the bending dof order.
 """
 from __future__ import annotations
 
@@ -118,15 +126,27 @@ class PlateFrame:
     def to_local(self, points) -> np.ndarray:
         return (np.asarray(points, float) - self.origin) @ self.R.T
 
-    def kinematics(self, u, v, a) -> dict:
-        """The global nodal kinematics (class docstring) of dof vectors ``u``, ``v``, ``a`` (ndof,)."""
+    def kinematics(self, u, v, a, membrane=None) -> dict:
+        """The global nodal kinematics (class docstring) of dof vectors ``u``, ``v``, ``a`` (ndof,), plus the
+        in-plane motion ``u_1 e1 + u_2 e2`` of the membrane's vectors ``membrane = (u, v, a)`` (2 nn, each)
+        when the plate has one."""
         out = {}
         for (lin, rot), vec in ((("x", "theta"), u), (("v", "omega"), v), (("a", "alpha"), a)):
             q = np.asarray(vec, float).reshape(-1, 3)
             out[lin] = np.outer(q[:, 0], self.n)
             out[rot] = np.outer(q[:, 1], self.e1) + np.outer(q[:, 2], self.e2)
+        if membrane is not None:
+            for lin, vec in zip(("x", "v", "a"), membrane):
+                q = np.asarray(vec, float).reshape(-1, 2)
+                out[lin] = out[lin] + np.outer(q[:, 0], self.e1) + np.outer(q[:, 1], self.e2)
         out["x"] = out["x"] + self.nodes_ref
         return out
+
+    def in_plane(self, x=None, v=None) -> np.ndarray:
+        """The membrane's dof vector (2 nn,) = (u_1, u_2) per node: the in-plane parts ``(x - X^0) . e1``,
+        ``. e2`` of global node positions ``x``, or of nodal velocities ``v`` for its rates."""
+        d = np.asarray(x, float).reshape(-1, 3) - self.nodes_ref if x is not None else np.asarray(v, float).reshape(-1, 3)
+        return np.column_stack([d @ self.e1, d @ self.e2]).ravel()
 
     def dofs(self, x=None, theta=None) -> np.ndarray:
         """The dof vector (ndof,) of global nodal positions ``x`` (or rates, with ``x=None`` meaning zero
@@ -160,10 +180,12 @@ class PlateFrame:
         return j * self.nx + i, 2.0 * (xy[:, 0] - i * hx) / hx - 1.0, 2.0 * (xy[:, 1] - j * hy) / hy - 1.0
 
     def nodal_resultant(self, loads, about=(0.0, 0.0, 0.0)):
-        """Total force (3,) and moment (3,) about ``about`` of nodal loads (nn, 3) = (F_w, M_x, M_y) at the
-        reference nodes."""
-        L = np.asarray(loads, float).reshape(-1, 3)
+        """Total force (3,) and moment (3,) about ``about`` of nodal loads (nn, 3) = (F_w, M_x, M_y), or
+        (nn, 5) = (F_w, M_x, M_y, F_1, F_2) with the membrane's, at the reference nodes."""
+        L = np.asarray(loads, float).reshape(self.n_nodes, -1)
         f = np.outer(L[:, 0], self.n)
+        if L.shape[1] == 5:
+            f = f + np.outer(L[:, 3], self.e1) + np.outer(L[:, 4], self.e2)
         m = np.outer(L[:, 1], self.e1) + np.outer(L[:, 2], self.e2)
         F, M = resultant3(self.nodes_ref, f, about)
         return F, M + m.sum(axis=0)
@@ -182,11 +204,14 @@ class PlateInterface:
     closed : edges (``"x0"``, ``"x1"``, ``"y0"``, ``"y1"``) attached to a support, never wetted
     faces : which of ``"top"``, ``"bottom"`` are wetted
     name : label used in error messages
+    membrane : the plate has its membrane (structure_fem/membrane.py): the particles move in-plane with
+        it, and the nodal loads carry the in-plane forces (``(nn, 5)``, module docstring)
     """
 
     def __init__(self, origin, axes, length, width, thickness, elements, spacing, closed=("x0",),
-                 faces=("top", "bottom"), name="plate"):
+                 faces=("top", "bottom"), name="plate", membrane=False):
         self.name = name
+        self.membrane = bool(membrane)
         nx, ny = (int(v) for v in elements)
         self.frame = PlateFrame(origin, axes, length, width, nx, ny)
         self.length, self.width, self.thickness = float(length), float(width), float(thickness)
@@ -280,18 +305,24 @@ class PlateInterface:
         q = self.S @ np.asarray(u, float).reshape(-1, 3)                     # (w, theta_x, theta_y) at p
         return np.column_stack([self._z * q[:, 2], -self._z * q[:, 1], q[:, 0]])
 
-    def displacements(self, u) -> np.ndarray:
-        """Particle displacements (n_p, 3), global, of a dof vector ``u`` (or velocities of a rate vector)."""
-        return self._local_motion(u) @ self.frame.R
+    def displacements(self, u, m=None) -> np.ndarray:
+        """Particle displacements (n_p, 3), global, of a dof vector ``u`` (or velocities of a rate vector),
+        with the in-plane ``S m`` of a membrane dof vector ``m`` (2 nn,) when given."""
+        d = self._local_motion(u)
+        if m is not None:
+            d[:, :2] += self.S @ np.asarray(m, float).reshape(-1, 2)
+        return d @ self.frame.R
 
     def positions(self, x, theta) -> np.ndarray:
         """Particle positions from global node positions x (nn, 3) and rotation vectors theta (nn, 3)."""
-        return self._x_ref + self.displacements(self.frame.dofs(x, theta))
+        m = self.frame.in_plane(x) if self.membrane else None
+        return self._x_ref + self.displacements(self.frame.dofs(x, theta), m)
 
     def velocities(self, theta, v, omega) -> np.ndarray:
         """Particle velocities from nodal velocities v (nn, 3) and angular velocities omega (nn, 3)
         (``theta`` is not needed by the linear theory; kept for the beam's signature)."""
-        return self.displacements(self.frame.rates(v, omega))
+        m = self.frame.in_plane(v=v) if self.membrane else None
+        return self.displacements(self.frame.rates(v, omega), m)
 
     def _rotations(self, theta, rows=None) -> np.ndarray:
         """Interpolated local rotation vectors (theta_x, theta_y, 0) at the particles (n_p, 3) (or at
@@ -335,9 +366,13 @@ class PlateInterface:
 
     def nodal_loads(self, x, theta, forces) -> np.ndarray:
         """Work-consistent nodal loads (nn, 3) = (F_w, M_x, M_y) of global particle forces (n_p, 3):
-        ``P^T f_loc`` (module docstring; ``x`` and ``theta`` unused by the linear theory)."""
+        ``P^T f_loc`` (module docstring; ``x`` and ``theta`` unused by the linear theory); with the
+        membrane (nn, 5), the in-plane ``F_1, F_2 = S^T (f_1, f_2)`` appended."""
         f_loc = np.asarray(forces, float).reshape(-1, 3) @ self.frame.R.T
-        return self._ST @ np.column_stack([f_loc[:, 2], -self._z * f_loc[:, 1], self._z * f_loc[:, 0]])
+        cols = [f_loc[:, 2], -self._z * f_loc[:, 1], self._z * f_loc[:, 0]]
+        if self.membrane:
+            cols += [f_loc[:, 0], f_loc[:, 1]]
+        return self._ST @ np.column_stack(cols)
 
     def pressure_loads(self, x, theta, pressure) -> np.ndarray:
         """Nodal loads (nn, 3) of the particle pressures (n_particles,)."""
@@ -346,9 +381,13 @@ class PlateInterface:
     def dropped(self, forces) -> dict:
         """What the plate does not carry of particle forces (n_p, 3): the in-plane resultant ``force``
         (3,), global, and the ``moment`` about the normal through the origin (the plate's drilling
-        moment), each beside the magnitude ``total`` of the summed forces for a relative share."""
+        moment), each beside the magnitude ``total`` of the summed forces for a relative share. A plate with its
+        membrane drops nothing (zeros): its in-plane nodal forces keep the resultant and, the bilinear shape
+        functions reproducing x and y, the moment about n."""
         f = np.asarray(forces, float).reshape(-1, 3)
         f_loc = f @ self.frame.R.T
+        if self.membrane:
+            return {"force": np.zeros(3), "moment": 0.0, "total": float(np.linalg.norm(f.sum(axis=0)))}
         F_in = f_loc[:, :2].sum(axis=0)
         m_n = float(np.sum(self.local[:, 0] * f_loc[:, 1] - self.local[:, 1] * f_loc[:, 0]))
         return {"force": F_in[0] * self.frame.e1 + F_in[1] * self.frame.e2, "moment": m_n,
@@ -356,7 +395,7 @@ class PlateInterface:
 
     def description(self) -> dict:
         return {"name": self.name, "n_particles": self.n_particles, "layers": self.n_across,
-                "stations": list(self.n_stations)}
+                "stations": list(self.n_stations), "membrane": self.membrane}
 
 
 def resultant3(points, forces, about=(0.0, 0.0, 0.0)):

@@ -228,10 +228,16 @@ class PlateSpec(_Section):
     simply_supported: tuple
     faces: tuple
     rayleigh: tuple
-    loads: tuple
+    membrane: bool | None = None
+    loads: tuple = ()
 
     NESTED = {"loads": LoadSpec}
-    OPTIONAL = ("axis_b", "normal")
+    OPTIONAL = ("axis_b", "normal", "membrane")
+
+    @property
+    def has_membrane(self) -> bool:
+        """The plate carries in-plane loads (``membrane``; absent means the schema's default, true)."""
+        return self.membrane is None or bool(self.membrane)
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,11 @@ second.  References:
 * cantilever (C-F-F-F) square plate, ``nu = 0.3``: ``lambda = omega a^2 sqrt(rho h / D)`` = 3.492,
   8.525, 21.43 (Leissa 1969, *Vibration of Plates*, NASA SP-160);
 * Newmark (1/4, 1/2) free vibration of the strip's first mode: the period against ``1/f_1`` of the
-  same mesh, the energy drift, and with Rayleigh damping the decay rate against ``zeta omega``.
+  same mesh, the energy drift, and with Rayleigh damping the decay rate against ``zeta omega``;
+* the membrane (:mod:`structure_fem.membrane`) of a strip 2 m x 0.2 m, ``nu = 0``, clamped at ``x = 0``:
+  an end couple in its plane, ``v(a) = M a^2 / (2 E I)``, ``I = h b^3 / 12`` (exact for the elasticity
+  solution, and for the element); an end shear ``P``, Timoshenko's ``P a^3 / (3 E I) + P a / (k G A)``,
+  ``k = 5/6``; the axial frequency of the clamped-free bar, ``sqrt(E / rho) / (4 a)``.
 """
 from __future__ import annotations
 
@@ -22,6 +26,7 @@ import math
 
 import numpy as np
 
+from .membrane import Membrane
 from .plate import Plate
 from .plate_dynamics import PlateSolver
 from .verification import _case
@@ -109,6 +114,42 @@ def cases():
     _, _, _, rate = free_vibration(pd, periods=6)
     out.append({**_case("plate Newmark Rayleigh decay", "decay rate / omega vs zeta = 0.02",
                         pd.damping_ratio(omega), rate / omega, 0.02), "mesh": "20 x 2"})
+    out += membrane_cases()
+    return out
+
+
+def membrane_cases():
+    """The membrane rows of :func:`cases` (module docstring)."""
+    import scipy.linalg
+
+    a, b, h, E, rho = 2.0, 0.2, 0.01, 1.0e9, 7800.0
+    out = []
+    I = h * b**3 / 12.0
+    for nx, ny in ((10, 1), (40, 4)):
+        m = Membrane(Plate(a=a, b=b, thickness=h, E=E, nu=0.0, density=rho, nx=nx, ny=ny, clamped=("x0",)))
+        edge = m.plate.edge_nodes("x1")
+        y = m.nodes[edge, 1]
+        F = np.zeros(m.ndof)                      # the couple M = 1 as the consistent loads of sigma_xx h
+        for k in range(len(edge) - 1):
+            t0, t1 = (-(yy - b / 2) / I * h for yy in (y[k], y[k + 1]))
+            L = y[k + 1] - y[k]
+            F[2 * edge[k]] += L * (2 * t0 + t1) / 6.0
+            F[2 * edge[k + 1]] += L * (t0 + 2 * t1) / 6.0
+        v = m.displacement_at(m.solve_static(F), [[a, b / 2]])[0, 1]
+        mesh = f"{nx} x {ny}"
+        out.append({**_case("membrane end couple (nu = 0)", "tip v / (M a^2 / (2 E I))", 1.0,
+                            v / (a**2 / (2 * E * I)), 1e-6), "mesh": mesh})
+        F = np.zeros(m.ndof)
+        F[2 * edge + 1] = 1.0 / len(edge)
+        v = m.solve_static(F)[2 * edge + 1].mean()
+        tim = a**3 / (3 * E * I) + a / (5.0 / 6.0 * E / 2.0 * b * h)
+        out.append({**_case("membrane end shear (nu = 0)", "tip v / Timoshenko", 1.0, v / tim, 0.01), "mesh": mesh})
+    m = Membrane(Plate(a=a, b=b, thickness=h, E=E, nu=0.0, density=rho, nx=40, ny=2, clamped=("x0",)))
+    w2, V = scipy.linalg.eigh(m.reduced(m.K).toarray(), m.reduced(m.M).toarray(), subset_by_index=[0, 5])
+    axial = int(np.argmax([np.linalg.norm(V[0::2, j]) / np.linalg.norm(V[:, j]) for j in range(V.shape[1])]))
+    f = math.sqrt(w2[axial]) / (2 * math.pi)
+    out.append({**_case("membrane clamped-free bar f1 (nu = 0)", "axial f1 [Hz] vs sqrt(E/rho)/(4a)",
+                        math.sqrt(E / rho) / (4 * a), f, 0.005), "mesh": "40 x 2"})
     return out
 
 

@@ -399,6 +399,10 @@ ARRAYS["structures.plate"] = {  # [[structures]] of a 3D scene (scene.dim = 3): 
         "Wetted faces that get structure particles: \"top\" (the side of n = e1 x e2) and / or \"bottom\"."),
     "rayleigh": Key("pair", [0.0, 0.0], "[1/s, s]", "[alpha1, alpha2]: Rayleigh damping C = alpha1 M + alpha2 K.",
                     minimum=0.0),
+    "membrane": Key("bool", True, "",
+        "Give the plate its in-plane (plane-stress) part: it receives the in-plane forces of the fluid (on its free "
+        "edges, on a deflected face) and moves its particles in its plane; false: bending only, the in-plane "
+        "forces go straight to the supports."),
 }
 ARRAYS["structures.plate.loads"] = {
     "kind": Key("str", REQUIRED, "", "\"pressure\" (uniform, on one face) or \"gravity\" (self weight rho h g.n).",

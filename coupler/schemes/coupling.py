@@ -130,16 +130,17 @@ class Coupling:
         self.scale = {st["name"]: float(st["length"]) / max(int(st["n_elements"]), 1)
                       for st in s_desc.get("structures", [])}
         self.thickness = min([float(st["thickness"]) for st in s_desc.get("structures", [])] or [1.0])
-        self.last_loads = {n: np.zeros((self.sizes[n], 3)) for n in self.names}
+        cols = {st["name"]: int(st.get("load_columns", 3)) for st in s_desc.get("structures", [])}
+        self.last_loads = {n: np.zeros((self.sizes[n], cols.get(n, 3))) for n in self.names}
         self.shapes = {n: (np.shape(self.kin[n]["x"]), np.shape(self.kin[n]["theta"])) for n in self.names
                        if "x" in self.kin.get(n, {}) and "theta" in self.kin.get(n, {})}
         self.normals = {}
-        self.plate_normals = {}  # a 3D plate's reference unit normal n (the last row of its axes), global
+        self.plate_normals = {}  # a 3D plate's axes (rows e1, e2, n; its reference frame), global
         for st in s_desc.get("structures", []):
             if st.get("kind") == "plate":  # loads (F_w, M_x, M_y): the normal load is the first column
                 self.normals[st["name"]] = np.array([1.0, 0.0])
                 if "axes" in st:
-                    self.plate_normals[st["name"]] = np.asarray(st["axes"], float).reshape(3, 3)[2]
+                    self.plate_normals[st["name"]] = np.asarray(st["axes"], float).reshape(3, 3)
                 continue
             t_ = np.asarray(st.get("direction", (0.0, 1.0)), float)
             t_ = t_ / max(float(np.hypot(*t_)), 1e-300)

@@ -53,9 +53,10 @@ class WindowRecord:
 
         2D: the loads are the beams' nodal ``(F_x, F_y, M)``; their x, y columns are global forces.
         3D (the fluid's resultants are 3-vectors): the loads of a plate named in ``normals`` (its reference
-        unit normal n, global) are ``(F_w, M_x, M_y)``, whose resultant force is ``sum F_w n`` (the plate
-        carries no in-plane load; adapters/plate_interface.py), so that all three columns are forces in the
-        scene frame; other loads are taken as global ``(F_x, F_y, F_z, ...)``."""
+        axes, rows e1, e2, n, global; or n alone) are ``(F_w, M_x, M_y)``, whose resultant force is ``sum F_w n``,
+        or with the plate's membrane ``(F_w, M_x, M_y, F_1, F_2)``, whose resultant is ``sum F_w n + F_1 e1 +
+        F_2 e2`` (adapters/plate_interface.py), so that all three columns are forces in the scene frame; other
+        loads are taken as global ``(F_x, F_y, F_z, ...)``."""
         ff = [np.asarray(v["force_fluid"], float).reshape(-1) for v in interface.values()]
         d = 3 if normals or any(v.size == 3 for v in ff) else 2
         if d == 2:
@@ -68,8 +69,14 @@ class WindowRecord:
             fs = np.zeros(3)
             for name, F in loads.items():
                 F = np.asarray(F, float).reshape(len(F), -1)
-                nrm = (normals or {}).get(name)
-                fs = fs + (F[:, 0].sum() * np.asarray(nrm, float) if nrm is not None else F[:, :3].sum(axis=0))
+                axes = (normals or {}).get(name)
+                if axes is None:
+                    fs = fs + F[:, :3].sum(axis=0)
+                    continue
+                axes = np.asarray(axes, float).reshape(-1, 3)
+                fs = fs + F[:, 0].sum() * axes[-1]
+                if F.shape[1] == 5 and len(axes) == 3:       # the membrane's in-plane nodal forces
+                    fs = fs + F[:, 3].sum() * axes[0] + F[:, 4].sum() * axes[1]
             self.force_fluid_z, self.force_structure_z, self.force_face_z = float(ff[2]), float(fs[2]), float(fp[2])
         self.force_fluid_x, self.force_fluid_y = float(ff[0]), float(ff[1])
         self.force_structure_x, self.force_structure_y = float(fs[0]), float(fs[1])

@@ -39,7 +39,7 @@ COARSE = {
     "hydrostatic": ["fluid.spacing=0.03", "scene.t_end=0.1"],
     "hydrostatic_3d": ["fluid.spacing=0.05", "scene.t_end=0.05", "scene.output_interval=0.025"],
     "plate_vibration": ["scene.t_end=0.1"],
-    "walhorn_obstacle": ["fluid.spacing=0.006", "fluid.dt=5e-4", "scene.t_end=0.2"],
+    "walhorn_obstacle": ["fluid.spacing=0.006", "fluid.dt=5e-4", "scene.t_end=0.16"],   # see STORED_LATER
     "walhorn_obstacle_3d": ["fluid.spacing=0.006", "fluid.dt=5e-4", "scene.t_end=0.16",    # 4 particles across
                             "tank.interior=[[0.0, 0.0, 0.0], [0.584, 0.024, 0.4]]", "structures.0.width=0.024",
                             "fluid.regions.0.box=[[0.0, 0.0, 0.0], [0.146, 0.024, 0.292]]"],
@@ -63,29 +63,41 @@ STORED = {
                     'speed_max': 0.021599239510671067, 'probe_bottom': 3029.1238327464257,
                     'probe_mid_depth': 1514.9747004939215},
     'plate_vibration': {'steps': 50, 't_final': 0.1, 'tip_plate': [0.05038458384842861, -0.0005264684407066448]},
-    'walhorn_obstacle': {'steps': 400, 't_final': 0.2, 'p_max': 6128.137272078616, 'y_mean': 0.07441494676774331,
-                         'speed_max': 2.953387500349685, 'tip_obstacle': [0.032487120759352145, -0.00797636534864472],
-                         'load': -194.9491030511957},
+}
+
+# walhorn_obstacle to 0.2 s (stored above from 8a9b005 until 2026-12-22) ends after the impact, where the flow
+# amplifies round-off: a change of 1e-10 in the beam's Newton tolerance moves its last p_max by 90 %, and the
+# numpy 2.4 / scipy 1.17 of that day moved it from 6128 to 5180 Pa on the unchanged code. To 0.16 s (the
+# obstacle loaded, -313 N/m) the same perturbation moves every number by less than 1e-8; stored from 6977c79
+# (the last commit before the plate's membrane; 2D code unchanged since) with numpy 2.4.6, scipy 1.17.1 and
+# held to rel 1e-6, as the 3D scenes
+STORED_LATER = {
+    'walhorn_obstacle': {'steps': 320, 't_final': 0.16, 'p_max': 9589.105126030969, 'y_mean': 0.08405377489192617,
+                         'speed_max': 3.572361665548268, 'tip_obstacle': [0.003354816868422493, -4.55979834940406e-05],
+                         'load': -313.3088092069911},
 }
 
 # the 3D scenes came after the refactor: their numbers are from the commit that added them (2D unaffected),
 # held to rel 1e-6, not 1e-9: the 3D kernels are still being made faster, and a change of the summation
-# order (the AMG-CG's, 42c61f0) moves their digits at 1e-9 (p_max 1794.56998942 -> 1794.56999202)
+# order (the AMG-CG's, 42c61f0) moves their digits at 1e-9 (p_max 1794.56998942 -> 1794.56999202). The two
+# coupled plate scenes are from the commit that gave the plate its membrane (2026-12-22; a rayleigh alpha1 of
+# 1e-9 moves their numbers by less than 1e-10)
 STORED_3D = {
     'dam_break_3d': {'steps': 44, 't_final': 0.05, 'p_max': 1794.5699894207387, 'y_mean': 0.19075889009359953,
                      'speed_max': 0.8290521048916526, 'probe_right_wall': 0.0},
-    'dam_break_plate_3d': {'steps': 300, 't_final': 0.3, 'p_max': 3079.4386097022966, 'y_mean': 0.09066070537070076,
-                           'speed_max': 2.9772173041064813, 'probe_plate_foot': 2279.9739933630617,
-                           'tip_plate': [0.005266349622409703, -0.0], 'load': -31.161399302333688},
+    'dam_break_plate_3d': {'steps': 300, 't_final': 0.3, 'p_max': 3110.160412618982, 'y_mean': 0.09066508704411008,
+                           'speed_max': 2.9769361990552348, 'probe_plate_foot': 2305.761813800424,
+                           'tip_plate': [0.005277542601463457, 3.0816260825015267e-06], 'load': -32.20394651008652},
     'hydrostatic_3d': {'steps': 21, 't_final': 0.05, 'p_max': 3134.718415153211, 'y_mean': 0.14896447914176636,
                        'speed_max': 0.0908024790999946, 'probe_bottom': 3268.1889073584866,
                        'probe_mid_depth': 1590.52356979225},
-    'walhorn_obstacle_3d': {'steps': 320, 't_final': 0.16, 'p_max': 3452.269050299143, 'y_mean': 0.08232511158050516,
-                            'speed_max': 3.1943173614003157, 'tip_obstacle': [0.001244817734441961, -0.0],
-                            'load': -2.1196079101625678},
+    'walhorn_obstacle_3d': {'steps': 320, 't_final': 0.16, 'p_max': 3531.2138504031964, 'y_mean': 0.08232474046579265,
+                            'speed_max': 3.1129002449453047, 'tip_obstacle': [0.0012070157585039084, 7.5094739214796405e-06],
+                            'load': -2.474048982935648},
 }
 STORED.update(STORED_3D)
-REL = {name: 1e-6 for name in STORED_3D}
+STORED.update(STORED_LATER)
+REL = {name: 1e-6 for name in (*STORED_3D, *STORED_LATER)}
 
 
 def measure(main, name, out) -> dict:

@@ -179,7 +179,7 @@ def _table(**kw):
          "axis_b": [0.0, 1.0, 0.0], "length": A, "width": B, "thickness": H, "density": 2000.0,
          "youngs_modulus": 5.0e7, "poisson_ratio": 0.3, "elements": 8, "elements_width": 6,
          "clamped": ["x0"], "simply_supported": [], "faces": ["top", "bottom"], "rayleigh": [0.0, 0.0],
-         "loads": []}
+         "loads": [], "membrane": False}   # the bending plate (tests/coupling/test_plate_membrane.py: with it)
     t.update(kw)
     return t
 

@@ -267,7 +267,7 @@ def test_bad_loads_name_the_key():
 def test_plate_verification_cases_pass():
     from structure_fem.plate_verification import cases
     rows = cases()
-    assert len(rows) == 10
+    assert len(rows) == 15            # 10 of the plate, 5 of its membrane
     assert all(r["pass"] for r in rows), [r for r in rows if not r["pass"]]
 
 
