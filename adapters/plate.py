@@ -317,7 +317,8 @@ class PlateAdapter(Adapter):
 
     def _set_state(self, state):
         parts = [(n, p.solver, p.plate.ndof) for n, p in self.plates.items()]
-        parts += [(f"{n}/membrane", p.msolver, p.membrane.ndof) for n, p in self.plates.items() if p.msolver is not None]
+        parts += [(f"{n}/membrane", p.msolver, p.membrane.ndof)
+                  for n, p in self.plates.items() if p.msolver is not None]
         for key_n, _, ndof in parts:  # every plate checked before any is touched
             if key_n not in state:
                 raise AdapterError(f"structure: the state has no {key_n!r} (a plate without its membrane?)",

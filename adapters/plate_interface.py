@@ -145,7 +145,8 @@ class PlateFrame:
     def in_plane(self, x=None, v=None) -> np.ndarray:
         """The membrane's dof vector (2 nn,) = (u_1, u_2) per node: the in-plane parts ``(x - X^0) . e1``,
         ``. e2`` of global node positions ``x``, or of nodal velocities ``v`` for its rates."""
-        d = np.asarray(x, float).reshape(-1, 3) - self.nodes_ref if x is not None else np.asarray(v, float).reshape(-1, 3)
+        d = (np.asarray(x, float).reshape(-1, 3) - self.nodes_ref if x is not None
+             else np.asarray(v, float).reshape(-1, 3))
         return np.column_stack([d @ self.e1, d @ self.e2]).ravel()
 
     def dofs(self, x=None, theta=None) -> np.ndarray:

@@ -22,7 +22,8 @@ Meth. Eng. 10:1211-1219; "QM6"), condensed statically element by element::
 
 The plain bilinear element is too stiff in in-plane bending (parasitic shear); with the two modes
 per direction it represents pure bending of a rectangle exactly, and a slender cantilever loaded at its
-end in its plane within 0.4 % of Timoshenko's beam on 10 x 1 elements (``tests/structure/test_membrane.py``). The consistent mass
+end in its plane within 0.4 % of Timoshenko's beam on 10 x 1 elements (``tests/structure/test_membrane.py``).
+The consistent mass
 ``M = int rho h N^T N dA`` (compatible shape functions only), 2 x 2 Gauss points throughout, and
 Rayleigh damping ``C = alpha1 M + alpha2 K`` with the plate's ``rayleigh``.
 

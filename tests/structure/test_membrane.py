@@ -51,10 +51,10 @@ def test_pure_bending_in_the_plane_is_exact(nx, ny):
     """A cantilever (nu = 0, clamped at x = 0) under an end couple M in its plane: the elasticity solution
     is the beam's, v(a) = M a^2 / (2 E I), I = h b^3 / 12, and the incompatible modes reproduce it."""
     m = _membrane(nx, ny)
-    I, M0 = H * B ** 3 / 12.0, 3.0
-    u = m.solve_static(_edge_traction(m, lambda yy: -M0 * (yy - B / 2) / I * H))
+    I_b, M0 = H * B ** 3 / 12.0, 3.0
+    u = m.solve_static(_edge_traction(m, lambda yy: -M0 * (yy - B / 2) / I_b * H))
     v_tip = m.displacement_at(u, [[A, B / 2]])[0, 1]
-    assert v_tip == pytest.approx(M0 * A ** 2 / (2.0 * E * I), rel=1e-9)
+    assert v_tip == pytest.approx(M0 * A ** 2 / (2.0 * E * I_b), rel=1e-9)
 
 
 @pytest.mark.parametrize("nx, ny, tol", [(10, 1, 0.005), (40, 4, 0.001)])
@@ -66,8 +66,8 @@ def test_end_shear_against_timoshenko(nx, ny, tol):
     F = np.zeros(m.ndof)
     F[2 * edge + 1] = 1.0 / len(edge)
     u = m.solve_static(F)
-    I, G = H * B ** 3 / 12.0, E / 2.0
-    timoshenko = A ** 3 / (3.0 * E * I) + A / (5.0 / 6.0 * G * B * H)
+    I_b, G = H * B ** 3 / 12.0, E / 2.0
+    timoshenko = A ** 3 / (3.0 * E * I_b) + A / (5.0 / 6.0 * G * B * H)
     assert u[2 * edge + 1].mean() == pytest.approx(timoshenko, rel=tol)
 
 
@@ -96,7 +96,9 @@ def test_point_loads_keep_resultant_and_moment_and_the_solver_steps_a_membrane()
     f = np.array([[1.0, -2.0], [0.5, 0.25], [-0.75, 1.5]])
     F = m.point_load(xy, f).reshape(-1, 2)
     assert np.allclose(F.sum(axis=0), f.sum(axis=0), rtol=1e-13)
-    mom = lambda p, q: np.sum(p[:, 0] * q[:, 1] - p[:, 1] * q[:, 0])
+    def mom(p, q):
+        return np.sum(p[:, 0] * q[:, 1] - p[:, 1] * q[:, 0])
+
     assert mom(m.nodes, F) == pytest.approx(mom(xy, f), rel=1e-12)
     assert abs(m.K - m.K.T).max() < 1e-9 * abs(m.K).max() and abs(m.M - m.M.T).max() == 0.0
     Ke, Me = q4_membrane_matrices(m.nodes[m.elements][:1], E, 0.3, H, 2000.0)
