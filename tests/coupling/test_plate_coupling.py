@@ -557,8 +557,11 @@ def test_one_sided_hydrostatic_plate_in_the_3d_mps_fluid():
     the 0.2 m width of the tank) in the 3D MPS fluid at l0 = 0.02 m, serial-explicit k = 5, critically damped in
     mode 1 (4 periods). The settled normal load is the hydrostatic force of the depth H - l0/2 (the free surface
     of the particles sits half a spacing below the fluid block's top), rho g b (H - l0/2)^2 / 2, within 2 %
-    (measured -0.25 %; -0.14 % at l0 = 0.01 m); the tip deflection lies between the static ones of the depths
-    H - l0/2 and H (measured 0.908 of the latter; 0.939 at l0 = 0.01 m, a plate of h = 2 l0, not run here)."""
+    (measured -0.25 %); the tip deflection lies between the static plate's under the depths H - l0/2 (where
+    the particles' pressure vanishes) and H (the block's top), within 5 % of the former: measured 1.031 and
+    0.908 of them. At l0 = 0.01 m (a plate of h = 2 l0, dt = 5e-4 s, 8 periods; not run here) 0.992 and 0.929:
+    against the geometric depth H the deflection converges slowly (9.2 % -> 7.1 % low), as the MPS free
+    surface's half-spacing offset does."""
     from adapters.mps import MPSAdapter
     from adapters.spec import Scene
     from coupler.app.scene import load_scene
@@ -597,3 +600,4 @@ def test_one_sided_hydrostatic_plate_in_the_3d_mps_fluid():
 
     w = np.mean([g[1] for g in late])
     assert static_tip(depth) < w < static_tip(depth - l0 / 2) < 0.0
+    assert w == pytest.approx(static_tip(depth - l0 / 2), rel=0.05)
