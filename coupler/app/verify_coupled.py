@@ -75,6 +75,7 @@ def case_walhorn_obstacle(overrides=()):
 
 # --------------------------------------------------------------------------- Walhorn obstacle in 3D
 WALHORN_3D_COARSE = (0.006, 4, 0.26)  # (l0 [m], particles across the width, t_end [s]): the CI case, about a minute
+WALHORN_3D_WIDE = (0.006, 32, 0.26)   # the side walls' effect below 5 %: the unshifted histories (several minutes)
 
 
 def plate_top_left_corner(nodes, thickness, elements, elements_width):
@@ -115,12 +116,14 @@ def walhorn_3d_histories(spacing=0.004, across=4, t_end=0.3):
     return tuple(got)
 
 
-def walhorn_3d_rows(case, spacing, across, t_end=0.3):
+def walhorn_3d_rows(case, spacing, across, t_end=0.3, shift=True):
     """3D corner history against 2D's at the same l0, dt and span: the first peak and its time within 5 %; the
     3D impact arrives later by a delay tau (the shift in [0, 10] ms that brings the histories closest), which is
     held within 5 % of the 2D arrival (the corner past 10 % of its peak), and the worst difference of the
     histories shifted by tau, |dx3(t + tau) - dx2(t)| over the common span, within 5 % of the 2D peak. Unshifted,
-    the worst difference sits on the steep rise (about 1 mm/ms) and is about 10 % (docs/validation.md)."""
+    the worst difference sits on the steep rise (about 1 mm/ms) and is about 10 % with 4 particles across; it
+    shrinks as the tank widens (the delay is the side walls', docs/validation.md): ``shift=False`` holds the
+    unshifted histories within 5 % of the 2D peak instead."""
     from coupler.app.verify_row import row
 
     t2, d2, t3, d3 = walhorn_3d_histories(spacing, across, t_end)
@@ -130,11 +133,15 @@ def walhorn_3d_rows(case, spacing, across, t_end=0.3):
         sel = t2 + tau <= t3[-1] + 1e-12
         return float(np.max(np.abs(np.interp(t2[sel] + tau, t3, d3) - d2[sel])) / peak2)
 
+    label = f"3D across {across} particles vs 2D, both at l0 = {spacing:g} m"
+    rows = [row(case, f"first peak of the top-left corner's dx [m], {label}", peak2, peak3, 0.05),
+            row(case, "time of the first peak [s]", float(t2[d2.argmax()]), float(t3[d3.argmax()]), 0.05)]
+    if not shift:
+        return rows + [row(case, f"worst |dx3(t) - dx2(t)| / 2D peak over t <= {t_end:g} s (absolute)", 0.0,
+                           worst(0.0), 0.05, relative=False)]
     tau = min(np.arange(0.0, 0.0101, 0.0005), key=worst)
     arrival = float(t2[np.argmax(d2 > 0.1 * peak2)])
-    label = f"3D across {across} particles vs 2D, both at l0 = {spacing:g} m"
-    return [row(case, f"first peak of the top-left corner's dx [m], {label}", peak2, peak3, 0.05),
-            row(case, "time of the first peak [s]", float(t2[d2.argmax()]), float(t3[d3.argmax()]), 0.05),
+    return rows + [
             row(case, f"arrival at the corner (dx > 10 % of the peak) [s]: 2D + 3D's delay {tau * 1e3:.1f} ms",
                 arrival, arrival + tau, 0.05),
             row(case, f"worst |dx3(t + {tau * 1e3:.1f} ms) - dx2(t)| / 2D peak over t <= {t_end:g} s (absolute)",
@@ -144,6 +151,11 @@ def walhorn_3d_rows(case, spacing, across, t_end=0.3):
 def case_walhorn_obstacle_3d():
     """walhorn_obstacle extruded across a narrow tank (4 particles wide at l0 = 0.006 m): corner vs 2D."""
     return walhorn_3d_rows("walhorn_obstacle_3d", *WALHORN_3D_COARSE)
+
+
+def case_walhorn_obstacle_3d_wide():
+    """walhorn_obstacle_3d in a tank 32 particles wide at l0 = 0.006 m: the unshifted corner history vs 2D."""
+    return walhorn_3d_rows("walhorn_obstacle_3d_wide", *WALHORN_3D_WIDE, shift=False)
 
 
 def case_walhorn_obstacle_3d_fine():
@@ -281,4 +293,6 @@ COUPLED_CASES = {
     "walhorn_obstacle_3d": (case_walhorn_obstacle_3d,
                             "3D: Walhorn obstacle as a plate across a narrow tank (l0 0.006 m) vs 2D corner history"),
     "walhorn_obstacle_3d_fine": (case_walhorn_obstacle_3d_fine, "walhorn_obstacle_3d at l0 = 0.004 m (minutes)"),
+    "walhorn_obstacle_3d_wide": (case_walhorn_obstacle_3d_wide,
+                                 "walhorn_obstacle_3d, 32 particles across (l0 0.006 m): unshifted vs 2D (minutes)"),
 }

@@ -1,10 +1,14 @@
 """The Walhorn obstacle in 3D (coupler/app/verify_coupled.py): the column and the obstacle extruded across a
 narrow tank (frictionless side walls, the obstacle a clamped plate across the width) against the 2D scene at
 the same spacing, dt and span, both structures geometrically linear. The coarse case (l0 = 0.006 m, 4
-particles across, to 0.26 s) runs in about a minute; the fine one (l0 = 0.004 m, to 0.3 s) is slow."""
+particles across, to 0.26 s) runs in about a minute; the fine one (l0 = 0.004 m, to 0.3 s) and the wide one
+(32 particles across, 0.192 m, at l0 = 0.006 m) are slow. In the narrow tank the 3D impact comes a few ms late:
+the delay is the side walls' (4 -> 2 -> 1 -> 0 ms with 4, 8, 16, 32 particles across, measured), and in the
+wide tank the unshifted histories agree within 5 %."""
 import pytest
 
-from coupler.app.verify_coupled import case_walhorn_obstacle_3d, case_walhorn_obstacle_3d_fine
+from coupler.app.verify_coupled import (case_walhorn_obstacle_3d, case_walhorn_obstacle_3d_fine,
+                                        case_walhorn_obstacle_3d_wide)
 
 
 def _check(rows, peak_2d):
@@ -27,3 +31,14 @@ def test_walhorn_obstacle_3d_fine_reproduces_the_2d_corner_history():
     """Measured: 2D peak 42.49 mm at 0.225 s, 3D 41.65 mm (-2.0 %) at 0.225 s; 3D delayed 3.0 ms, then the
     histories within 4.6 % of the 2D peak (unshifted: 9.8 %)."""
     _check(case_walhorn_obstacle_3d_fine(), 0.04249)
+
+
+@pytest.mark.slow
+def test_walhorn_obstacle_3d_wide_reproduces_the_2d_corner_history_unshifted():
+    """Measured: 2D peak 39.39 mm at 0.222 s, 3D 40.70 mm (+3.3 %) at 0.223 s; the unshifted histories within
+    4.7 % of the 2D peak (16 particles across: 6.0 %, 8: 8.4 %, 4: 11.4 %)."""
+    rows = case_walhorn_obstacle_3d_wide()
+    assert all(r["pass"] for r in rows), rows
+    peak, t_peak, unshifted = rows
+    assert peak["reference"] == pytest.approx(0.03939, rel=0.01)
+    assert unshifted["computed"] <= 0.05
