@@ -3,7 +3,7 @@ narrow tank (frictionless side walls, the obstacle a clamped plate across the wi
 the same spacing, dt and span, both structures geometrically linear. The coarse case (l0 = 0.006 m, 4
 particles across, to 0.26 s) runs in about a minute; the fine one (l0 = 0.004 m, to 0.3 s) and the wide one
 (32 particles across, 0.192 m, at l0 = 0.006 m) are slow. In the narrow tank the 3D impact comes a few ms late:
-the delay is the side walls' (4 -> 2 -> 1 -> 0 ms with 4, 8, 16, 32 particles across, measured), and in the
+the delay is the side walls' (4.5, 2, 0.5, 0 ms with 4, 8, 16, 32 particles across, measured), and in the
 wide tank the unshifted histories agree within 5 %."""
 import pytest
 
@@ -21,8 +21,8 @@ def _check(rows, peak_2d):
 
 
 def test_walhorn_obstacle_3d_coarse_reproduces_the_2d_corner_history():
-    """Measured: 2D peak 39.39 mm at 0.222 s, 3D 40.17 mm (+2.0 %) at 0.228 s; 3D delayed 4.0 ms, then the
-    histories within 3.0 % of the 2D peak (unshifted: 11.4 %, on the steep rise)."""
+    """Measured: 2D peak 39.39 mm at 0.222 s, 3D 38.64 mm (-1.9 %) at 0.229 s; 3D delayed 4.5 ms, then the
+    histories within 3.2 % of the 2D peak (unshifted: 12.5 %, on the steep rise)."""
     _check(case_walhorn_obstacle_3d(), 0.03939)
 
 
@@ -36,7 +36,7 @@ def test_walhorn_obstacle_3d_fine_reproduces_the_2d_corner_history():
 @pytest.mark.slow
 def test_walhorn_obstacle_3d_wide_reproduces_the_2d_corner_history_unshifted():
     """Measured: 2D peak 39.39 mm at 0.222 s, 3D 40.70 mm (+3.3 %) at 0.223 s; the unshifted histories within
-    4.7 % of the 2D peak (16 particles across: 6.0 %, 8: 8.4 %, 4: 11.4 %)."""
+    4.7 % of the 2D peak (16 particles across: 5.7 %, 8: 8.1 %, 4: 12.5 %)."""
     rows = case_walhorn_obstacle_3d_wide()
     assert all(r["pass"] for r in rows), rows
     peak, t_peak, unshifted = rows
