@@ -37,7 +37,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .errors import StructureInputError
-from .plate import _GAUSS, Plate, shape_functions, spd_lu
+from .plate import _GAUSS, LinearModel, Plate, shape_functions
 
 __all__ = ["Membrane", "q4_membrane_matrices"]
 
@@ -92,9 +92,12 @@ def q4_membrane_matrices(X, E, nu, h, rho):
     return 0.5 * (K + np.transpose(K, (0, 2, 1))), M
 
 
-class Membrane:
+class Membrane(LinearModel):
     """The plane-stress membrane of a :class:`~structure_fem.plate.Plate`: its mesh, material, supports
-    and Rayleigh damping (module docstring). Node ``n`` owns dofs ``2n`` (u) and ``2n + 1`` (v)."""
+    and Rayleigh damping (module docstring); statics, modes and energies as the plate's
+    (:class:`~structure_fem.plate.LinearModel`). Node ``n`` owns dofs ``2n`` (u) and ``2n + 1`` (v)."""
+
+    what = "membrane"
 
     def __init__(self, plate: Plate):
         if not isinstance(plate, Plate):
@@ -119,11 +122,6 @@ class Membrane:
         free[self.fixed_dofs] = False
         self.free_dofs = np.flatnonzero(free)
 
-    def reduced(self, A):
-        """``A`` restricted to the free dofs (rows and columns)."""
-        f = self.free_dofs
-        return A[f][:, f]
-
     def point_load(self, xy, f) -> np.ndarray:
         """Nodal forces ``N(x_p)^T f_p`` of in-plane point forces ``f`` (n, 2) at points ``xy`` (n, 2); the
         bilinear ``N`` reproduce 1, x and y, so the resultant and its moment about the normal are kept."""
@@ -137,32 +135,25 @@ class Membrane:
         np.add.at(F, dofs.ravel(), (N[:, :, None] * f[:, None, :]).ravel())
         return F
 
+    def edge_traction(self, edge, traction) -> np.ndarray:
+        """Consistent nodal forces of an in-plane traction along an edge (``"x0"``, ...): ``traction(x, y)
+        -> (t_x, t_y)`` [N/m of edge], taken linear between the edge's nodes (exact for a traction linear on
+        each segment)."""
+        nodes = self.plate.edge_nodes(edge)
+        X = self.nodes[nodes]
+        T = np.array([np.asarray(traction(x, y), dtype=float).reshape(2) for x, y in X])
+        if not np.all(np.isfinite(T)):
+            raise StructureInputError("traction", "must be finite")
+        L = np.linalg.norm(np.diff(X, axis=0), axis=1)[:, None]
+        F = np.zeros(self.ndof)
+        for c in range(2):
+            np.add.at(F, 2 * nodes[:-1] + c, L[:, 0] * (2.0 * T[:-1, c] + T[1:, c]) / 6.0)
+            np.add.at(F, 2 * nodes[1:] + c, L[:, 0] * (T[:-1, c] + 2.0 * T[1:, c]) / 6.0)
+        return F
+
     def displacement_at(self, u, xy) -> np.ndarray:
         """``(u, v)`` (n, 2) interpolated at the points ``xy`` (n, 2)."""
         e, r, s = self.plate.locate(xy)
         N = shape_functions(r, s)[0]
         U = np.asarray(u, dtype=float).reshape(-1, 2)[self.elements[e]]         # (n, 4, 2)
         return np.einsum("na,nac->nc", N, U)
-
-    def solve_static(self, F) -> np.ndarray:
-        """``u`` (ndof,) with ``K u = F`` on the free dofs (zero on the fixed ones)."""
-        F = self._check_vector("load", F)
-        if self.fixed_dofs.size == 0:
-            raise StructureInputError("clamped", "a static analysis needs a support (the membrane is free)")
-        u = np.zeros(self.ndof)
-        u[self.free_dofs] = spd_lu(self.reduced(self.K)).solve(F[self.free_dofs])
-        return u
-
-    def strain_energy(self, u) -> float:
-        u = np.asarray(u, dtype=float)
-        return 0.5 * float(u @ (self.K @ u))
-
-    def kinetic_energy(self, v) -> float:
-        v = np.asarray(v, dtype=float)
-        return 0.5 * float(v @ (self.M @ v))
-
-    def _check_vector(self, key, F):
-        F = np.asarray(F, dtype=float).reshape(-1)
-        if F.shape != (self.ndof,) or not np.all(np.isfinite(F)):
-            raise StructureInputError(key, f"must be finite with shape ({self.ndof},)")
-        return F

@@ -50,7 +50,7 @@ import scipy.sparse.linalg as spla
 
 from .errors import StructureInputError, finite_number, finite_positive
 
-__all__ = ["Plate", "EDGES", "mitc4_element_matrices", "shape_functions", "spd_lu"]
+__all__ = ["Plate", "LinearModel", "EDGES", "mitc4_element_matrices", "shape_functions", "spd_lu"]
 
 EDGES = ("x0", "x1", "y0", "y1")
 SHEAR_CORRECTION = 5.0 / 6.0
@@ -148,7 +148,79 @@ def spd_lu(A):
                      options={"SymmetricMode": True})
 
 
-class Plate:
+class LinearModel:
+    """What a linear finite-element model on free and fixed dofs shares (:class:`Plate`, its
+    :class:`~structure_fem.membrane.Membrane`): the attributes ``K``, ``M`` (sparse), ``ndof``,
+    ``free_dofs``, ``fixed_dofs`` and ``rayleigh``; statics, modes and energies on them."""
+
+    what = "model"  # the model's name in error messages
+
+    def reduced(self, A):
+        """``A`` restricted to the free dofs (rows and columns)."""
+        f = self.free_dofs
+        return A[f][:, f]
+
+    def solve_static(self, F) -> np.ndarray:
+        """``u`` (ndof,) with ``K u = F`` on the free dofs (zero on the fixed ones)."""
+        F = self._check_vector("load", F)
+        if self.fixed_dofs.size == 0:
+            raise StructureInputError("clamped", f"a static analysis needs a support (the {self.what} is free)")
+        u = np.zeros(self.ndof)
+        u[self.free_dofs] = spd_lu(self.reduced(self.K)).solve(F[self.free_dofs])
+        return u
+
+    def natural_frequencies(self, n_modes=6, method="auto"):
+        """Lowest ``n_modes`` natural frequencies [Hz] and mass-normalised mode shapes (ndof, n)
+        of ``K phi = omega^2 M phi`` on the free dofs.
+
+        ``method="dense"``: ``scipy.linalg.eigh`` of the reduced matrices; ``"sparse"``: ARPACK in
+        shift-invert mode about 0 (``scipy.sparse.linalg.eigsh``, for large meshes); ``"auto"``: dense
+        up to 1500 free dofs.  A sparse analysis needs a supported plate (``K`` regular)."""
+        nf = self.free_dofs.size
+        n = int(n_modes)
+        if not (1 <= n <= nf):
+            raise StructureInputError("n_modes", f"must lie in [1, {nf}], got {n_modes!r}")
+        if method not in ("auto", "dense", "sparse"):
+            raise StructureInputError("method", f"must be 'auto', 'dense' or 'sparse', got {method!r}")
+        sparse = method == "sparse" or (method == "auto" and nf > 1500 and n < nf // 2
+                                        and self.fixed_dofs.size > 0)
+        if sparse:
+            Kf = self.reduced(self.K)
+            lu = spd_lu(Kf)
+            op = spla.LinearOperator(Kf.shape, matvec=lu.solve, dtype=float)
+            w2, V = spla.eigsh(Kf.tocsc(), k=n, M=self.reduced(self.M).tocsc(), sigma=0.0, OPinv=op)
+            order = np.argsort(w2)
+            w2, V = w2[order], V[:, order]
+            V = V / np.sqrt(np.einsum("ij,ij->j", V, self.reduced(self.M) @ V))   # mass-normalise
+        else:
+            K = self.reduced(self.K).toarray()
+            M = self.reduced(self.M).toarray()
+            w2, V = scipy.linalg.eigh(0.5 * (K + K.T), 0.5 * (M + M.T), subset_by_index=[0, n - 1])
+        phi = np.zeros((self.ndof, n))
+        phi[self.free_dofs] = V
+        return np.sqrt(np.maximum(w2, 0.0)) / (2.0 * math.pi), phi
+
+    def damping_ratio(self, omega: float) -> float:
+        """Modal damping ratio of the Rayleigh damping, ``alpha1/(2 omega) + alpha2 omega/2``."""
+        a1, a2 = self.rayleigh
+        return a1 / (2.0 * omega) + a2 * omega / 2.0
+
+    def strain_energy(self, u) -> float:
+        u = np.asarray(u, dtype=float)
+        return 0.5 * float(u @ (self.K @ u))
+
+    def kinetic_energy(self, v) -> float:
+        v = np.asarray(v, dtype=float)
+        return 0.5 * float(v @ (self.M @ v))
+
+    def _check_vector(self, key, F):
+        F = np.asarray(F, dtype=float).reshape(-1)
+        if F.shape != (self.ndof,) or not np.all(np.isfinite(F)):
+            raise StructureInputError(key, f"must be finite with shape ({self.ndof},)")
+        return F
+
+
+class Plate(LinearModel):
     """A rectangular Mindlin-Reissner plate meshed with ``nx`` x ``ny`` MITC4 elements.
 
     Parameters
@@ -163,6 +235,8 @@ class Plate:
     Nodes are numbered ``n = j (nx + 1) + i`` at ``(i a/nx, j b/ny)``; node ``n`` owns dofs
     ``3n`` (w), ``3n + 1`` (theta_x), ``3n + 2`` (theta_y).
     """
+
+    what = "plate"
 
     def __init__(self, a=1.0, b=1.0, thickness=0.01, E=1.0e9, nu=0.3, density=1000.0, nx=10, ny=10,
                  clamped=("x0",), simply_supported=(), rayleigh=(0.0, 0.0)):
@@ -243,11 +317,6 @@ class Plate:
     @property
     def mass(self) -> float:
         return self.density * self.thickness * self.a * self.b
-
-    def reduced(self, A):
-        """``A`` restricted to the free dofs (rows and columns)."""
-        f = self.free_dofs
-        return A[f][:, f]
 
     # ------------------------------------------------------------------ loads
     def pressure_load(self, q) -> np.ndarray:
@@ -343,66 +412,6 @@ class Plate:
         F = np.zeros(self.ndof)
         dofs = 3 * self.elements[e][:, :, None] + np.arange(3)                 # (n, 4, 3)
         np.add.at(F, dofs.ravel(), (N[:, :, None] * comp[:, None, :]).ravel())
-        return F
-
-    # ------------------------------------------------------------------ analyses
-    def solve_static(self, F) -> np.ndarray:
-        """``u`` (ndof,) with ``K u = F`` on the free dofs (zero on the fixed ones)."""
-        F = self._check_vector("load", F)
-        if self.fixed_dofs.size == 0:
-            raise StructureInputError("clamped", "a static analysis needs a support (the plate is free)")
-        u = np.zeros(self.ndof)
-        u[self.free_dofs] = spd_lu(self.reduced(self.K)).solve(F[self.free_dofs])
-        return u
-
-    def natural_frequencies(self, n_modes=6, method="auto"):
-        """Lowest ``n_modes`` natural frequencies [Hz] and mass-normalised mode shapes (ndof, n)
-        of ``K phi = omega^2 M phi`` on the free dofs.
-
-        ``method="dense"``: ``scipy.linalg.eigh`` of the reduced matrices; ``"sparse"``: ARPACK in
-        shift-invert mode about 0 (``scipy.sparse.linalg.eigsh``, for large meshes); ``"auto"``: dense
-        up to 1500 free dofs.  A sparse analysis needs a supported plate (``K`` regular)."""
-        nf = self.free_dofs.size
-        n = int(n_modes)
-        if not (1 <= n <= nf):
-            raise StructureInputError("n_modes", f"must lie in [1, {nf}], got {n_modes!r}")
-        if method not in ("auto", "dense", "sparse"):
-            raise StructureInputError("method", f"must be 'auto', 'dense' or 'sparse', got {method!r}")
-        sparse = method == "sparse" or (method == "auto" and nf > 1500 and n < nf // 2
-                                        and self.fixed_dofs.size > 0)
-        if sparse:
-            Kf = self.reduced(self.K)
-            lu = spd_lu(Kf)
-            op = spla.LinearOperator(Kf.shape, matvec=lu.solve, dtype=float)
-            w2, V = spla.eigsh(Kf.tocsc(), k=n, M=self.reduced(self.M).tocsc(), sigma=0.0, OPinv=op)
-            order = np.argsort(w2)
-            w2, V = w2[order], V[:, order]
-            V = V / np.sqrt(np.einsum("ij,ij->j", V, self.reduced(self.M) @ V))   # mass-normalise
-        else:
-            K = self.reduced(self.K).toarray()
-            M = self.reduced(self.M).toarray()
-            w2, V = scipy.linalg.eigh(0.5 * (K + K.T), 0.5 * (M + M.T), subset_by_index=[0, n - 1])
-        phi = np.zeros((self.ndof, n))
-        phi[self.free_dofs] = V
-        return np.sqrt(np.maximum(w2, 0.0)) / (2.0 * math.pi), phi
-
-    def damping_ratio(self, omega: float) -> float:
-        """Modal damping ratio of the Rayleigh damping, ``alpha1/(2 omega) + alpha2 omega/2``."""
-        a1, a2 = self.rayleigh
-        return a1 / (2.0 * omega) + a2 * omega / 2.0
-
-    def strain_energy(self, u) -> float:
-        u = np.asarray(u, dtype=float)
-        return 0.5 * float(u @ (self.K @ u))
-
-    def kinetic_energy(self, v) -> float:
-        v = np.asarray(v, dtype=float)
-        return 0.5 * float(v @ (self.M @ v))
-
-    def _check_vector(self, key, F):
-        F = np.asarray(F, dtype=float).reshape(-1)
-        if F.shape != (self.ndof,) or not np.all(np.isfinite(F)):
-            raise StructureInputError(key, f"must be finite with shape ({self.ndof},)")
         return F
 
 

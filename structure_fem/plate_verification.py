@@ -120,21 +120,14 @@ def cases():
 
 def membrane_cases():
     """The membrane rows of :func:`cases` (module docstring)."""
-    import scipy.linalg
-
     a, b, h, E, rho = 2.0, 0.2, 0.01, 1.0e9, 7800.0
     out = []
     I_b = h * b**3 / 12.0
     for nx, ny in ((10, 1), (40, 4)):
         m = Membrane(Plate(a=a, b=b, thickness=h, E=E, nu=0.0, density=rho, nx=nx, ny=ny, clamped=("x0",)))
         edge = m.plate.edge_nodes("x1")
-        y = m.nodes[edge, 1]
-        F = np.zeros(m.ndof)                      # the couple M = 1 as the consistent loads of sigma_xx h
-        for k in range(len(edge) - 1):
-            t0, t1 = (-(yy - b / 2) / I_b * h for yy in (y[k], y[k + 1]))
-            L = y[k + 1] - y[k]
-            F[2 * edge[k]] += L * (2 * t0 + t1) / 6.0
-            F[2 * edge[k + 1]] += L * (t0 + 2 * t1) / 6.0
+        # the couple M = 1 as the consistent loads of sigma_xx h
+        F = m.edge_traction("x1", lambda x, y: (-(y - b / 2) / I_b * h, 0.0))
         v = m.displacement_at(m.solve_static(F), [[a, b / 2]])[0, 1]
         mesh = f"{nx} x {ny}"
         out.append({**_case("membrane end couple (nu = 0)", "tip v / (M a^2 / (2 E I))", 1.0,
@@ -145,9 +138,8 @@ def membrane_cases():
         tim = a**3 / (3 * E * I_b) + a / (5.0 / 6.0 * E / 2.0 * b * h)
         out.append({**_case("membrane end shear (nu = 0)", "tip v / Timoshenko", 1.0, v / tim, 0.01), "mesh": mesh})
     m = Membrane(Plate(a=a, b=b, thickness=h, E=E, nu=0.0, density=rho, nx=40, ny=2, clamped=("x0",)))
-    w2, V = scipy.linalg.eigh(m.reduced(m.K).toarray(), m.reduced(m.M).toarray(), subset_by_index=[0, 5])
-    axial = int(np.argmax([np.linalg.norm(V[0::2, j]) / np.linalg.norm(V[:, j]) for j in range(V.shape[1])]))
-    f = math.sqrt(w2[axial]) / (2 * math.pi)
+    f, V = m.natural_frequencies(6)
+    f = f[int(np.argmax([np.linalg.norm(V[0::2, j]) / np.linalg.norm(V[:, j]) for j in range(V.shape[1])]))]
     out.append({**_case("membrane clamped-free bar f1 (nu = 0)", "axial f1 [Hz] vs sqrt(E/rho)/(4a)",
                         math.sqrt(E / rho) / (4 * a), f, 0.005), "mesh": "40 x 2"})
     return out

@@ -16,18 +16,6 @@ def _membrane(nx, ny, nu=0.0, clamped=("x0",), density=1000.0, rayleigh=(0.0, 0.
                                 clamped=clamped, rayleigh=rayleigh))
 
 
-def _edge_traction(m, traction):
-    """Consistent nodal forces (ndof,) of an x-traction t(y) [N/m] on the edge x = a (linear per segment)."""
-    edge = m.plate.edge_nodes("x1")
-    y = m.nodes[edge, 1]
-    F = np.zeros(m.ndof)
-    for k in range(len(edge) - 1):
-        L, t0, t1 = y[k + 1] - y[k], traction(y[k]), traction(y[k + 1])
-        F[2 * edge[k]] += L * (2 * t0 + t1) / 6.0
-        F[2 * edge[k + 1]] += L * (t0 + 2 * t1) / 6.0
-    return F
-
-
 def test_a_linear_field_is_in_equilibrium_inside_and_its_energy_is_exact():
     """Patch test: under u = (2x - y + 1, x/2 + 3y) the interior nodes carry no force, and the strain
     energy is 1/2 eps^T D_m eps times the area (M1-M2)."""
@@ -52,7 +40,7 @@ def test_pure_bending_in_the_plane_is_exact(nx, ny):
     is the beam's, v(a) = M a^2 / (2 E I), I = h b^3 / 12, and the incompatible modes reproduce it."""
     m = _membrane(nx, ny)
     I_b, M0 = H * B ** 3 / 12.0, 3.0
-    u = m.solve_static(_edge_traction(m, lambda yy: -M0 * (yy - B / 2) / I_b * H))
+    u = m.solve_static(m.edge_traction("x1", lambda x, y: (-M0 * (y - B / 2) / I_b * H, 0.0)))
     v_tip = m.displacement_at(u, [[A, B / 2]])[0, 1]
     assert v_tip == pytest.approx(M0 * A ** 2 / (2.0 * E * I_b), rel=1e-9)
 
@@ -76,11 +64,7 @@ def test_axial_frequency_of_a_clamped_free_bar():
     within 0.2 % on 40 elements (the first in-plane bending mode comes lower, near the beam's)."""
     rho = 7800.0
     m = _membrane(40, 2, density=rho)
-    import scipy.linalg
-
-    K, M = m.reduced(m.K).toarray(), m.reduced(m.M).toarray()
-    w2, V = scipy.linalg.eigh(K, M, subset_by_index=[0, 5])
-    f = np.sqrt(w2) / (2 * math.pi)
+    f, V = m.natural_frequencies(6)
     u_share = [np.linalg.norm(V[0::2, j]) ** 2 / np.linalg.norm(V[:, j]) ** 2 for j in range(len(f))]
     axial = f[int(np.argmax(u_share))]                      # the mode moving along x
     assert axial == pytest.approx(math.sqrt(E / rho) / (4.0 * A), rel=2e-3)
@@ -103,9 +87,7 @@ def test_point_loads_keep_resultant_and_moment_and_the_solver_steps_a_membrane()
     assert abs(m.K - m.K.T).max() < 1e-9 * abs(m.K).max() and abs(m.M - m.M.T).max() == 0.0
     Ke, Me = q4_membrane_matrices(m.nodes[m.elements][:1], E, 0.3, H, 2000.0)
     assert Me[0].sum() == pytest.approx(2000.0 * H * (A / 8) * (B / 2) * 2, rel=1e-12)   # mass, both directions
-    import scipy.linalg
-
-    w1 = math.sqrt(scipy.linalg.eigh(m.reduced(m.K).toarray(), m.reduced(m.M).toarray(), subset_by_index=[0, 0])[0][0])
+    w1 = 2.0 * math.pi * m.natural_frequencies(1)[0][0]
     md = sf.Membrane(sf.Plate(a=A, b=B, thickness=H, E=E, nu=0.3, density=2000.0, nx=8, ny=2,
                               rayleigh=(2.0 * w1, 0.0)))
     s = sf.PlateSolver(md)
