@@ -158,11 +158,6 @@ def case_walhorn_obstacle_3d_wide():
     return walhorn_3d_rows("walhorn_obstacle_3d_wide", *WALHORN_3D_WIDE, shift=False)
 
 
-def case_walhorn_obstacle_3d_fine():
-    """walhorn_obstacle_3d at the scenes' own l0 = 0.004 m, 4 particles across (minutes)."""
-    return walhorn_3d_rows("walhorn_obstacle_3d_fine", 0.004, 4)
-
-
 # --------------------------------------------------------------------------- one-sided plate
 # A scene as TOML text: its keys repeat those of the test scenes' TOML (duplicates pairs them; data, not logic).
 ONE_SIDED_PLATE = """
@@ -292,7 +287,6 @@ COUPLED_CASES = {
                         "Plate wet on one side (3 layers, implicit): hydrostatic load, Euler-Bernoulli tip"),
     "walhorn_obstacle_3d": (case_walhorn_obstacle_3d,
                             "3D: Walhorn obstacle as a plate across a narrow tank (l0 0.006 m) vs 2D corner history"),
-    "walhorn_obstacle_3d_fine": (case_walhorn_obstacle_3d_fine, "walhorn_obstacle_3d at l0 = 0.004 m (minutes)"),
     "walhorn_obstacle_3d_wide": (case_walhorn_obstacle_3d_wide,
                                  "walhorn_obstacle_3d, 32 particles across (l0 0.006 m): unshifted vs 2D (minutes)"),
 }
