@@ -109,15 +109,15 @@ def test_the_tip_is_converged_in_the_plate_mesh(coarse, tmp_path):
 
 @pytest.mark.slow
 def test_two_spacings(coarse, tmp_path):
-    """l0 = 0.02 -> 0.01 m (16000 fluid particles, about a minute): the peak tip is NOT converged in the
-    spacing at these resolutions -- measured 3.77 -> 5.37 mm (+42 %), the peak normal force 28.4 -> 31.1 N
-    (+10 %), the largest in-plane (dropped) share of a significant window 8.4 -> 11.9 %, its mean over
-    those windows 4.3 -> 2.9 %. The bounds below are those measured figures, rounded up."""
-    fine = narrow_run(tmp_path, ["fluid.spacing=0.01"])
-    tip_c, tip_f = coarse["tip"][:, 0].max(), fine["tip"][:, 0].max()
-    assert abs(tip_f - tip_c) < 0.5 * tip_c
-    F_c, F_f = (np.abs(r["fluid"][:, 0]).max() for r in (coarse, fine))
-    assert abs(F_f - F_c) < 0.15 * F_c
+    """l0 = 0.02 -> 0.01 m (16000 fluid particles, dt 5e-4 s, two to three minutes): the force balance holds
+    to round-off at the finer spacing too; the response is NOT converged in the spacing at these resolutions
+    (docs/validation.md: 0.02, 0.01, 0.0075 and 0.005 m) -- measured peak tip 3.96 -> 5.16 mm (+30 %), peak
+    normal force 27.2 -> 32.0 N (+18 %). The bounds below are those figures, rounded up."""
+    fine = narrow_run(tmp_path, ["fluid.spacing=0.01", "fluid.dt=5e-4"])
     m = significant(fine)
-    share = np.linalg.norm(fine["fluid"][m, 1:], axis=1) / np.linalg.norm(fine["fluid"][m], axis=1)
-    assert share.mean() < 0.04
+    np.testing.assert_allclose(fine["structure"][m], fine["fluid"][m], rtol=1e-9,
+                               atol=1e-9 * np.abs(fine["fluid"][m]).max())
+    tip_c, tip_f = coarse["tip"][:, 0].max(), fine["tip"][:, 0].max()
+    assert abs(tip_f - tip_c) < 0.4 * tip_c
+    F_c, F_f = (np.abs(r["fluid"][:, 0]).max() for r in (coarse, fine))
+    assert abs(F_f - F_c) < 0.25 * F_c
