@@ -509,10 +509,11 @@ def test_a_plate_in_the_3d_mps_fluid_buoyancy_and_force_balance():
     assert w_static > 0.0 and w_mean == pytest.approx(w_static, rel=0.02)
 
 
-def test_run_coupled_writes_a_3d_plate_run(tmp_path):
-    """run_coupled (one process, the results recorder) of a typed 3D scene with a plate: results.h5 holds the
-    plate's samples in 3D (nodes (nn, 3), the centre of an all-clamped plate as its tip) and its checkpoints,
-    from which a restart repeats the run bit for bit."""
+@pytest.mark.parametrize("membrane", [False, True])
+def test_run_coupled_writes_a_3d_plate_run(tmp_path, membrane):
+    """run_coupled (one process, the results recorder) of a typed 3D scene with a plate (bending only, or with
+    its membrane): results.h5 holds the plate's samples in 3D (nodes (nn, 3), the centre of an all-clamped plate
+    as its tip) and its checkpoints, from which a restart repeats the run bit for bit."""
     import dataclasses
     import shutil
 
@@ -527,7 +528,7 @@ def test_run_coupled_writes_a_3d_plate_run(tmp_path):
     ref = Scene.coerce(load_scene("dam_break_plate"))            # [structure] and [coupling] of a built-in scene
     tab = _table(origin=[0.05, 0.05, 0.14], axis_a=[1.0, 0.0, 0.0], axis_b=[0.0, 1.0, 0.0], length=0.2, width=0.2,
                  thickness=0.04, elements=8, elements_width=8, clamped=["x0", "x1", "y0", "y1"], density=1000.0,
-                 youngs_modulus=1e9)
+                 youngs_modulus=1e9, membrane=membrane)
     scene = dataclasses.replace(
         sc, fluid=dataclasses.replace(sc.fluid, dt=1e-3), structures=(PlateSpec.from_dict(tab, "structures.0"),),
         structure=dataclasses.replace(ref.structure, adapter="plate", dt=5e-3),
