@@ -553,16 +553,11 @@ def test_run_coupled_writes_a_3d_plate_run(tmp_path, membrane):
             assert np.array_equal(a[key][()], b[key][()]), key
 
 
-def test_one_sided_hydrostatic_plate_in_the_3d_mps_fluid():
-    """Water 0.3 m deep on one side of a vertical cantilever plate (0.4 m tall, clamped at the floor, spanning
-    the 0.2 m width of the tank) in the 3D MPS fluid at l0 = 0.02 m, serial-explicit k = 5, critically damped in
-    mode 1 (4 periods). The settled normal load is the hydrostatic force of the depth H - l0/2 (the free surface
-    of the particles sits half a spacing below the fluid block's top), rho g b (H - l0/2)^2 / 2, within 2 %
-    (measured -0.25 %); the tip deflection lies between the static plate's under the depths H - l0/2 (where
-    the particles' pressure vanishes) and H (the block's top), within 5 % of the former: measured 1.031 and
-    0.908 of them. At l0 = 0.01 m (a plate of h = 2 l0, dt = 5e-4 s, 8 periods; not run here) 0.992 and 0.929:
-    against the geometric depth H the deflection converges slowly (9.2 % -> 7.1 % low), as the MPS free
-    surface's half-spacing offset does."""
+def _one_sided_3d(l0, dt, periods):
+    """Water 0.3 m deep on one side of a vertical cantilever plate (0.4 m tall, h = 2 l0, clamped at the floor,
+    spanning the 0.2 m width of the tank) in the 3D MPS fluid, serial-explicit k = 5, critically damped in mode 1,
+    for ``periods`` periods. Returns the window-mean normal load and tip deflection over the second half of the
+    run, and the static tip of the same plate under the hydrostatic pressure of a depth ``H`` (a function)."""
     from adapters.mps import MPSAdapter
     from adapters.spec import Scene
     from coupler.app.scene import load_scene
@@ -570,26 +565,24 @@ def test_one_sided_hydrostatic_plate_in_the_3d_mps_fluid():
     from coupler.schemes.handles import LocalHandle
     from coupler.schemes.settings import Settings
 
-    l0, depth, a, b, h = 0.02, 0.3, 0.4, 0.2, 0.04
+    depth, a, b, h = 0.3, 0.4, 0.2, 2 * l0
     sc = Scene.coerce(load_scene("hydrostatic_3d", [
-        "output.frames=false", f"fluid.regions.0.box=[[0.0, 0.0, 0.0], [0.2, {b}, {depth}]]",
+        "output.frames=false", f"fluid.spacing={l0}", f"fluid.regions.0.box=[[0.0, 0.0, 0.0], [0.2, {b}, {depth}]]",
         f"tank.interior=[[0.0, 0.0, 0.0], [0.3, {b}, 0.45]]"]))
     plate = sf.Plate(a=a, b=b, thickness=h, E=1e9, nu=0.3, density=8000.0, nx=8, ny=4)
     f1 = plate.natural_frequencies(1)[0][0]
     tab = _table(origin=[0.2 + h / 2, 0.0, 0.0], length=a, width=b, thickness=h, elements=8, elements_width=4,
                  density=8000.0, youngs_modulus=1e9, rayleigh=[4.0 * np.pi * f1, 0.0])   # top face towards -x
     got = []
-    c = Coupling(Settings(k=5, dt_fluid=1e-3, t_end=4.0 / f1, scheme="serial-explicit", accelerator="constant"),
+    c = Coupling(Settings(k=5, dt_fluid=dt, t_end=periods / f1, scheme="serial-explicit", accelerator="constant"),
                  LocalHandle("fluid", MPSAdapter()), LocalHandle("structure", PlateAdapter()),
                  on_window=lambda rec, fo, so: got.append((fo["loads"]["gate"][:, 0].sum(),
                                                            so["output"]["gate"]["tip_deflection"])))
-    c.initialize({"scene": sc.to_dict(("scene", "fluid", "tank", "walls", "probes", "output")), "dt": 1e-3},
-                 {"scene": {"scene": {"dim": 3}, "structure": dict(_SETTINGS, dt=5e-3), "structures": [tab]},
-                  "dt": 5e-3})
+    c.initialize({"scene": sc.to_dict(("scene", "fluid", "tank", "walls", "probes", "output")), "dt": dt},
+                 {"scene": {"scene": {"dim": 3}, "structure": dict(_SETTINGS, dt=5 * dt), "structures": [tab]},
+                  "dt": 5 * dt})
     c.run()
     late = got[len(got) // 2:]
-    F_w = np.mean([g[0] for g in late])
-    assert -F_w == pytest.approx(1000.0 * 9.81 * b * (depth - l0 / 2) ** 2 / 2, rel=0.02)
     pi = plate_interface(c.s_desc["structures"][0], l0)
     z = pi.reference_positions()[:, 2]
 
@@ -599,6 +592,31 @@ def test_one_sided_hydrostatic_plate_in_the_3d_mps_fluid():
         return c.structure.p.plates["gate"].point(plate.solve_static(pi.nodal_loads(None, None, f).ravel()),
                                                   (a, b / 2))[0]
 
-    w = np.mean([g[1] for g in late])
+    return -np.mean([g[0] for g in late]), np.mean([g[1] for g in late]), static_tip
+
+
+def test_one_sided_hydrostatic_plate_in_the_3d_mps_fluid():
+    """l0 = 0.02 m, dt = 1e-3 s, 4 periods. The settled normal load is the hydrostatic force of the depth
+    H - l0/2 (the free surface of the particles sits half a spacing below the fluid block's top),
+    rho g b (H - l0/2)^2 / 2, within 2 % (measured -0.25 %); the tip deflection lies between the static
+    plate's under the depths H - l0/2 (where the particles' pressure vanishes) and H (the block's top),
+    within 5 % of the former: measured 1.031 and 0.908 of them. Against the geometric depth H the deflection
+    converges slowly with l0 (9.2 % -> 7.1 % low at 0.01 m, the slow test below), as the MPS free surface's
+    half-spacing offset does."""
+    l0, depth, b = 0.02, 0.3, 0.2
+    F, w, static_tip = _one_sided_3d(l0, 1e-3, 4.0)
+    assert F == pytest.approx(1000.0 * 9.81 * b * (depth - l0 / 2) ** 2 / 2, rel=0.02)
     assert static_tip(depth) < w < static_tip(depth - l0 / 2) < 0.0
     assert w == pytest.approx(static_tip(depth - l0 / 2), rel=0.05)
+
+
+@pytest.mark.slow
+def test_one_sided_hydrostatic_plate_in_the_3d_mps_fluid_fine():
+    """l0 = 0.01 m (12000 fluid particles, a plate of h = 0.02 m), dt = 5e-4 s, 8 periods, several minutes:
+    measured load 0.990 of rho g b (H - l0/2)^2 / 2, tip 0.992 of the static plate's at the depth H - l0/2
+    and 0.929 of the one at H."""
+    l0, depth, b = 0.01, 0.3, 0.2
+    F, w, static_tip = _one_sided_3d(l0, 5e-4, 8.0)
+    assert F == pytest.approx(1000.0 * 9.81 * b * (depth - l0 / 2) ** 2 / 2, rel=0.02)
+    assert w == pytest.approx(static_tip(depth - l0 / 2), rel=0.05)
+    assert w / static_tip(depth) == pytest.approx(0.929, abs=0.02)
