@@ -211,19 +211,14 @@ class _One:
     def advance(self, h, F):
         """One step ``h`` of the plate (and of its membrane) under the window's nodal loads ``F`` (nn x
         load_columns) plus the scene's own loads; returns the Newton iterations (1: linear)."""
-        nn = self.frame.n_nodes
-        L = F.reshape(nn, self.load_columns)
-        Fb = L[:, :3].ravel()
-        if self.scene_load is None:
-            load_b = Fb
-        else:
-            nb = self.plate.ndof
-            load_b = lambda tt: Fb + self.scene_load(tt)[:nb]                     # noqa: E731
-        its = self.solver.advance(h, load_b).iterations
+        L = F.reshape(self.frame.n_nodes, self.load_columns)
+        Fb, Fm = L[:, :3].ravel(), L[:, 3:].ravel()
+        if self.scene_load is not None:       # the scene's own loads at the end of the step, evaluated once
+            extra = self.scene_load(self.solver.time + h)
+            Fb, Fm = Fb + extra[:self.plate.ndof], Fm + extra[self.plate.ndof:]
+        its = self.solver.advance(h, Fb).iterations
         if self.msolver is not None:
-            Fm = L[:, 3:].ravel()
-            load_m = Fm if self.scene_load is None else (lambda tt: Fm + self.scene_load(tt)[self.plate.ndof:])
-            self.msolver.advance(h, load_m)
+            self.msolver.advance(h, Fm)
         return its
 
     def point(self, u, xy) -> np.ndarray:
