@@ -135,12 +135,12 @@ class Coupling:
         self.shapes = {n: (np.shape(self.kin[n]["x"]), np.shape(self.kin[n]["theta"])) for n in self.names
                        if "x" in self.kin.get(n, {}) and "theta" in self.kin.get(n, {})}
         self.normals = {}
-        self.plate_normals = {}  # a 3D plate's axes (rows e1, e2, n; its reference frame), global
+        self.plate_axes = {}  # a 3D plate's axes (rows e1, e2, n; its reference frame), global
         for st in s_desc.get("structures", []):
             if st.get("kind") == "plate":  # loads (F_w, M_x, M_y): the normal load is the first column
                 self.normals[st["name"]] = np.array([1.0, 0.0])
                 if "axes" in st:
-                    self.plate_normals[st["name"]] = np.asarray(st["axes"], float).reshape(3, 3)
+                    self.plate_axes[st["name"]] = np.asarray(st["axes"], float).reshape(3, 3)
                 continue
             t_ = np.asarray(st.get("direction", (0.0, 1.0)), float)
             t_ = t_ / max(float(np.hypot(*t_)), 1e-300)
@@ -233,7 +233,7 @@ class Coupling:
         rec = WindowRecord(w, t + dt, int(fo["stats"].get("steps", 0)), int(so["stats"].get("steps", 0)), iters,
                            float(res), float(wf), float(ws), int(self.traffic()), time.perf_counter() - t0,
                            int(converged), self._normal_load(fo["loads"]))
-        rec.set_forces(fo.get("interface", {}), fo["loads"], getattr(self, "plate_normals", None))
+        rec.set_forces(fo.get("interface", {}), fo["loads"], getattr(self, "plate_axes", None))
         self.records.append(rec)
         self.window += 1
         self.time = t + dt

@@ -48,17 +48,17 @@ class WindowRecord:
         head = cls.FIELDS[:cls.FIELDS.index("force_fluid_x")]
         return head + tuple(f"force_{q}_{c}" for q in ("fluid", "structure", "face") for c in "xyz")
 
-    def set_forces(self, interface: dict, loads: dict, normals: dict | None = None) -> None:
+    def set_forces(self, interface: dict, loads: dict, plate_axes: dict | None = None) -> None:
         """Fill the force-balance fields from the fluid's ``interface`` output and the window loads.
 
         2D: the loads are the beams' nodal ``(F_x, F_y, M)``; their x, y columns are global forces.
-        3D (the fluid's resultants are 3-vectors): the loads of a plate named in ``normals`` (its reference
+        3D (the fluid's resultants are 3-vectors): the loads of a plate named in ``plate_axes`` (its reference
         axes, rows e1, e2, n, global; or n alone) are ``(F_w, M_x, M_y)``, whose resultant force is ``sum F_w n``,
         or with the plate's membrane ``(F_w, M_x, M_y, F_1, F_2)``, whose resultant is ``sum F_w n + F_1 e1 +
         F_2 e2`` (adapters/plate_interface.py), so that all three columns are forces in the scene frame; other
         loads are taken as global ``(F_x, F_y, F_z, ...)``."""
         ff = [np.asarray(v["force_fluid"], float).reshape(-1) for v in interface.values()]
-        d = 3 if normals or any(v.size == 3 for v in ff) else 2
+        d = 3 if plate_axes or any(v.size == 3 for v in ff) else 2
         if d == 2:
             ff = sum((v[:2] for v in ff), np.zeros(2))
             fp = sum((np.asarray(v["force_face"], float)[:2] for v in interface.values()), np.zeros(2))
@@ -69,7 +69,7 @@ class WindowRecord:
             fs = np.zeros(3)
             for name, F in loads.items():
                 F = np.asarray(F, float).reshape(len(F), -1)
-                axes = (normals or {}).get(name)
+                axes = (plate_axes or {}).get(name)
                 if axes is None:
                     fs = fs + F[:, :3].sum(axis=0)
                     continue
