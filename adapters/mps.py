@@ -146,7 +146,7 @@ class MPSAdapter(Adapter):
         end = data_in.get("end")
         n_steps = max(1, int(round(dt / self.dt)))
         h = dt / n_steps
-        total = {bi.name: np.zeros((bi.n_nodes, 5 if getattr(bi, "membrane", False) else 3)) for bi in self.interfaces}
+        total = {bi.name: np.zeros((bi.n_nodes, getattr(bi, "load_columns", 3))) for bi in self.interfaces}
         balance = {bi.name: np.zeros(2 * self.solver.dim) for bi in self.interfaces}
         states = start
         probe_t, probe_v, frames = [], [], []

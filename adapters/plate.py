@@ -132,7 +132,7 @@ def interface_entry(st: PlateSpec, frame: PlateFrame, root_xy=None, tip_xy=None)
             "n_elements": int(st.elements), "elements": [int(st.elements), int(st.elements_width)],
             "closed": [*st.clamped, *st.simply_supported], "faces": list(st.faces),
             "density": float(st.density), "nodes": frame.nodes_ref.copy(),
-            "membrane": st.has_membrane, "load_columns": 5 if st.has_membrane else 3}
+            "membrane": st.has_membrane, "load_columns": st.load_columns}
 
 
 def plate_interface(entry: dict, spacing: float) -> PlateInterface:
@@ -189,7 +189,7 @@ class _One:
         except sf.StructureInputError as exc:
             raise SceneError(f"structure.{exc.key}", exc.reason) from None
         self.scene_load = build_scene_load(st, i, self.plate, self.frame, self.membrane)
-        self.load_columns = 5 if self.membrane is not None else 3
+        self.load_columns = st.load_columns
         a, b = st.length, st.width
         # the tip: the centre of the edge opposite the first clamped (or supported) one when that edge is
         # free (a cantilever), else the centre of the plate

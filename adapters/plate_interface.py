@@ -276,6 +276,11 @@ class PlateInterface:
         return self.frame.n_nodes
 
     @property
+    def load_columns(self) -> int:
+        """Values per node of :meth:`nodal_loads`: 5 with the membrane, 3 without."""
+        return 5 if self.membrane else 3
+
+    @property
     def nodes_ref(self) -> np.ndarray:
         return self.frame.nodes_ref
 

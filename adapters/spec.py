@@ -239,6 +239,12 @@ class PlateSpec(_Section):
         """The plate carries in-plane loads (``membrane``; absent means the schema's default, true)."""
         return self.membrane is None or bool(self.membrane)
 
+    @property
+    def load_columns(self) -> int:
+        """Values per node of the plate's interface loads: 5 with the membrane, 3 without
+        (adapters/plate_interface.py)."""
+        return 5 if self.has_membrane else 3
+
 
 @dataclass(frozen=True)
 class StructureSettings(_Section):

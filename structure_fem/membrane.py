@@ -37,7 +37,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .errors import StructureInputError
-from .plate import _GAUSS, LinearModel, Plate, shape_functions
+from .plate import _GAUSS, LinearModel, Plate, _jacobian, shape_functions
 
 __all__ = ["Membrane", "q4_membrane_matrices"]
 
@@ -55,13 +55,12 @@ def q4_membrane_matrices(X, E, nu, h, rho):
     M = np.zeros((ne, 8, 8))
     # the incompatible modes' derivatives use the Jacobian of the element centre, scaled by
     # det J0 / det J (Taylor et al. 1976), so that the element passes the patch test
-    _, Nr0, Ns0 = shape_functions(0.0, 0.0)
-    J0 = np.stack([Nr0 @ X, Ns0 @ X], axis=1)
+    J0 = _jacobian(X, 0.0, 0.0)
     det0 = J0[:, 0, 0] * J0[:, 1, 1] - J0[:, 0, 1] * J0[:, 1, 0]
     J0inv = np.linalg.inv(J0)
     for r, s in _GAUSS:
         N, Nr, Ns = shape_functions(r, s)
-        J = np.stack([Nr @ X, Ns @ X], axis=1)
+        J = _jacobian(X, r, s)
         det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]
         if np.any(det <= 0.0):
             raise StructureInputError("mesh", "an element is inverted or degenerate (det J <= 0)")
