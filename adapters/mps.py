@@ -48,6 +48,11 @@ class MPSAdapter(Adapter):
         np.random.seed(int(config.get("seed", 0)))
         self.dt = float(config["dt"])
         self.interface_load = fl.interface_load
+        # fluid.freeze_in_iterations: the steps of a window's first advance after save_state record their
+        # discrete decisions, the advances after restore_state replay them (fluid_mps/switches.py)
+        self.freeze = bool(fl.freeze_in_iterations)
+        self._switch_log = {}
+        self._switch_mode = None
         l0 = fl.spacing
         pos, vel, kind, _ = build_particles(scene)
         self.interfaces = []
@@ -153,13 +158,14 @@ class MPSAdapter(Adapter):
         ppe_iters = 0
         eps = 1e-9 * max(dt, 1e-30)
         try:
+            log = self._switches(n_steps)
             for i in range(1, n_steps + 1):
                 if end is not None:
                     states = {n: interpolate(start[n], end[n], i * h, dt) for n in start}
                 else:
                     states = {n: extrapolate(states[n], h) for n in states}
                 self._place(states)
-                st = self.solver.step(h)
+                st = self.solver.step(h, log[i - 1] if log else None)
                 ppe_iters += st.ppe_iterations
                 loads, forces = self._loads(states)
                 for name, F in loads.items():
@@ -194,6 +200,34 @@ class MPSAdapter(Adapter):
                       "ppe_missed": self.solver.ppe_missed, "ppe_failed": self.solver.ppe_failed,
                       "ppe_worst": float(self.solver.ppe_worst)}}
         return {"loads": loads}
+
+    def _switches(self, n_steps):
+        """The StepSwitches of this advance's steps: new ones to fill (the first advance after
+        save_state), the recorded ones (an advance after restore_state), or None."""
+        from fluid_mps import StepSwitches
+
+        mode, self._switch_mode = self._switch_mode, None
+        if not self.freeze or mode is None:
+            return None
+        kind, tag = mode
+        log = self._switch_log.setdefault(tag, [])
+        if kind == "record" or len(log) != n_steps:
+            log[:] = [StepSwitches() for _ in range(n_steps)]
+        return log
+
+    def save_state(self, tag: str = "window") -> None:
+        """The base class's copy; the next advance records its steps' decisions under ``tag``."""
+        super().save_state(tag)
+        self._switch_mode = ("record", tag)
+
+    def restore_state(self, tag: str = "window") -> None:
+        """The base class's restore; the next advance replays the decisions recorded under ``tag``."""
+        super().restore_state(tag)
+        self._switch_mode = ("replay", tag)
+
+    def import_state(self, data: bytes) -> None:
+        super().import_state(data)
+        self._switch_log, self._switch_mode = {}, None
 
     def _state(self):
         return {"solver": self.solver, "kin": self.kin, "next_frame": self.next_frame,

@@ -129,6 +129,7 @@ class FluidSpec(_Section):
     max_particles: int
     threads: int
     interface_load: str
+    freeze_in_iterations: bool
     adapter: str
     command: tuple
     regions: tuple

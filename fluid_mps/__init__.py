@@ -6,8 +6,9 @@ that of Zhang, Zou & Wan (2017), eqs. 3-10 (see docs/method.md).
 from .kernel import LatticeReference, lattice_reference, weight_np
 from .operators import DUMMY, FLUID, STRUCTURE, WALL
 from .solver import Divergence, MPSParameters, MPSSolver, StepStats, PHASES
+from .switches import StepSwitches
 
 __all__ = [
     "LatticeReference", "lattice_reference", "weight_np", "FLUID", "WALL", "DUMMY", "STRUCTURE",
-    "Divergence", "MPSParameters", "MPSSolver", "StepStats", "PHASES",
+    "Divergence", "MPSParameters", "MPSSolver", "StepStats", "PHASES", "StepSwitches",
 ]

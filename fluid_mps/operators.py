@@ -234,18 +234,68 @@ def collision(pos, vel, nbr, count, kind, distance, restitution, dt, near):
     (:func:`fluid_mps.neighbors.neighbour_table` marks them as it searches); an empty array: any.
     Returns the number of collisions corrected.
     """
+    none = np.zeros(0, np.int64)
+    return _collide(pos, vel, nbr, count, kind, distance, restitution, dt, near, none, none, 0)
+
+
+@njit(cache=True, parallel=True)
+def collision_of_pairs(pos, vel, nbr, count, kind, restitution, dt, ids, pairs, stride):
+    """:func:`collision` on a given set of pairs instead of those closer than the distance:
+    ``pairs`` sorted keys ids[i] * stride + ids[j] (from :func:`close_pairs` of an earlier
+    evaluation of the same step), so that the correction is a smooth function of the positions
+    and velocities (fluid_mps/switches.py). The approach test v_n > 0 is still applied."""
+    return _collide(pos, vel, nbr, count, kind, 0.0, restitution, dt, np.zeros(0, np.bool_), ids, pairs, stride)
+
+
+@njit(cache=True)
+def close_pairs(pos, nbr, count, kind, distance, near, ids, stride):
+    """Sorted keys ids[i] * stride + ids[j] of the pairs (fluid i, any j) closer than ``distance``:
+    the pairs :func:`collision` can act on (``near`` as there)."""
+    n, dim = pos.shape
+    d2 = distance * distance
+    every = near.size == 0
+    found = 0
+    for i in range(n):
+        if kind[i] == FLUID and (every or near[i]):
+            for c in range(count[i]):
+                r2 = pair_r2(pos, i, nbr[i, c], dim)
+                if r2 < d2 and r2 > 0.0:
+                    found += 1
+    out = np.empty(found, np.int64)
+    found = 0
+    for i in range(n):
+        if kind[i] == FLUID and (every or near[i]):
+            for c in range(count[i]):
+                j = nbr[i, c]
+                r2 = pair_r2(pos, i, j, dim)
+                if r2 < d2 and r2 > 0.0:
+                    out[found] = ids[i] * stride + ids[j]
+                    found += 1
+    return np.sort(out)
+
+
+@njit(cache=True, parallel=True)
+def _collide(pos, vel, nbr, count, kind, distance, restitution, dt, near, ids, pairs, stride):
+    """The correction of :func:`collision`; with ``stride`` > 0 the pairs are those listed in
+    ``pairs`` (:func:`collision_of_pairs`), else those closer than ``distance``."""
     n, dim = pos.shape
     dv = np.zeros((n, dim))
     d2 = distance * distance
     hits = 0
     every = near.size == 0
+    listed = stride > 0
     for i in prange(n):
         if kind[i] != FLUID or not (every or near[i]):
             continue
         for c in range(count[i]):
             j = nbr[i, c]
             r2 = pair_r2(pos, i, j, dim)
-            if r2 >= d2 or r2 <= 0.0:
+            if listed:
+                key = ids[i] * stride + ids[j]
+                q = np.searchsorted(pairs, key)
+                if q >= pairs.size or pairs[q] != key or r2 <= 0.0:
+                    continue
+            elif r2 >= d2 or r2 <= 0.0:
                 continue
             r = np.sqrt(r2)
             vn = 0.0

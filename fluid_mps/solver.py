@@ -32,6 +32,7 @@ from numba import njit
 
 from . import operators as ops
 from .integrate import correct, outside, predict, state_health
+from .switches import StepSwitches
 from .kernel import lattice_reference, weight
 from .neighbors import CellGrid, cell_order, neighbour_table
 from .ppe import PPESolver, build_system
@@ -239,9 +240,16 @@ class MPSSolver:
             dt = min(dt, 0.2 * self.p.spacing ** 2 / self.p.viscosity)
         return dt
 
-    def step(self, dt: float) -> StepStats:
-        """Advance by dt (one prediction / PPE / correction step)."""
+    def step(self, dt: float, switches: StepSwitches | None = None) -> StepStats:
+        """Advance by dt (one prediction / PPE / correction step).
+
+        ``switches`` (fluid_mps/switches.py): an empty one records the step's free-surface
+        flags, dry structure particles and colliding pairs; a recorded one imposes them, so
+        that evaluating the same step again from the same state with other structure motion
+        is a smooth function of that motion (the re-iterations of an implicit coupling window).
+        """
         p = self.p
+        replay = switches is not None and switches.recorded
         _use_threads(p.threads)
         tm = {}
         t0 = clock()
@@ -261,7 +269,14 @@ class MPSSolver:
         t2 = clock()
         tm["neighbours"] = t2 - t1
         hits = 0
-        if p.collision:
+        if p.collision and replay:
+            hits = ops.collision_of_pairs(pos, vel, nbr, count, self.kind, p.restitution, dt, self.ids,
+                                          switches.pairs, switches.stride)
+        elif p.collision:
+            if switches is not None:
+                switches.stride = switches.stride_of(self.ids)
+                switches.pairs = ops.close_pairs(pos, nbr, count, self.kind, p.collision_distance * p.spacing,
+                                                 self._near, self.ids, switches.stride)
             hits = ops.collision(pos, vel, nbr, count, self.kind, p.collision_distance * p.spacing, p.restitution, dt,
                                  self._near)
         # 3. number density and free surface
@@ -269,6 +284,9 @@ class MPSSolver:
         surface = ops.free_surface(self.kind, nd, fmag, self.n0, self.f0, p.surface_threshold,
                                    p.surface_beta, p.surface_beta_low)
         dry = ops.structure_dry(pos, nbr, count, self.kind, self._struct_idx, self._struct_normal)
+        if switches is not None:
+            surface = switches.surface(self.ids, surface)
+            dry = switches.dry(self.ids, dry)
         t3 = clock()
         tm["explicit"] += t3 - t2
         # 4. PPE

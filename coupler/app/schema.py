@@ -179,6 +179,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
             "fluid's eq. 3 pressure force, so the structure receives exactly what the fluid loses) or "
             "\"pressure\" (wetted face pressures times face length; docs/method.md).",
             choices=("reaction", "pressure")),
+        "freeze_in_iterations": Key("bool", True, "",
+            "Implicit coupling: every re-iteration of a window keeps the free-surface flags, dry structure "
+            "particles and colliding pairs of the window's first iteration (fluid_mps/switches.py), so that the "
+            "fluid's response is a smooth function of the interface motion and the iterations can converge "
+            "(docs/coupling.md); false decides them again in every iteration."),
         "adapter": Key("str", "mps", "",
             "Fluid participant of a coupled run (docs/coupling.md): \"mps\" (fluid_mps), \"external\" (the "
             "program of fluid.command, speaking docs/protocol.md), \"added_mass\" (a linear added-mass stand-in "
