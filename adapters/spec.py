@@ -259,6 +259,7 @@ class StructureSettings(_Section):
     hht_alpha: float
     newton_tolerance: float
     newton_max_iterations: int
+    newton_bisections: int
     load_steps: int
     initial: str
     output_every: int
@@ -279,6 +280,7 @@ class CouplingSpec(_Section):
     iqn_columns: int
     iqn_reuse: int
     iqn_filter: float
+    predictor: str
     transport: str
     heartbeat_timeout: float
     start_timeout: float

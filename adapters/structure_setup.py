@@ -105,7 +105,7 @@ def build_solver(settings: StructureSettings, beam: sf.Beam) -> sf.BeamSolver:
     try:
         return sf.BeamSolver(beam, scheme=settings.integrator, beta=settings.beta, gamma=settings.gamma,
                              rho_inf=settings.rho_inf, alpha=settings.hht_alpha, tol=settings.newton_tolerance,
-                             max_iter=settings.newton_max_iterations)
+                             max_iter=settings.newton_max_iterations, bisections=settings.newton_bisections)
     except sf.StructureInputError as exc:
         raise SceneError(f"structure.{exc.key}", exc.reason) from None
 

@@ -28,11 +28,12 @@ class StepSwitches:
     later step given the same object uses them instead of deciding again.
     """
 
-    __slots__ = ("surface_by_id", "dry_by_id", "pairs", "stride")
+    __slots__ = ("surface_by_id", "dry_by_id", "clamped_by_id", "pairs", "stride")
 
     def __init__(self):
         self.surface_by_id = None
         self.dry_by_id = None
+        self.clamped_by_id = None
         self.pairs = np.zeros(0, np.int64)  # sorted keys id_i * stride + id_j (fluid_mps.operators.close_pairs)
         self.stride = 0
 
@@ -58,6 +59,13 @@ class StepSwitches:
             self.dry_by_id = _by_id(ids, computed)
             return computed
         return self.dry_by_id[ids]
+
+    def clamped(self, ids, computed):
+        """The particles whose negative pressure is set to zero, like :meth:`surface`."""
+        if self.clamped_by_id is None or not _covers(self.clamped_by_id, ids):
+            self.clamped_by_id = _by_id(ids, computed)
+            return computed
+        return self.clamped_by_id[ids]
 
 
 def _covers(by_id, ids) -> bool:

@@ -155,6 +155,8 @@ class BeamSolver(SolverState):
     beam : the model.
     scheme, beta, gamma, rho_inf, alpha : integrator (see module docstring).
     tol : relative Newton tolerance; max_iter : Newton iteration limit.
+    bisections : a nonlinear step whose Newton iteration fails is done again as two steps of
+        half the size, down to dt / 2**bisections (0: the failure is raised at once).
     t0 : initial time.  The beam starts undeformed at rest; use :meth:`set_initial`.
 
     Loads (argument ``load`` of :meth:`advance`): ``None``; an ndarray (ndof,) of nodal
@@ -164,7 +166,7 @@ class BeamSolver(SolverState):
     """
 
     def __init__(self, beam: Beam, scheme="newmark", beta=0.25, gamma=0.5, rho_inf=0.9,
-                 alpha=-0.05, tol=1e-8, max_iter=30, t0=0.0):
+                 alpha=-0.05, tol=1e-8, max_iter=30, t0=0.0, bisections=0):
         if not isinstance(beam, Beam):
             raise StructureInputError("beam", "must be a structure_fem.Beam")
         self.beam = beam
@@ -177,6 +179,9 @@ class BeamSolver(SolverState):
         self.max_iter = int(max_iter)
         if self.max_iter < 1:
             raise StructureInputError("max_iter", f"must be >= 1, got {max_iter}")
+        self.bisections = int(bisections)
+        if self.bisections < 0:
+            raise StructureInputError("bisections", f"must be >= 0, got {bisections}")
         n = beam.ndof
         z = np.zeros(n)
         self._s = BeamState(float(t0), z.copy(), z.copy(), z.copy(), z.copy(), z.copy(), 0)
@@ -245,8 +250,26 @@ class BeamSolver(SolverState):
             raise StructureInputError("dt", f"must be positive and finite, got {dt}")
         ld = as_load(load)
         if self.beam.nonlinear:
-            return self._advance_newton(dt, ld)
+            return self._advance_split(dt, ld, self.bisections)
         return self._advance_linear(dt, ld)
+
+    def _advance_split(self, dt, ld, depth):
+        """One Newton step of ``dt``; where it fails (and ``depth`` > 0), two steps of dt / 2
+        under the same load, each split again where it fails. On failure the state is unchanged."""
+        try:
+            return self._advance_newton(dt, ld)
+        except NewtonDivergence:
+            if depth <= 0:
+                raise
+        start = self._s
+        try:
+            first = self._advance_split(0.5 * dt, ld, depth - 1)
+            second = self._advance_split(0.5 * dt, ld, depth - 1)
+        except NewtonDivergence:
+            self._s = start
+            raise
+        self.last = StepInfo(first.iterations + second.iterations, second.residual, second.reference, second.time)
+        return self.last
 
     def _kinematics(self, u, dt):
         s, beta, gamma = self._s, self.beta, self.gamma

@@ -227,6 +227,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
             "Relative residual at which Newton-Raphson stops (co-rotational beams).", positive=True, maximum=0.01),
         "newton_max_iterations": Key("int", SOLVER["max_iter"], "",
             "Newton iterations per time or load step before the run is declared diverged.", positive=True),
+        "newton_bisections": Key("int", 4, "",
+            "A time step of a co-rotational beam whose Newton iteration fails is done again as two half steps "
+            "under the same load, down to dt / 2**newton_bisections, before the run is declared diverged (0 = "
+            "never).", minimum=0, maximum=20),
         "load_steps": Key("int", 10, "",
             "Equal load increments of a static analysis (also used for initial = \"static\"); a failed increment "
             "is bisected up to 6 times.", positive=True),
@@ -277,6 +281,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "iqn_filter": Key("float", 0.001, "",
             "implicit, IQN-ILS: drop tolerance of the QR filter: a column whose part independent of the newer "
             "ones is below this fraction of its norm is left out (0 = no filter).", minimum=0.0, maximum=1.0),
+        "predictor": Key("str", "velocity", "",
+            "implicit: the first iterate of a window's interface motion, \"velocity\" (x + dt v) or "
+            "\"acceleration\" (x + dt v + dt^2 a / 2, the eq. 16 extrapolation). The converged window does not "
+            "depend on it; at low density ratio the structure's acceleration changes sign from window to window "
+            "and \"acceleration\" starts far off (docs/coupling.md).", choices=("velocity", "acceleration")),
         "transport": Key("str", "ipc", "",
             "mpsfem run: the three processes talk over \"ipc\" (a socket file) or \"tcp\" (loopback).",
             choices=("ipc", "tcp")),

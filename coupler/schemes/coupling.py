@@ -377,13 +377,13 @@ class Coupling:
         self.fluid.save_state()
         self.structure.save_state()
         start = self.kin
-        # predictor: eq. (16) extrapolation over the window
+        # predictor: constant velocity over the window, or the eq. (16) extrapolation with the acceleration
+        c2 = 0.5 * dt * dt if s.predictor == "acceleration" else 0.0
         guess = {}
         for n in self.names:
             k = start[n]
-            guess[n] = {"x": np.asarray(k["x"]) + dt * np.asarray(k["v"]) + 0.5 * dt * dt * np.asarray(k["a"]),
-                        "theta": np.asarray(k["theta"]) + dt * np.asarray(k["omega"])
-                        + 0.5 * dt * dt * np.asarray(k["alpha"])}
+            guess[n] = {"x": np.asarray(k["x"]) + dt * np.asarray(k["v"]) + c2 * np.asarray(k["a"]),
+                        "theta": np.asarray(k["theta"]) + dt * np.asarray(k["omega"]) + c2 * np.asarray(k["alpha"])}
         d = _pack(guess, self.names, self.scale)
         d_n = _pack(start, self.names, self.scale)
         self.acc.reset()

@@ -38,6 +38,7 @@ class Settings:
     iqn_columns: int = 50
     iqn_reuse: int = 8
     iqn_filter: float = 1e-3
+    predictor: str = "velocity"
     instability_growth: float = 1.5
     instability_windows: int = 6
     instability_floor: float = 1e-3
