@@ -9,7 +9,6 @@ structure's acceleration, which at low density ratio changes sign from window to
 """
 import h5py
 import numpy as np
-import pytest
 
 from coupler.app.scene import load_scene
 from coupler.runs.coupled import run_coupled
