@@ -120,6 +120,7 @@ class FluidSpec(_Section):
     restitution: float
     ppe_method: str
     ppe_tolerance: float
+    ppe_replay_tolerance: float
     ppe_maxiter: int
     ppe_residual_limit: float
     on_ppe_nonconvergence: str

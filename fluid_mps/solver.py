@@ -91,6 +91,9 @@ class MPSParameters:
     restitution: float = 0.2
     ppe_method: str = "amg"
     ppe_tolerance: float = 1.0e-8
+    # the tolerance of a step replayed with recorded switches (fluid_mps/switches.py): an implicit window's
+    # re-iterations, whose coupling residual cannot fall below the PPE's error
+    ppe_replay_tolerance: float = 1.0e-11
     ppe_maxiter: int = 2000
     ppe_residual_limit: float = 1.0e-5  # a solve that ends above max(this, ppe_tolerance) has failed
     on_ppe_nonconvergence: str = "stop"  # "stop": Divergence; "warn": accepted, counted, logged
@@ -297,7 +300,13 @@ class MPSSolver:
             self.g if p.wall_neumann else None, dry)
         t4 = clock()
         tm["ppe_assembly"] = t4 - t3
-        x, iters, res = self.ppe.solve(indptr, indices, data, b, self.pressure_raw[:m])
+        tol = self.ppe.tol
+        if replay:
+            self.ppe.tol = min(tol, p.ppe_replay_tolerance)
+        try:
+            x, iters, res = self.ppe.solve(indptr, indices, data, b, self.pressure_raw[:m])
+        finally:
+            self.ppe.tol = tol
         t5 = clock()
         tm["ppe_solve"] = t5 - t4
         if not np.isfinite(res):

@@ -152,6 +152,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
             "scipy's CG), \"ic0\", \"jacobi\", \"direct\".", choices=PPESolver.METHODS),
         "ppe_tolerance": Key("float", MPS["ppe_tolerance"], "",
             "Relative residual at which the PPE iteration stops.", positive=True, maximum=0.01),
+        "ppe_replay_tolerance": Key("float", MPS["ppe_replay_tolerance"], "",
+            "The PPE tolerance in the re-iterations of an implicit window (fluid.freeze_in_iterations): the "
+            "fluid's response is only as smooth as its PPE solution, and with ppe_tolerance the coupling "
+            "residual of a plate at rest stalled near 1e-6 of its thickness (docs/coupling.md).", positive=True,
+            maximum=0.01),
         "ppe_maxiter": Key("int", MPS["ppe_maxiter"], "", "Iteration limit of the PPE solver.", positive=True),
         "ppe_residual_limit": Key("float", MPS["ppe_residual_limit"], "",
             "A PPE solve that stops at ppe_maxiter with a relative residual above ppe_tolerance is counted "
