@@ -185,7 +185,8 @@ def _table(**kw):
 
 
 _SETTINGS = {"dt": 1e-3, "static": False, "integrator": "newmark", "beta": 0.25, "gamma": 0.5, "rho_inf": 0.9,
-             "hht_alpha": -0.05, "newton_tolerance": 1e-8, "newton_max_iterations": 20, "newton_bisections": 4, "load_steps": 1,
+             "hht_alpha": -0.05, "newton_tolerance": 1e-8, "newton_max_iterations": 20, "newton_bisections": 4,
+             "load_steps": 1,
              "initial": "rest", "output_every": 1, "adapter": "plate", "command": []}
 
 

@@ -234,7 +234,8 @@ def test_set_density_changes_the_frequency(tmp_path):
 
 
 def test_newton_failure_is_reported_and_earlier_output_kept(tmp_path, capsys):
-    p = _scene(tmp_path, t_end=0.5, dt=0.01, structure="newton_max_iterations = 4\nnewton_bisections = 0", force="[0.0, -2.0e4]", ramp=0.2)
+    p = _scene(tmp_path, t_end=0.5, dt=0.01, structure="newton_max_iterations = 4\nnewton_bisections = 0",
+               force="[0.0, -2.0e4]", ramp=0.2)
     rc, _, err = _cli(capsys, "run", p, "--out", tmp_path / "o", "--quiet")
     assert rc == 3
     assert "Traceback" not in err and 'structure "strip"' in err and "time step 2" in err
