@@ -10,7 +10,7 @@ interface unknown by finite differences (step 1e-4 of the window's displacement)
 iteration it prints the relative residual |S(F(d)) - d| / |S(F(d)) - d_n| and the spectral radius
 of the Jacobian. A smooth map converges quadratically; a response that jumps with the iterate
 stalls. Compare `--set fluid.freeze_in_iterations=false` (every iteration decides its free-surface
-flags, colliding pairs and clamped pressures again).
+flags, dry structure particles and colliding pairs again).
 """
 from __future__ import annotations
 

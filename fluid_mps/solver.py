@@ -328,12 +328,8 @@ class MPSSolver:
         raw[:m] = x
         pressure = raw.copy()
         pressure[:m][~active] = 0.0
-        if p.negative_pressure == "clamp":
-            if switches is not None:
-                clamped = switches.clamped(self.ids, pressure < 0.0)
-                pressure[clamped] = 0.0
-            else:
-                np.maximum(pressure, 0.0, out=pressure)
+        if p.negative_pressure == "clamp":  # not recorded: a frozen clamp set keeps tension (see switches.py)
+            np.maximum(pressure, 0.0, out=pressure)
         if self._struct_idx.size:
             ops.extrapolate_dry(pos, pressure, nbr, count, self.kind, dry, p.re, self.g, p.density,
                                 self._struct_idx)

@@ -15,6 +15,11 @@ again from the same state: within the re-iterations of one coupling window the
 fluid's response is then a smooth function of the interface motion. A flag that
 would flip between two such iterations is one at its threshold, where either
 value is the model's own.
+
+The clamp of negative pressures to zero (``negative_pressure = "clamp"``) is a kink, not a jump,
+and is decided again in every evaluation: a recorded clamp set would keep, in the re-iterations,
+the tension of particles that went negative only there (measured: the settled load of a plate
+wet on one side fell by 1 %).
 """
 from __future__ import annotations
 
@@ -28,12 +33,11 @@ class StepSwitches:
     later step given the same object uses them instead of deciding again.
     """
 
-    __slots__ = ("surface_by_id", "dry_by_id", "clamped_by_id", "pairs", "stride")
+    __slots__ = ("surface_by_id", "dry_by_id", "pairs", "stride")
 
     def __init__(self):
         self.surface_by_id = None
         self.dry_by_id = None
-        self.clamped_by_id = None
         self.pairs = np.zeros(0, np.int64)  # sorted keys id_i * stride + id_j (fluid_mps.operators.close_pairs)
         self.stride = 0
 
@@ -59,13 +63,6 @@ class StepSwitches:
             self.dry_by_id = _by_id(ids, computed)
             return computed
         return self.dry_by_id[ids]
-
-    def clamped(self, ids, computed):
-        """The particles whose negative pressure is set to zero, like :meth:`surface`."""
-        if self.clamped_by_id is None or not _covers(self.clamped_by_id, ids):
-            self.clamped_by_id = _by_id(ids, computed)
-            return computed
-        return self.clamped_by_id[ids]
 
 
 def _covers(by_id, ids) -> bool:

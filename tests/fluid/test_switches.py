@@ -6,6 +6,7 @@ smooth function of the perturbation (what lets an implicit coupling window conve
 tests/coupling/test_implicit_real_scenes.py).
 """
 import copy
+import dataclasses
 
 import numpy as np
 import pytest
@@ -34,7 +35,9 @@ def _by_id(s, flags):
 
 
 def test_a_replayed_step_repeats_the_recorded_one_bit_for_bit(splashing):
+    """(With the replay's PPE tolerance that of the recorded step; by default a replay solves to 1e-11.)"""
     a, b = copy.deepcopy(splashing), copy.deepcopy(splashing)
+    b.p = dataclasses.replace(b.p, ppe_replay_tolerance=b.p.ppe_tolerance)
     sw = StepSwitches()
     st_a = a.step(0.002, sw)
     assert sw.recorded and sw.pairs.size > 0
@@ -46,6 +49,11 @@ def test_a_replayed_step_repeats_the_recorded_one_bit_for_bit(splashing):
     c = copy.deepcopy(splashing)
     c.step(0.002)
     np.testing.assert_array_equal(c.pos, a.pos)
+    # by default the replay's PPE goes on to 1e-11: the same step within the PPE's error
+    d = copy.deepcopy(splashing)
+    d.step(0.002, sw)
+    assert np.abs(d.pos - a.pos).max() < 1e-6 * splashing.p.spacing
+    assert 0 < np.abs(d.pressure - a.pressure).max() < 1e-5 * np.abs(a.pressure).max()
 
 
 def test_replayed_decisions_are_imposed_on_a_perturbed_state(splashing):

@@ -136,3 +136,29 @@ def test_initial_acceleration_gravity():
     np.testing.assert_array_equal(s.a[:3], 0.0)
     # the total inertia force of the free part carries the weight minus the root reaction
     assert np.sum(s.node_accelerations()[:, 1]) < 0.0
+
+
+def test_a_failed_newton_step_is_split_in_halves_when_allowed():
+    """bisections = 0: a step of a co-rotational cantilever under a sudden tip load too large for 3 Newton
+    iterations raises and leaves the state unchanged; bisections = 5: the same call succeeds through
+    steps of dt / 2, dt / 4 ... where needed and lands where fine steps land."""
+    beam = unit_beam(10, "corotational", slenderness=100.0)
+    load = sf.TipForce((0.0, -10.0 * beam.EI))
+    strict = sf.BeamSolver(beam, max_iter=3)
+    with pytest.raises(sf.NewtonDivergence):
+        strict.advance(0.05, load)
+    assert strict.time == 0.0 and np.all(strict.state().u == 0.0)
+    split = sf.BeamSolver(beam, max_iter=3, bisections=5)
+    info = split.advance(0.05, load)
+    assert split.time == pytest.approx(0.05) and info.time == pytest.approx(0.05)
+    assert info.iterations > 3  # the iterations of the partial steps together
+    fine = sf.BeamSolver(beam, max_iter=30)
+    for _ in range(16):
+        fine.advance(0.05 / 16, load)
+    tip = fine.tip_displacement()
+    assert np.linalg.norm(tip) > 1e-3 * beam.length
+    np.testing.assert_allclose(split.tip_displacement(), tip, rtol=0.05, atol=0.02 * np.linalg.norm(tip))
+    with pytest.raises(sf.NewtonDivergence):  # not enough halvings: still raised, state unchanged
+        sf.BeamSolver(beam, max_iter=3, bisections=1).advance(0.05, load)
+    with pytest.raises(sf.StructureInputError):
+        sf.BeamSolver(beam, bisections=-1)
