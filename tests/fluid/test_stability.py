@@ -92,24 +92,20 @@ def test_implicit_iqn_ils_converges_every_window_at_ratio_0_1(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("ratio, converged", [(0.03, True), (0.01, False)])
-def test_implicit_iqn_ils_lowest_ratios(tmp_path, ratio, converged):
-    """Full run (0.6 s; 15-35 s each): 0.03 converges every window; 0.01 completes with a few of
-    60 windows at the 30-iteration cap (4 measured) when told to accept them (coupling.on_nonconvergence =
-    "warn"; the default stops there)."""
-    res, d = _coupled(tmp_path, f"im_{ratio}", f"structures.0.density={ratio * RHO_F}", "coupling.scheme=implicit",
-                      'coupling.on_nonconvergence="warn"')
+@pytest.mark.parametrize("ratio", [0.03, 0.01, 0.005])
+def test_implicit_iqn_ils_lowest_ratios(tmp_path, ratio):
+    """Full run (0.6 s; 5-40 s each) with the default on_nonconvergence = "stop": every window
+    converges (measured 4.1-4.5 iterations a window, at most 9). Before the fluid replayed its
+    decisions in re-iterations, 0.01 and 0.005 had 3-4 of 60 windows at the 30-iteration cap."""
+    res, d = _coupled(tmp_path, f"im_{ratio}", f"structures.0.density={ratio * RHO_F}", "coupling.scheme=implicit")
     assert res.status == "completed", res.message
     assert _finite(d)
-    assert 1e-3 < np.abs(d["tip"][:, 0]).max() < 0.03
+    assert 1e-3 < np.abs(d["tip"][:, 0]).max() < 0.03  # measured 6.8-7.7 mm
     with h5py.File(tmp_path / f"im_{ratio}" / "results.h5") as f:
-        at_cap = int((f["coupling/windows/converged"][()] == 0).sum())
-        assert int(f.attrs["nonconverged_windows"]) == at_cap
-    assert np.all(d["iterations"][d["residual"] > 1e-4] >= 30)
-    if converged:
-        assert d["residual"].max() <= 1e-4 and at_cap == 0
-    else:
-        assert 1 <= at_cap <= 8
+        assert int(f.attrs["nonconverged_windows"]) == 0
+        assert f["coupling/windows/converged"][()].all()
+    assert d["residual"].max() <= 1e-4
+    assert d["iterations"].mean() < 6.0
 
 
 # ------------------------------------------------------------- k from 1 to 100
