@@ -54,7 +54,7 @@ def test_defaults_are_the_solvers_own():
     mps = {f.name: f.default for f in dataclasses.fields(MPSParameters) if f.default is not dataclasses.MISSING}
     fluid = schema.SCHEMA["fluid"]
     shared = [k for k in mps if k in fluid]
-    assert len(shared) == 24
+    assert len(shared) == 25
     for k in shared:
         assert fluid[k].default == (list(mps[k]) if isinstance(mps[k], tuple) else mps[k]), k
     beam, st = sf.Beam(), schema.ARRAYS["structures"]
