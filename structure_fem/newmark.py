@@ -156,7 +156,8 @@ class BeamSolver(SolverState):
     scheme, beta, gamma, rho_inf, alpha : integrator (see module docstring).
     tol : relative Newton tolerance; max_iter : Newton iteration limit.
     bisections : a nonlinear step whose Newton iteration fails is done again as two steps of
-        half the size, down to dt / 2**bisections (0: the failure is raised at once).
+        half the size, down to dt / 2**bisections (0: the failure is raised at once; the error
+        names the step asked for either way).
     t0 : initial time.  The beam starts undeformed at rest; use :meth:`set_initial`.
 
     Loads (argument ``load`` of :meth:`advance`): ``None``; an ndarray (ndof,) of nodal
@@ -166,7 +167,7 @@ class BeamSolver(SolverState):
     """
 
     def __init__(self, beam: Beam, scheme="newmark", beta=0.25, gamma=0.5, rho_inf=0.9,
-                 alpha=-0.05, tol=1e-8, max_iter=30, t0=0.0, bisections=0):
+                 alpha=-0.05, tol=1e-8, max_iter=30, t0=0.0, bisections=4):
         if not isinstance(beam, Beam):
             raise StructureInputError("beam", "must be a structure_fem.Beam")
         self.beam = beam
@@ -249,9 +250,16 @@ class BeamSolver(SolverState):
         if not (dt > 0.0 and math.isfinite(dt)):
             raise StructureInputError("dt", f"must be positive and finite, got {dt}")
         ld = as_load(load)
-        if self.beam.nonlinear:
+        if not self.beam.nonlinear:
+            return self._advance_linear(dt, ld)
+        try:
             return self._advance_split(dt, ld, self.bisections)
-        return self._advance_linear(dt, ld)
+        except NewtonDivergence as exc:
+            if not self.bisections:
+                raise
+            s = self._s  # unchanged: the error names the step asked for
+            raise NewtonDivergence(s.step + 1, s.t + dt, exc.iterations, exc.residual,
+                                   detail=f"nor in 2**{self.bisections} steps of dt/2**{self.bisections}") from None
 
     def _advance_split(self, dt, ld, depth):
         """One Newton step of ``dt``; where it fails (and ``depth`` > 0), two steps of dt / 2

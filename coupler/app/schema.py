@@ -60,7 +60,7 @@ MPS = _code_defaults(MPSParameters)  # [fluid] keys that are MPS parameters
 BEAM = {"direction": (0.0, 1.0), "nu": 0.3, "n_elements": 20, "rayleigh": (0.0, 0.0), "geometry": "corotational",
         "plane_strain": False, "rayleigh_stiffness": "material"}  # structure_fem.Beam argument -> default
 SOLVER = {"scheme": "newmark", "beta": 0.25, "gamma": 0.5, "rho_inf": 0.9, "alpha": -0.05, "tol": 1.0e-8,
-          "max_iter": 30}  # structure_fem.BeamSolver argument -> default
+          "max_iter": 30, "bisections": 4}  # structure_fem.BeamSolver argument -> default
 INTEGRATORS = ("newmark", "generalized-alpha", "hht")  # BeamSolver(scheme=...)
 GEOMETRIES = ("corotational", "linear")  # structure_fem.beam.GEOMETRIES
 RAYLEIGH_STIFFNESS = ("material", "tangent", "initial")  # structure_fem.beam.RAYLEIGH_STIFFNESS
@@ -232,7 +232,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
             "Relative residual at which Newton-Raphson stops (co-rotational beams).", positive=True, maximum=0.01),
         "newton_max_iterations": Key("int", SOLVER["max_iter"], "",
             "Newton iterations per time or load step before the run is declared diverged.", positive=True),
-        "newton_bisections": Key("int", 4, "",
+        "newton_bisections": Key("int", SOLVER["bisections"], "",
             "A time step of a co-rotational beam whose Newton iteration fails is done again as two half steps "
             "under the same load, down to dt / 2**newton_bisections, before the run is declared diverged (0 = "
             "never).", minimum=0, maximum=20),

@@ -144,7 +144,7 @@ def test_a_failed_newton_step_is_split_in_halves_when_allowed():
     steps of dt / 2, dt / 4 ... where needed and lands where fine steps land."""
     beam = unit_beam(10, "corotational", slenderness=100.0)
     load = sf.TipForce((0.0, -10.0 * beam.EI))
-    strict = sf.BeamSolver(beam, max_iter=3)
+    strict = sf.BeamSolver(beam, max_iter=3, bisections=0)
     with pytest.raises(sf.NewtonDivergence):
         strict.advance(0.05, load)
     assert strict.time == 0.0 and np.all(strict.state().u == 0.0)
@@ -152,7 +152,7 @@ def test_a_failed_newton_step_is_split_in_halves_when_allowed():
     info = split.advance(0.05, load)
     assert split.time == pytest.approx(0.05) and info.time == pytest.approx(0.05)
     assert info.iterations > 3  # the iterations of the partial steps together
-    fine = sf.BeamSolver(beam, max_iter=30)
+    fine = sf.BeamSolver(beam, max_iter=30, bisections=0)
     for _ in range(16):
         fine.advance(0.05 / 16, load)
     tip = fine.tip_displacement()

@@ -73,7 +73,7 @@ def test_static_newton_divergence_names_step():
 def test_dynamic_newton_divergence_names_step_and_time():
     b = sf.Beam(direction=(0, 1), length=1.0, thickness=0.01, density=1000.0, E=1e9,
                 n_elements=20)
-    s = sf.BeamSolver(b, max_iter=2)
+    s = sf.BeamSolver(b, max_iter=2, bisections=0)
     s.advance(1e-3)
     st = s.state()
     with pytest.raises(NewtonDivergence) as exc:
@@ -84,3 +84,10 @@ def test_dynamic_newton_divergence_names_step_and_time():
     # the state is unchanged after the failure
     np.testing.assert_array_equal(s.state().u, st.u)
     assert s.time == pytest.approx(1e-3)
+    # with halvings of the step that do not help either, the error still names the step asked for
+    s2 = sf.BeamSolver(b, max_iter=1, bisections=2)
+    s2.advance(1e-3)
+    with pytest.raises(NewtonDivergence) as exc:
+        s2.advance(0.05, sf.TipForce((50.0, 0.0)))
+    assert exc.value.step == 2 and "t = 0.051" in str(exc.value) and "2**2 steps of dt/2**2" in str(exc.value)
+    assert s2.time == pytest.approx(1e-3)
