@@ -101,6 +101,70 @@ def aggregate(indptr, indices):
 
 
 @njit(cache=True)
+def coarse_factor(A):
+    """The coarsest level's solver: an (n, n + 1) array holding the LU factors of P A with partial
+    pivoting (unit-diagonal L below the diagonal, U on and above it) and, in its last column, the
+    row of A each row of P A came from, or (zeros, False) when a pivot is below 1e-14 of the
+    largest entry. One fixed order of operations: the same bits for any number of threads, which
+    LAPACK's inverse does not give from about 150 unknowns on."""
+    n = A.shape[0]
+    out = np.zeros((n, n + 1))
+    a = A.copy()
+    perm = np.arange(n)
+    scale = 0.0
+    for i in range(n):
+        for j in range(n):
+            scale = max(scale, abs(a[i, j]))
+    if n == 0 or scale == 0.0:
+        return out, n == 0
+    for c in range(n):
+        p = c
+        for r in range(c + 1, n):
+            if abs(a[r, c]) > abs(a[p, c]):
+                p = r
+        if abs(a[p, c]) <= 1e-14 * scale:
+            return out, False
+        if p != c:
+            for j in range(n):
+                a[c, j], a[p, j] = a[p, j], a[c, j]
+            perm[c], perm[p] = perm[p], perm[c]
+        d = 1.0 / a[c, c]
+        for r in range(c + 1, n):
+            f = a[r, c] * d
+            a[r, c] = f
+            if f != 0.0:
+                for j in range(c + 1, n):
+                    a[r, j] -= f * a[c, j]
+    out[:, :n] = a
+    for i in range(n):
+        out[i, n] = perm[i]
+    return out, True
+
+
+@njit(cache=True)
+def _coarse_solve(coarse, b, x, o, n):
+    """x[o:o+n] = A^-1 b[o:o+n] with :func:`coarse_factor`'s array, or with an explicit (pseudo)
+    inverse in its first n columns when the last column is -1."""
+    if n > 0 and coarse[0, n] < 0.0:
+        for i in range(n):
+            s = 0.0
+            for j in range(n):
+                s += coarse[i, j] * b[o + j]
+            x[o + i] = s
+        return
+    for i in range(n):  # L y = P b
+        s = b[o + int(coarse[i, n])]
+        for j in range(i):
+            s -= coarse[i, j] * x[o + j]
+        x[o + i] = s
+    for i in range(n - 1, -1, -1):  # U x = y
+        s = x[o + i]
+        for j in range(i + 1, n):
+            s -= coarse[i, j] * x[o + j]
+        x[o + i] = s / coarse[i, i]
+
+
+@njit(cache=True)
 def _lanczos(indptr, indices, data, steps):
     """Tridiagonal (alpha, beta) of ``steps`` Lanczos steps on S = D^-1/2 A D^-1/2.
 
@@ -260,7 +324,7 @@ def _level(lev, fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, dinv, v_off):
 
 @njit(cache=True)
 def _vcycle(fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn_off,
-            r_p, r_i, r_d, rp_off, rn_off, dinv, coarse_inv, sizes, v_off, b, x, res, fused_fine):
+            r_p, r_i, r_d, rp_off, rn_off, dinv, coarse, sizes, v_off, b, x, res, fused_fine):
     """x = V(b): the V(1,1) cycle over the stacked level arrays (see :class:`Hierarchy`).
 
     ``fused_fine``: the fine pre-smoothing and its residual in one pass (:func:`_smooth_from_zero`,
@@ -293,13 +357,7 @@ def _vcycle(fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn
               r_d[rn_off[lev]:rn_off[lev + 1]], res, o, b, oc, False)
     # coarse solve
     lev = nlev - 1
-    n = sizes[lev]
-    o = v_off[lev]
-    for i in range(n):
-        s = 0.0
-        for j in range(n):
-            s += coarse_inv[i, j] * b[o + j]
-        x[o + i] = s
+    _coarse_solve(coarse, b, x, v_off[lev], sizes[lev])
     for lev in range(nlev - 2, -1, -1):
         n = sizes[lev]
         o = v_off[lev]
@@ -322,7 +380,7 @@ def _dot(a, b):
 @njit(cache=True)
 def _pcg(indptr, indices, data, b, x, tol, maxiter,
          a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn_off,
-         r_p, r_i, r_d, rp_off, rn_off, dinv, coarse_inv, sizes, v_off, fused_fine):
+         r_p, r_i, r_d, rp_off, rn_off, dinv, coarse, sizes, v_off, fused_fine):
     """Conjugate gradients on A x = b preconditioned by one V-cycle per iteration.
 
     Stops when |r| <= tol |b| (the recursively updated residual, as scipy's
@@ -354,7 +412,7 @@ def _pcg(indptr, indices, data, b, x, tol, maxiter,
     q = np.empty(m)
     p = np.empty(m)
     _vcycle(indptr, indices, data, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn_off,
-            r_p, r_i, r_d, rp_off, rn_off, dinv, coarse_inv, sizes, v_off, vb, vx, vr, fused_fine)
+            r_p, r_i, r_d, rp_off, rn_off, dinv, coarse, sizes, v_off, vb, vx, vr, fused_fine)
     p[:] = z
     rz = _dot(r, z)
     it = 0
@@ -379,7 +437,7 @@ def _pcg(indptr, indices, data, b, x, tol, maxiter,
         if res <= tol:
             break
         _vcycle(indptr, indices, data, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn_off,
-                r_p, r_i, r_d, rp_off, rn_off, dinv, coarse_inv, sizes, v_off, vb, vx, vr, fused_fine)
+                r_p, r_i, r_d, rp_off, rn_off, dinv, coarse, sizes, v_off, vb, vx, vr, fused_fine)
         rz_new = _dot(r, z)
         beta = rz_new / rz
         rz = rz_new
@@ -439,10 +497,9 @@ class Hierarchy:
 
     def _set_levels(self, levels):
         dense = csr_to_dense(*levels[-1], self.sizes[-1])
-        try:
-            self._coarse = np.linalg.inv(dense)
-        except np.linalg.LinAlgError:
-            self._coarse = np.linalg.pinv(dense)
+        self._coarse, ok = coarse_factor(dense)
+        if not ok:  # singular: its pseudo-inverse, marked by -1 in the last column
+            self._coarse = np.concatenate([np.linalg.pinv(dense), -np.ones((len(dense), 1))], axis=1)
         self._A = _stack(levels[1:])
         self._dinv = np.zeros(self._voff[-1])
         for lev in range(1, len(levels)):
@@ -463,6 +520,9 @@ class Hierarchy:
         """
         if indptr.size - 1 != self.size:
             raise ValueError("matrix size differs from the hierarchy's")
+        c = self._coarse
+        if c.shape[1] == c.shape[0]:  # a hierarchy of a checkpoint from before coarse_factor: an inverse
+            self._coarse = c = np.concatenate([c, -np.ones((len(c), 1))], axis=1)
         # unsigned indices spare numba the negative-index check in every gather (about 25 % faster)
         return _pcg(indptr.astype(np.uint32), indices.astype(np.uint32), data, b, x, tol, maxiter,
                     *self._A, *self._P, *self._R, self._dinv, self._coarse, self._sizes, self._voff,

@@ -67,14 +67,15 @@ STORED = {
 
 # walhorn_obstacle to 0.2 s (stored above from 8a9b005 until 2026-12-22) ends after the impact, where the flow
 # amplifies round-off: a change of 1e-10 in the beam's Newton tolerance moves its last p_max by 90 %, and the
-# numpy 2.4 / scipy 1.17 of that day moved it from 6128 to 5180 Pa on the unchanged code. To 0.16 s (the
-# obstacle loaded, -313 N/m) the same perturbation moves every number by less than 1e-8; stored from 6977c79
-# (the last commit before the plate's membrane; 2D code unchanged since) with numpy 2.4.6, scipy 1.17.1 and
-# held to rel 1e-6, as the 3D scenes
+# numpy 2.4 / scipy 1.17 of that day moved it from 6128 to 5180 Pa on the unchanged code. It now runs to 0.16 s,
+# held to rel 1e-6 as the 3D scenes; but the fluid's own round-off is amplified before that: the coarsest AMG
+# level's LU of 2026-12-23 (fluid_mps.amg.coarse_factor, which replaced LAPACK's inverse because that rounded
+# differently with the number of BLAS threads) moved p_max 9589 -> 6093 Pa and the load -313 -> -161 N/m. So
+# these numbers hold the code's arithmetic bit for bit, not a physical tolerance; stored from that commit
 STORED_LATER = {
-    'walhorn_obstacle': {'steps': 320, 't_final': 0.16, 'p_max': 9589.105126030969, 'y_mean': 0.08405377489192617,
-                         'speed_max': 3.572361665548268, 'tip_obstacle': [0.003354816868422493, -4.55979834940406e-05],
-                         'load': -313.3088092069911},
+    'walhorn_obstacle': {'steps': 320, 't_final': 0.16, 'p_max': 6093.176599018116, 'y_mean': 0.0840295813577544,
+                         'speed_max': 3.5014653992836156,
+                         'tip_obstacle': [0.0032931420447108567, -4.47922111575757e-05], 'load': -161.05314473962488},
 }
 
 # the 3D scenes came after the refactor: their numbers are from the commit that added them (2D unaffected),

@@ -131,3 +131,50 @@ def test_fused_fine_smoothing_gives_the_same_residual_and_solve():
     itb, resb = H.solve(ip, ii, dd, b, xb, 1e-10, 200, fused_fine=True)
     assert ita == itb and resa <= 1e-10 and resb <= 1e-10
     assert np.abs(xa - xb).max() <= 1e-8 * np.abs(xa).max()
+
+
+def test_coarse_factor_solves_like_lapack_and_falls_back_when_singular():
+    rng = np.random.default_rng(2)
+    A = rng.normal(size=(120, 120))
+    A = A @ A.T + 120 * np.eye(120)
+    c, ok = amg.coarse_factor(A)
+    assert ok and c.shape == (120, 121)
+    b, x = rng.normal(size=130), np.zeros(130)
+    amg._coarse_solve(c, b, x, 10, 120)  # at an offset, as in the stacked level arrays
+    np.testing.assert_allclose(x[10:], np.linalg.solve(A, b[10:]), rtol=1e-12, atol=1e-12)
+    assert not amg.coarse_factor(np.array([[1.0, 2.0], [2.0, 4.0]]))[1]
+
+
+_BITS = """
+import hashlib, sys
+import numpy as np
+sys.path.insert(0, {root!r})
+from tests.fluid.test_amg import as_arrays, poisson2d
+from fluid_mps import amg
+ip, ii, dd = as_arrays(poisson2d(40, shift=0.01))
+H = amg.Hierarchy(ip, ii, dd, max_coarse=300)
+b = np.sin(np.arange(ip.size - 1) * 0.37)
+x = np.zeros_like(b)
+H.solve(ip, ii, dd, b, x, 1e-10, 200)
+print(H.sizes[-1], hashlib.md5(x.tobytes()).hexdigest())
+"""
+
+
+def test_amg_solution_has_the_same_bits_for_any_number_of_blas_threads():
+    """LAPACK's inverse of the coarsest matrix (up to 300 unknowns) rounded differently with 1 and 2
+    OpenBLAS threads, so a run in one process (2 threads) and in three (peers at 1) drifted apart."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = str(Path(__file__).resolve().parents[2])
+    out = []
+    for threads in ("1", "2"):
+        env = dict(os.environ, OPENBLAS_NUM_THREADS=threads, OMP_NUM_THREADS=threads)
+        r = subprocess.run([sys.executable, "-c", _BITS.format(root=root)], env=env, capture_output=True, text=True,
+                           timeout=300)
+        assert r.returncode == 0, r.stderr
+        out.append(r.stdout.split())
+    assert int(out[0][0]) >= 150  # a coarse level large enough for threaded LAPACK to differ
+    assert out[0] == out[1]
