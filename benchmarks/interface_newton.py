@@ -3,8 +3,8 @@
     python benchmarks/interface_newton.py [SCENE] [--window W] [--set key=value ...] [--newton 6]
 
 runs the scene (default: walhorn_obstacle at structures.0.density = 50, implicit, "warn") up to
-window W (default 145, an impact window that stalled at a residual of 3e-3 before the fluid's
-decisions were frozen in re-iterations) and solves that window again by Newton's method on the
+window W (default 141, an impact window that stalls at a residual of 1e-2 when the fluid decides
+again in every iteration) and solves that window again by Newton's method on the
 interface fixed point d = S(F(d)), from the window's predictor, with the Jacobian of every
 interface unknown by finite differences (step 1e-4 of the window's displacement). For each Newton
 iteration it prints the relative residual |S(F(d)) - d| / |S(F(d)) - d_n| and the spectral radius
@@ -34,7 +34,7 @@ class _Done(Exception):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scene", nargs="?", default="walhorn_obstacle")
-    ap.add_argument("--window", type=int, default=145)
+    ap.add_argument("--window", type=int, default=141)
     ap.add_argument("--set", action="append", default=[])
     ap.add_argument("--newton", type=int, default=6)
     a = ap.parse_args(argv)

@@ -49,8 +49,11 @@ def test_without_the_frozen_decisions_the_same_run_stalls_and_stops(tmp_path):
 
 def test_walhorn_obstacle_at_density_ratio_0_05_completes_with_every_window_converged(tmp_path):
     """The issue's case: structures.0.density = 50 (ratio 0.05), implicit, to 0.3 s. Before: 22 of 208
-    windows unconverged, then the fluid diverged at 0.209 s."""
-    res, d = _run(tmp_path, "walhorn_obstacle", "scene.t_end=0.3", "structures.0.density=50.0")
+    windows unconverged, then the fluid diverged at 0.209 s. An impact window takes up to 27 iterations
+    here (of the default 30), and the flow amplifies round-off (tests/app/test_builtin_scenes.py), so
+    coupling.max_iterations = 50 leaves headroom for another machine's libraries."""
+    res, d = _run(tmp_path, "walhorn_obstacle", "scene.t_end=0.3", "structures.0.density=50.0",
+                  "coupling.max_iterations=50")
     assert res.status == "completed", res.message
     assert len(d["converged"]) == 300 and d["converged"].all() and d["nonconverged"] == 0
     assert d["iterations"].mean() < 8.0  # measured 5.4
