@@ -57,10 +57,7 @@ def main(argv=None):
             return S._pack(so["kinematics"], self.names, self.scale)
 
         d_n = S._pack(start, self.names, self.scale)
-        c2 = 0.5 * dt * dt if self.s.predictor == "acceleration" else 0.0
-        guess = {n: {"x": np.asarray(k["x"]) + dt * np.asarray(k["v"]) + c2 * np.asarray(k["a"]),
-                     "theta": np.asarray(k["theta"]) + dt * np.asarray(k["omega"]) + c2 * np.asarray(k["alpha"])}
-                 for n, k in start.items()}
+        guess = S.predict(start, dt, self.s.predictor)
         d = S._pack(guess, self.names, self.scale)
         scale = float(np.linalg.norm(fs(d) - d_n))
         print(f"{len(d)} interface unknowns; Newton from the predictor:")

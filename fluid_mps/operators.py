@@ -219,7 +219,7 @@ def pressure_gradient(pos, p, nbr, count, re, n0, kind, use_min):
     return out
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def collision(pos, vel, nbr, count, kind, distance, restitution, dt, near):
     """Collision model of Lee et al. (2011), applied to fluid particles.
 
@@ -238,7 +238,7 @@ def collision(pos, vel, nbr, count, kind, distance, restitution, dt, near):
     return _collide(pos, vel, nbr, count, kind, distance, restitution, dt, near, none, none, 0)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def collision_of_pairs(pos, vel, nbr, count, kind, restitution, dt, ids, pairs, stride):
     """:func:`collision` on a given set of pairs instead of those closer than the distance:
     ``pairs`` sorted keys ids[i] * stride + ids[j] (from :func:`close_pairs` of an earlier

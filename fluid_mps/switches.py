@@ -52,17 +52,21 @@ class StepSwitches:
 
     def surface(self, ids, computed):
         """The free-surface flags of particles ``ids``: the recorded ones, or ``computed`` (then recorded)."""
-        if self.surface_by_id is None or not _covers(self.surface_by_id, ids):
-            self.surface_by_id = _by_id(ids, computed)
-            return computed
-        return self.surface_by_id[ids]
+        self.surface_by_id, flags = _kept(self.surface_by_id, ids, computed)
+        return flags
 
     def dry(self, ids, computed):
         """The dry-structure mask of particles ``ids``, like :meth:`surface`."""
-        if self.dry_by_id is None or not _covers(self.dry_by_id, ids):
-            self.dry_by_id = _by_id(ids, computed)
-            return computed
-        return self.dry_by_id[ids]
+        self.dry_by_id, flags = _kept(self.dry_by_id, ids, computed)
+        return flags
+
+
+def _kept(by_id, ids, computed):
+    """(the record by id, the flags of ``ids``): ``by_id`` and its flags where it holds every id of
+    ``ids``, else a new record of ``computed`` and ``computed`` itself."""
+    if by_id is not None and _covers(by_id, ids):
+        return by_id, by_id[ids]
+    return _by_id(ids, computed), computed
 
 
 def _covers(by_id, ids) -> bool:

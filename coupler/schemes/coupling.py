@@ -88,6 +88,16 @@ def _unpack(d: np.ndarray, names, sizes, scale, shapes=None) -> dict:
     return out
 
 
+def predict(start: dict, dt: float, predictor: str = "velocity") -> dict:
+    """The first iterate of an implicit window: each structure's x and theta after ``dt`` at
+    constant velocity (``"velocity"``) or with the eq. (16) extrapolation of the acceleration too
+    (``"acceleration"``: x + dt v + dt^2 a / 2)."""
+    c2 = 0.5 * dt * dt if predictor == "acceleration" else 0.0
+    return {n: {"x": np.asarray(k["x"]) + dt * np.asarray(k["v"]) + c2 * np.asarray(k["a"]),
+                "theta": np.asarray(k["theta"]) + dt * np.asarray(k["omega"]) + c2 * np.asarray(k["alpha"])}
+            for n, k in start.items()}
+
+
 class Coupling:
     """Runs the windows of a coupled scene between a fluid and a structure handle.
 
@@ -377,13 +387,7 @@ class Coupling:
         self.fluid.save_state()
         self.structure.save_state()
         start = self.kin
-        # predictor: constant velocity over the window, or the eq. (16) extrapolation with the acceleration
-        c2 = 0.5 * dt * dt if s.predictor == "acceleration" else 0.0
-        guess = {}
-        for n in self.names:
-            k = start[n]
-            guess[n] = {"x": np.asarray(k["x"]) + dt * np.asarray(k["v"]) + c2 * np.asarray(k["a"]),
-                        "theta": np.asarray(k["theta"]) + dt * np.asarray(k["omega"]) + c2 * np.asarray(k["alpha"])}
+        guess = predict(start, dt, s.predictor)
         d = _pack(guess, self.names, self.scale)
         d_n = _pack(start, self.names, self.scale)
         self.acc.reset()
