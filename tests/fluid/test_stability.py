@@ -95,7 +95,7 @@ def test_implicit_iqn_ils_converges_every_window_at_ratio_0_1(tmp_path):
 @pytest.mark.parametrize("ratio", [0.03, 0.01, 0.005])
 def test_implicit_iqn_ils_lowest_ratios(tmp_path, ratio):
     """Full run (0.6 s; 5-40 s each) with the default on_nonconvergence = "stop": every window
-    converges (measured 4.1-4.5 iterations a window, at most 9). Before the fluid replayed its
+    converges (measured 4.1-4.3 iterations a window, at most 9). Before the fluid replayed its
     decisions in re-iterations, 0.01 and 0.005 had 3-4 of 60 windows at the 30-iteration cap."""
     res, d = _coupled(tmp_path, f"im_{ratio}", f"structures.0.density={ratio * RHO_F}", "coupling.scheme=implicit")
     assert res.status == "completed", res.message
