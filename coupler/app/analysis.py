@@ -341,3 +341,83 @@ def probe_rms_errors(path, reference_path):
         absolute.append(rms)
         rel.append(rms / ref if ref > 0 else np.nan)
     return {"probe_rms_pa": _worst(absolute), "probe_rms_error": _worst(rel), "error": _worst(rel)}
+
+
+# --------------------------------------------------------------------------- Kleefsman et al. (2005)
+# The MARIN dam break against a box (SPHERIC Test 2): built-in scene kleefsman_box_3d, `mpsfem verify
+# kleefsman_box_3d`, docs/validation.md. Gauge positions (x, y) of SPHERIC Test 2 Fig. 6, in the scene's frame.
+KLEEFSMAN_GAUGES = {"H1": (0.496, 0.5), "H2": (0.992, 0.5), "H3": (1.488, 0.5), "H4": (2.638, 0.5)}
+
+
+def kleefsman_reference() -> dict:
+    """{"t", "P1".."P8", "H1".."H4": array} of the measured MARIN record shipped in
+    coupler/app/reference/kleefsman2005_marin.csv (every 5th sample, t <= 6 s; heights named by
+    the gauge positions of SPHERIC Fig. 6, with the file's H1/H3 label swap undone: see its header)."""
+    rows = reference_csv("kleefsman2005_marin.csv")
+    head, data = rows[0], np.array(rows[1:], float)
+    return {name: data[:, i] for i, name in enumerate(head)}
+
+
+def gauge_height(pos, kind, spacing, xy, floor, radius=None, gap=2.0):
+    """Water height at a vertical gauge at horizontal position ``xy`` of a 3D particle frame: the top of
+    the continuous water column standing on the floor there.
+
+    The fluid particles within ``radius`` (default one spacing) of the gauge's vertical line, taken from
+    the lowest up to the first vertical gap of more than ``gap`` spacings; the height is the top one's z
+    plus half a spacing (its own extent) above ``floor``. 0 (a dry gauge) where there is no such particle
+    or the lowest one is more than ``gap`` spacings above the floor. Water above an air gap (a jet or
+    splash crossing the gauge, a sheet falling back) does not count: at 0.05 m spacing the jet thrown
+    back from the box made the highest-particle reading at x = 0.992 m four times the measured height.
+    """
+    radius = spacing if radius is None else radius
+    fl = pos[kind == 0]
+    z = np.sort(fl[np.hypot(fl[:, 0] - xy[0], fl[:, 1] - xy[1]) < radius, -1]) - floor
+    if len(z) == 0 or z[0] > gap * spacing:
+        return 0.0
+    jump = np.flatnonzero(np.diff(z) > gap * spacing)
+    return float((z[jump[0]] if len(jump) else z[-1]) + 0.5 * spacing)
+
+
+def height_history(path, gauges=None, radius=None):
+    """(t, {gauge: heights}) of every frame of a 3D run: :func:`gauge_height` at each (x, y) of
+    ``gauges`` (default :data:`KLEEFSMAN_GAUGES`)."""
+    gauges = KLEEFSMAN_GAUGES if gauges is None else gauges
+    sc = scene_of(path)
+    l0 = sc["fluid"]["spacing"]
+    floor = sc["tank"]["interior"][0][-1]
+    ts, hs = [], {name: [] for name in gauges}
+    for t, fr in read_frames(path):
+        ts.append(t)
+        for name, xy in gauges.items():
+            hs[name].append(gauge_height(fr["position"], fr["kind"], l0, xy, floor, radius))
+    return np.array(ts), {name: np.array(h) for name, h in hs.items()}
+
+
+def first_crossing(t, v, level):
+    """Time at which v(t) first reaches ``level`` from below (linear interpolation between samples);
+    NaN if it never does, t[0] if it starts there."""
+    t, v = np.asarray(t, float), np.asarray(v, float)
+    i = np.flatnonzero(v >= level)
+    if not len(i):
+        return float("nan")
+    i = int(i[0])
+    if i == 0:
+        return float(t[0])
+    return float(t[i - 1] + (level - v[i - 1]) * (t[i] - t[i - 1]) / (v[i] - v[i - 1]))
+
+
+def window_mean(t, v, window):
+    """Mean of the samples of v(t) with t in [window[0], window[1]] (NaN if none)."""
+    t, v = np.asarray(t, float), np.asarray(v, float)
+    sel = (t >= window[0]) & (t <= window[1])
+    return float(np.mean(v[sel])) if sel.any() else float("nan")
+
+
+def mean_abs_difference(t, v, t_ref, v_ref, window):
+    """Mean of |v - v_ref| over the reference samples with t_ref in ``window`` (v interpolated in time
+    onto them; only the part of the window that v covers). NaN if no sample falls in it."""
+    t, v, t_ref, v_ref = (np.asarray(a, float) for a in (t, v, t_ref, v_ref))
+    sel = (t_ref >= max(window[0], t[0])) & (t_ref <= min(window[1], t[-1]))
+    if not sel.any():
+        return float("nan")
+    return float(np.mean(np.abs(np.interp(t_ref[sel], t, v) - v_ref[sel])))

@@ -38,6 +38,8 @@ COARSE = {
                        "scene.t_end=0.05", "scene.output_interval=0.025"],
     "hydrostatic": ["fluid.spacing=0.03", "scene.t_end=0.1"],
     "hydrostatic_3d": ["fluid.spacing=0.05", "scene.t_end=0.05", "scene.output_interval=0.025"],
+    "kleefsman_box_3d": ["fluid.spacing=0.05", "tank.interior=[[-0.03, 0.0, 0.0], [3.22, 1.0, 1.0]]",  # 65 x 20
+                         "scene.t_end=0.05", "scene.output_interval=0.025"],
     "plate_vibration": ["scene.t_end=0.1"],
     "walhorn_obstacle": ["fluid.spacing=0.006", "fluid.dt=5e-4", "scene.t_end=0.16"],   # see STORED_LATER
     "walhorn_obstacle_3d": ["fluid.spacing=0.006", "fluid.dt=5e-4", "scene.t_end=0.16",    # 4 particles across
@@ -82,7 +84,7 @@ STORED_LATER = {
 # held to rel 1e-6, not 1e-9: the 3D kernels are still being made faster, and a change of the summation
 # order (the AMG-CG's, 42c61f0) moves their digits at 1e-9 (p_max 1794.56998942 -> 1794.56999202). The two
 # coupled plate scenes are from the commit that gave the plate its membrane (2026-12-22; a rayleigh alpha1 of
-# 1e-9 moves their numbers by less than 1e-10)
+# 1e-9 moves their numbers by less than 1e-10); kleefsman_box_3d from the commit that added it (2026-12-23)
 STORED_3D = {
     'dam_break_3d': {'steps': 44, 't_final': 0.05, 'p_max': 1794.5699894207387, 'y_mean': 0.19075889009359953,
                      'speed_max': 0.8290521048916526, 'probe_right_wall': 0.0},
@@ -92,6 +94,9 @@ STORED_3D = {
     'hydrostatic_3d': {'steps': 21, 't_final': 0.05, 'p_max': 3134.718415153211, 'y_mean': 0.14896447914176636,
                        'speed_max': 0.0908024790999946, 'probe_bottom': 3268.1889073584866,
                        'probe_mid_depth': 1590.52356979225},
+    'kleefsman_box_3d': {'steps': 29, 't_final': 0.05, 'p_max': 7066.326504377979, 'y_mean': 0.2688801493835147,
+                         'speed_max': 0.9538164343254566, 'probe_P1': 0.0, 'probe_P2': 0.0, 'probe_P3': 0.0,
+                         'probe_P4': 0.0, 'probe_P5': 0.0, 'probe_P6': 0.0, 'probe_P7': 0.0, 'probe_P8': 0.0},
     'walhorn_obstacle_3d': {'steps': 320, 't_final': 0.16, 'p_max': 3531.2138504031964, 'y_mean': 0.08232474046579265,
                             'speed_max': 3.1129002449453047,
                             'tip_obstacle': [0.0012070157585039084, 7.5094739214796405e-06],
