@@ -214,6 +214,92 @@ def case_operators_3d():
     ]
 
 
+# --------------------------------------------------------------------------- Kleefsman et al. (2005)
+# Measured MARIN series (coupler/app/reference/kleefsman2005_marin.csv). Arrival levels: a front counts as
+# arrived at a height gauge when it reads KLEEFSMAN_FRONT_LEVEL (one particle at the coarse 0.05 m spacing,
+# two at 0.025 m), at P1 when it reads KLEEFSMAN_IMPACT_LEVEL (the record's noise is about 20 Pa rms).
+KLEEFSMAN_FRONT_LEVEL = 0.05   # m
+KLEEFSMAN_IMPACT_LEVEL = 1000.0  # Pa
+KLEEFSMAN_DEPTH = 0.55  # m, the initial water depth: the scale of the height errors
+
+
+def kleefsman_rows(case, path, t_end, plateau, tol):
+    """Rows of a kleefsman_box_3d run (results.h5 at ``path``, run to ``t_end``) against the MARIN record.
+
+    Heights are read from the particle frames (coupler.app.analysis.gauge_height: the top of the water
+    column standing on the floor within one spacing of the gauge line). Compared, each with its own
+    tolerance in ``tol``:
+
+    - "H4", "H2": the mean absolute height difference over t in [0, t_end] at H4 (x = 2.638 m, in the
+      reservoir) and H2 (x = 0.992 m, between the gate and the box), over the initial depth 0.55 m
+      (absolute);
+    - "H3 arrival", "H2 arrival": the arrival of the front at H3 (x = 1.488 m) and H2, the first time the
+      height reaches 0.05 m (linear interpolation between frames; absolute, in s);
+    - "P1 arrival": the arrival of the impact at P1 (box face, z = 0.021 m), the first time it reads
+      1000 Pa (absolute, in s);
+    - "P1", "P2": the mean pressure of P1 and P2 over the window ``plateau`` after the impact (relative),
+      not the peak, which depends on the sensor's size and the sampling.
+
+    The record's time zero is the start of the record, about the gate release; the gate's opening
+    time is not modelled (the column is released at once).
+    """
+    from coupler.app import analysis as A
+
+    ref = A.kleefsman_reference()
+    t, h = A.height_history(path)
+    rows = []
+    for g in ("H4", "H2"):
+        x = A.KLEEFSMAN_GAUGES[g][0]
+        err = A.mean_abs_difference(t, h[g], ref["t"], ref[g], (0.0, t_end)) / KLEEFSMAN_DEPTH
+        rows.append(row(case, f"{g} (x = {x} m): mean |h - h_exp| over t in [0, {t_end:g}] s / 0.55 m (absolute)",
+                        0.0, err, tol[g], relative=False))
+    for g in ("H3", "H2"):
+        x = A.KLEEFSMAN_GAUGES[g][0]
+        rows.append(row(case, f"front arrival at {g} (x = {x} m), h first >= {KLEEFSMAN_FRONT_LEVEL:g} m "
+                        "[s] (absolute)", A.first_crossing(ref["t"], ref[g], KLEEFSMAN_FRONT_LEVEL),
+                        A.first_crossing(t, h[g], KLEEFSMAN_FRONT_LEVEL), tol[f"{g} arrival"], relative=False))
+    tp, p1 = A.probe_series(path, "P1")
+    rows.append(row(case, f"impact arrival at P1 (box face, z = 0.021 m), p first >= {KLEEFSMAN_IMPACT_LEVEL:g} Pa "
+                    "[s] (absolute)", A.first_crossing(ref["t"], ref["P1"], KLEEFSMAN_IMPACT_LEVEL),
+                    A.first_crossing(tp, p1, KLEEFSMAN_IMPACT_LEVEL), tol["P1 arrival"], relative=False))
+    for name in ("P1", "P2"):
+        tp, p = A.probe_series(path, name)
+        rows.append(row(case, f"{name} mean pressure over t in [{plateau[0]:g}, {plateau[1]:g}] s [Pa]",
+                        A.window_mean(ref["t"], ref[name], plateau), A.window_mean(tp, p, plateau),
+                        tol[name]))
+    return rows
+
+
+KLEEFSMAN_COARSE = ["fluid.spacing=0.05", "tank.interior=[[-0.03, 0.0, 0.0], [3.22, 1.0, 1.0]]",
+                    "scene.t_end=1.0", "output.xdmf=false"]
+KLEEFSMAN_FINE = ["scene.t_end=2.0", "output.xdmf=false"]  # the scene's own spacing, 0.025 m
+KLEEFSMAN_FINE_TOLERANCES = {"H4": 0.05, "H2": 0.05, "H3 arrival": 0.05, "H2 arrival": 0.05, "P1 arrival": 0.05,
+                             "P1": 0.25, "P2": 0.25}  # placeholder until measured
+
+
+def case_kleefsman_box_3d():
+    """kleefsman_box_3d coarsened for CI: l0 = 0.05 m (5280 fluid, 22026 particles; the tank's end wall at
+    x = -0.03 m so that its 3.25 m are 65 spacings), 0-1 s, against the MARIN record (see
+    :func:`kleefsman_rows`; P1 and P2 over t in [0.6, 1.0] s). The tolerances are what this resolution
+    achieves (measured: docs/validation.md), not the experiment's accuracy. The box is 3 particles high and
+    P2 (z = 0.061 m) reads 37 % low. The measured front's leading edge, a few cm thick, runs ahead of
+    the water behind it (P1 at 1000 Pa at 0.39 s, before H2 0.17 m upstream reaches 0.05 m); at 0.05 m
+    spacing the front's tip is slower (at x = 0.985 m at 0.42 s) and its first particles at the box are
+    free-surface particles at zero pressure, so the impact on P1 comes 0.08 s late. The water heights
+    and the front's arrival at H3 and H2 (at 0.05 m height) are close."""
+    _, path, _ = _run_scene("kleefsman_box_3d", KLEEFSMAN_COARSE)
+    return kleefsman_rows("kleefsman_box_3d", path, 1.0, (0.6, 1.0),
+                          {"H4": 0.02, "H2": 0.04, "H3 arrival": 0.02, "H2 arrival": 0.02, "P1 arrival": 0.10,
+                           "P1": 0.25, "P2": 0.45})
+
+
+def case_kleefsman_box_3d_fine():
+    """kleefsman_box_3d at its own spacing, 0.025 m (43120 fluid, 104722 particles), 0-2 s, against the MARIN
+    record (see :func:`kleefsman_rows`; P1 and P2 over t in [0.6, 1.9] s). Tens of minutes."""
+    _, path, _ = _run_scene("kleefsman_box_3d", KLEEFSMAN_FINE)
+    return kleefsman_rows("kleefsman_box_3d_fine", path, 2.0, (0.6, 1.9), KLEEFSMAN_FINE_TOLERANCES)
+
+
 CASES = {
     "operators": (case_operators, "MPS models on the initial lattice (exact for linear / quadratic fields)"),
     "hydrostatic": (case_hydrostatic, "still tank: bottom pressure vs rho g h, no particle lost"),
@@ -223,6 +309,9 @@ CASES = {
     "hydrostatic_3d": (case_hydrostatic_3d, "3D still tank: bottom pressure vs rho g h, no particle lost"),
     "dam_break_3d": (case_dam_break_3d, "3D column across a narrow tank (l0 0.02 m) vs 2D front, Martin & Moyce"),
     "dam_break_3d_fine": (case_dam_break_3d_fine, "dam_break_3d at l0 = 0.01 m (minutes)"),
+    "kleefsman_box_3d": (case_kleefsman_box_3d,
+                         "3D dam break against a box (l0 0.05 m, 0-1 s) vs the MARIN record (Kleefsman et al. 2005)"),
+    "kleefsman_box_3d_fine": (case_kleefsman_box_3d_fine, "kleefsman_box_3d at l0 = 0.025 m, 0-2 s (tens of minutes)"),
 }
 
 # --------------------------------------------------------------------------- structure cases
