@@ -273,8 +273,9 @@ def kleefsman_rows(case, path, t_end, plateau, tol):
 KLEEFSMAN_COARSE = ["fluid.spacing=0.05", "tank.interior=[[-0.03, 0.0, 0.0], [3.22, 1.0, 1.0]]",
                     "scene.t_end=1.0", "output.xdmf=false"]
 KLEEFSMAN_FINE = ["scene.t_end=2.0", "output.xdmf=false"]  # the scene's own spacing, 0.025 m
-KLEEFSMAN_FINE_TOLERANCES = {"H4": 0.05, "H2": 0.05, "H3 arrival": 0.05, "H2 arrival": 0.05, "P1 arrival": 0.05,
-                             "P1": 0.25, "P2": 0.25}  # placeholder until measured
+# measured at 0.025 m (docs/validation.md): 0.0092, 0.034; 0.002, 0.004 s; P1 0.047 s late; P1 +3.9 %, P2 +8.9 %
+KLEEFSMAN_FINE_TOLERANCES = {"H4": 0.02, "H2": 0.05, "H3 arrival": 0.02, "H2 arrival": 0.02, "P1 arrival": 0.06,
+                             "P1": 0.10, "P2": 0.15}
 
 
 def case_kleefsman_box_3d():
@@ -295,7 +296,9 @@ def case_kleefsman_box_3d():
 
 def case_kleefsman_box_3d_fine():
     """kleefsman_box_3d at its own spacing, 0.025 m (43120 fluid, 104722 particles), 0-2 s, against the MARIN
-    record (see :func:`kleefsman_rows`; P1 and P2 over t in [0.6, 1.9] s). Tens of minutes."""
+    record (see :func:`kleefsman_rows`; P1 and P2 over t in [0.6, 1.9] s); about 23 minutes. The impact on P1
+    still comes 0.05 s late (the front's thin leading edge, as in the coarse case, at half the delay); the
+    heights, the front's arrival at H3 and H2 and the pressures after the impact are close."""
     _, path, _ = _run_scene("kleefsman_box_3d", KLEEFSMAN_FINE)
     return kleefsman_rows("kleefsman_box_3d_fine", path, 2.0, (0.6, 1.9), KLEEFSMAN_FINE_TOLERANCES)
 
