@@ -279,7 +279,7 @@ KLEEFSMAN_FINE_TOLERANCES = {"H4": 0.02, "H2": 0.05, "H3 arrival": 0.02, "H2 arr
 
 
 def case_kleefsman_box_3d():
-    """kleefsman_box_3d coarsened for CI: l0 = 0.05 m (5280 fluid, 22026 particles; the tank's end wall at
+    """kleefsman_box_3d coarsened for CI: l0 = 0.05 m (5280 fluid, 21810 particles; the tank's end wall at
     x = -0.03 m so that its 3.25 m are 65 spacings), 0-1 s, against the MARIN record (see
     :func:`kleefsman_rows`; P1 and P2 over t in [0.6, 1.0] s). The tolerances are what this resolution
     achieves (measured: docs/validation.md), not the experiment's accuracy. The box is 3 particles high and
@@ -295,7 +295,7 @@ def case_kleefsman_box_3d():
 
 
 def case_kleefsman_box_3d_fine():
-    """kleefsman_box_3d at its own spacing, 0.025 m (43120 fluid, 104722 particles), 0-2 s, against the MARIN
+    """kleefsman_box_3d at its own spacing, 0.025 m (43120 fluid, 104326 particles), 0-2 s, against the MARIN
     record (see :func:`kleefsman_rows`; P1 and P2 over t in [0.6, 1.9] s); about 23 minutes. The impact on P1
     still comes 0.05 s late (the front's thin leading edge, as in the coarse case, at half the delay); the
     heights, the front's arrival at H3 and H2 and the pressures after the impact are close."""
