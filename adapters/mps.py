@@ -98,7 +98,7 @@ class MPSAdapter(Adapter):
         frames = [self._frame()] if self.frames_on else []
         return {"n_particles": len(self.solver.pos), "n_fluid": self.solver.n_fluid,
                 "n_structure_particles": n_struct, "removed_for_structures": removed,
-                "frames": frames, "n0": self.solver.n0}
+                "frames": frames, "n0": self.solver.n0, "spacing": float(l0)}
 
     # ----------------------------------------------------------------- helpers
     def _place(self, states):

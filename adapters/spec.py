@@ -281,6 +281,10 @@ class CouplingSpec(_Section):
     iqn_columns: int
     iqn_reuse: int
     iqn_filter: float
+    trust_region: float
+    newton_fallback: bool
+    newton_max_unknowns: int
+    window_splits: int
     predictor: str
     transport: str
     heartbeat_timeout: float

@@ -32,7 +32,7 @@ SETTINGS = [(20, 0, 1e-3), (20, 8, 1e-3), (50, 0, 1e-3), (50, 8, 0.0), (50, 8, 1
 
 def toy(ratio, accelerator, tolerance, max_iterations, k=5, t_end=0.3):
     s = Settings(k=k, dt_fluid=0.002, t_end=t_end, scheme="implicit", accelerator=accelerator, tolerance=tolerance,
-                 max_iterations=max_iterations, on_nonconvergence="warn")
+                 max_iterations=max_iterations, on_nonconvergence="warn", newton_fallback=False)
     c = Coupling(s, LocalHandle("fluid", create("fluid", "added_mass")),
                  LocalHandle("structure", create("structure", "beam")))
     m_s = BEAM["density"] * BEAM["thickness"]
@@ -66,11 +66,12 @@ def main(argv=None):
             print(f"| {cols} | {reuse} | {filt:g} | " + " | ".join(cells) + " |")
         return
     print(f"tolerance {a.tolerance:g}, at most {a.max_iterations} iterations a window, 30 windows")
-    print("| m_a/m_s | " + " | ".join(f"{acc} mean (max), not converged" for acc in ("iqn-ils", "aitken")) + " |")
-    print("|---|---|---|")
+    accs = ("iqn-ils", "aitken")
+    print("| m_a/m_s | " + " | ".join(f"{acc} mean (max), not converged" for acc in accs) + " |")
+    print("|---" * (1 + len(accs)) + "|")
     for ratio in RATIOS:
         cells = []
-        for acc in ("iqn-ils", "aitken"):
+        for acc in accs:
             c = toy(ratio, acc, a.tolerance, a.max_iterations)
             if acc == "aitken" and a.one_aitken_factor:
                 c.acc = Aitken(c.s.relaxation)

@@ -286,6 +286,23 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "iqn_filter": Key("float", 0.001, "",
             "implicit, IQN-ILS: drop tolerance of the QR filter: a column whose part independent of the newer "
             "ones is below this fraction of its norm is left out (0 = no filter).", minimum=0.0, maximum=1.0),
+        "trust_region": Key("float", 0.5, "l0",
+            "implicit: no iterate may move an interface node farther than this many fluid particle spacings "
+            "from the window's predictor (a longer quasi-Newton or Newton step is halved until it fits): keeps "
+            "iterates within what the fluid can follow at low density ratio; 0 = off (also off when the fluid "
+            "reports no spacing).", minimum=0.0),
+        "newton_fallback": Key("bool", True, "",
+            "implicit: a window the accelerator does not converge in max_iterations goes on by Newton's method, "
+            "with the Jacobian of the interface fixed point by finite differences (one evaluation of both sides "
+            "per interface unknown), Broyden updates and at most max_iterations more evaluations; only what it "
+            "does not converge either counts as not converged (docs/coupling.md)."),
+        "newton_max_unknowns": Key("int", 400, "",
+            "implicit: the largest interface (unknowns of the displacement vector) newton_fallback applies to; "
+            "a larger one stays with the accelerator.", positive=True),
+        "window_splits": Key("int", 2, "",
+            "implicit: a window that neither the accelerator nor newton_fallback converges is taken again as "
+            "two half windows (k/2 fluid steps, the structure at dt/2), each of which may split again, up to "
+            "this many times (and down to one fluid step); 0 = never.", minimum=0),
         "predictor": Key("str", "velocity", "",
             "implicit: the first iterate of a window's interface motion, \"velocity\" (x + dt v) or "
             "\"acceleration\" (x + dt v + dt^2 a / 2, the eq. 16 extrapolation). The converged window does not "

@@ -49,6 +49,8 @@ def settings(scene: Scene) -> Settings:
                     accelerator=cp.accelerator, relaxation=cp.relaxation, tolerance=cp.tolerance,
                     max_iterations=cp.max_iterations, iqn_columns=cp.iqn_columns,
                     iqn_reuse=cp.iqn_reuse, iqn_filter=cp.iqn_filter, predictor=cp.predictor,
+                    trust_region=cp.trust_region, newton_fallback=cp.newton_fallback,
+                    newton_max_unknowns=cp.newton_max_unknowns, window_splits=cp.window_splits,
                     on_nonconvergence=cp.on_nonconvergence,
                     oscillation_windows=cp.oscillation_windows, oscillation_threshold=cp.oscillation_threshold,
                     acceleration_relaxation=cp.acceleration_relaxation,
@@ -363,6 +365,9 @@ def _drive(scene: Scene, out, fluid, structure, quiet, mode, traffic=None, resta
                             windows=len(coupling.records), message=message, seconds_fluid=totals["fluid"],
                             seconds_structure=totals["structure"], t_final=float(coupling.time),
                             nonconverged_windows=coupling.nonconverged,
+                            trust_region_cuts=getattr(coupling, "trust_cuts", 0),
+                            newton_windows=getattr(coupling, "newton_windows", 0),
+                            split_windows=getattr(coupling, "split_windows", 0),
                             oscillation=(coupling.oscillation or {}).get("message", ""),
                             **_ppe_attrs(getattr(rec, "ppe", {})))
         if problem:

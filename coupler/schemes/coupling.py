@@ -98,6 +98,36 @@ def predict(start: dict, dt: float, predictor: str = "velocity") -> dict:
             for n, k in start.items()}
 
 
+_SUMMED = ("steps", "wall", "iterations", "ppe_iterations")
+
+
+def _joined(a: dict, b: dict, f: float = 0.5) -> dict:
+    """One window's result of the results of its two parts ``a`` then ``b``, ``a`` the fraction ``f``
+    of the window: the time means of the window loads and interface forces (eq. 15 over all the
+    fluid steps), the frames and probe samples of both, the step counts and wall times summed, and
+    everything else (kinematics, output, the PPE counts so far) of the second."""
+    out = dict(b)
+    for key in ("loads", "interface"):
+        if key in a and key in b:
+            out[key] = _mean(a[key], b[key], f)
+    if "frames" in a or "frames" in b:
+        out["frames"] = list(a.get("frames", [])) + list(b.get("frames", []))
+    pa, pb = a.get("probes"), b.get("probes")
+    if pa is not None and pb is not None:
+        out["probes"] = {"time": np.concatenate([np.asarray(pa["time"], float), np.asarray(pb["time"], float)]),
+                         "values": np.concatenate([np.asarray(pa["values"], float),
+                                                   np.asarray(pb["values"], float)])}
+    if "stats" in b:
+        out["stats"] = {k: (a.get("stats", {}).get(k, 0) + v if k in _SUMMED else v) for k, v in b["stats"].items()}
+    return out
+
+
+def _mean(x, y, f):
+    if isinstance(x, dict):
+        return {k: _mean(x[k], y[k], f) for k in x}
+    return f * np.asarray(x, float) + (1.0 - f) * np.asarray(y, float)
+
+
 class Coupling:
     """Runs the windows of a coupled scene between a fluid and a structure handle.
 
@@ -124,6 +154,10 @@ class Coupling:
         self.time = 0.0
         self.checkpointer = None
         self.nonconverged = 0  # implicit windows that reached max_iterations
+        self.trust_cuts = 0  # implicit steps shortened by the trust region
+        self.newton_windows = 0  # implicit windows that went on by Newton's method
+        self.radius_scale = 1.0  # of the trust region, halved after each failed iterate of a window
+        self.split_windows = 0  # implicit windows taken as two halves (window_splits)
         self.oscillation = None  # the explicit-coupling limit cycle, once detected (dict)
 
     # --------------------------------------------------------------- setup
@@ -234,7 +268,7 @@ class Coupling:
             iters, res = 1, self._explicit_residual(self.kin, dt, so)
             wf, ws = fo["stats"].get("wall", 0.0), so["stats"].get("wall", 0.0)
         else:
-            fo, so, iters, res, wf, ws = self._implicit_window(w, t, dt)
+            fo, so, iters, res, wf, ws = self._implicit_split(w, t, dt, s.window_splits)
         converged = s.scheme != "implicit" or res <= s.tolerance
         if not converged:
             self._nonconverged(w, t + dt, res)
@@ -391,60 +425,175 @@ class Coupling:
         d = _pack(guess, self.names, self.scale)
         d_n = _pack(start, self.names, self.scale)
         self.acc.reset()
-        wf = ws = 0.0
-        res = math.inf
-        last = None  # (d, d~) of the last iteration that both sides completed
-        best = (math.inf, None)  # (residual, d) of the best completed iteration
-        fallbacks = 0
-        it = 0
-        while it < s.max_iterations:
-            it += 1
-            if it > 1:
+        cost = {"wf": 0.0, "ws": 0.0, "n": 0, "last": None}
+
+        def evaluate(d):
+            """S(F(d)) from the window's start: (fluid result, structure result, d~, residual); the
+            participants are left in the state after it (``cost["last"]`` None when it failed)."""
+            if cost["n"]:
                 self.fluid.restore_state()
                 self.structure.restore_state()
+            cost["n"] += 1
+            cost["last"] = None
             end = _unpack(d, self.names, self.sizes, self.scale, self.shapes)
+            fo = self._result(self.fluid, w, t, dt, {"kinematics": start, "end": end})
+            so = self._result(self.structure, w, t, dt, {"loads": fo["loads"]})
+            cost["wf"] += fo["stats"].get("wall", 0.0)
+            cost["ws"] += so["stats"].get("wall", 0.0)
+            d_tilde = _pack(so["kinematics"], self.names, self.scale)
+            res = float(np.linalg.norm(d_tilde - d)) / max(float(np.linalg.norm(d_tilde - d_n)),
+                                                            1e-12 * self.thickness)
+            if not math.isfinite(res):
+                raise CouplingError(f"implicit coupling: non-finite interface residual in window {w}")
+            cost["last"] = (fo, so, d_tilde, res)
+            return cost["last"]
+
+        def done():
+            fo, so, _, res = cost["last"]
+            return fo, so, cost["n"], res, cost["wf"], cost["ws"]
+
+        last = None  # (d, d~) of the last iteration that both sides completed
+        best = (math.inf, None, None)  # (residual, d, d~) of the best completed iteration
+        fallbacks = 0
+        newton = s.newton_fallback and len(d) <= s.newton_max_unknowns
+        self.radius_scale = 1.0
+        while cost["n"] < s.max_iterations:
             try:
-                fo = self._result(self.fluid, w, t, dt, {"kinematics": start, "end": end})
-                so = self._result(self.structure, w, t, dt, {"loads": fo["loads"]})
+                fo, so, d_tilde, res = evaluate(d)
             except Exception as exc:
-                if not _is_participant_failure(exc) or last is None or fallbacks >= 3:
+                if not _is_participant_failure(exc) or last is None:
                     raise
+                if fallbacks >= 3:
+                    if not newton:
+                        raise
+                    log.info("implicit window %d, iteration %d: %s; Newton's method from the best iterate",
+                             w, cost["n"], exc)
+                    break
+                log.info("implicit window %d, iteration %d: %s; stepping back towards the last completed "
+                         "iterate (%d of 3)", w, cost["n"], exc, fallbacks + 1)
                 # the iterate was too far off for a solver (e.g. the fluid diverged): forget the
-                # quasi-Newton model and step back towards the last completed iterate
+                # quasi-Newton model, halve the trust region and step back towards the last completed iterate
                 fallbacks += 1
+                self.radius_scale *= 0.5
                 self.acc.forget()
                 d0, dt0 = last
                 d = d0 + 0.5 ** fallbacks * s.relaxation * (dt0 - d0)
                 continue
-            wf += fo["stats"].get("wall", 0.0)
-            ws += so["stats"].get("wall", 0.0)
-            d_tilde = _pack(so["kinematics"], self.names, self.scale)
-            r = d_tilde - d
-            ref = max(float(np.linalg.norm(d_tilde - d_n)), 1e-12 * self.thickness)
-            res = float(np.linalg.norm(r)) / ref
-            if not math.isfinite(res):
-                raise CouplingError(f"implicit coupling: non-finite interface residual in window {w}")
             if res <= s.tolerance:
-                return fo, so, it, res, wf, ws
+                return done()
             if res < best[0]:
-                best = (res, d)
+                best = (res, d, d_tilde)
             last = (d, d_tilde)
-            d = self.acc.update(d, d_tilde)
-        if s.on_nonconvergence != "stop" and best[0] < res:
-            # the window will be accepted unconverged: accept its best iterate, not the last one
-            self.fluid.restore_state()
-            self.structure.restore_state()
-            fo = self._result(self.fluid, w, t, dt, {"kinematics": start,
-                                                     "end": _unpack(best[1], self.names, self.sizes, self.scale,
-                                                                    self.shapes)})
-            so = self._result(self.structure, w, t, dt, {"loads": fo["loads"]})
-            wf += fo["stats"].get("wall", 0.0)
-            ws += so["stats"].get("wall", 0.0)
-            d_tilde = _pack(so["kinematics"], self.names, self.scale)
-            res = float(np.linalg.norm(d_tilde - best[1])) / max(float(np.linalg.norm(d_tilde - d_n)),
-                                                                 1e-12 * self.thickness)
-            it += 1
-        return fo, so, it, res, wf, ws
+            d = self._trusted(d, self.acc.update(d, d_tilde), guess)
+        if newton and best[1] is not None:
+            best = self._newton(evaluate, best, guess, s.max_iterations)
+            if best[0] <= s.tolerance:
+                return done()
+        if cost["last"] is None or (s.on_nonconvergence != "stop" and best[0] < cost["last"][3]):
+            # the window ends unconverged: leave the participants at its best iterate, not the last one
+            evaluate(best[1])
+        return done()
+
+    def _implicit_split(self, w, t, dt, splits):
+        """An implicit window; where it does not converge (and ``splits`` > 0 and it has at least two
+        fluid steps), the participants go back to its start and it is taken as two implicit half
+        windows (whole fluid steps each; an odd count gives the second one more), each of which may
+        split again: closer to its predictor, a shorter window is a milder fixed point. The halves'
+        results are joined (:func:`_joined`) into the window's."""
+        out = self._implicit_window(w, t, dt)
+        n = max(1, int(round(dt / self.s.dt_fluid)))  # the window's fluid steps (as the fluid counts them)
+        if out[3] <= self.s.tolerance or splits <= 0 or n < 2:
+            return out
+        log.info("implicit window %d (t = %.6g s) not converged in %d iterations (residual %.3g): "
+                 "taken as two halves", w, t + dt, out[2], out[3])
+        self.split_windows += 1
+        self.fluid.restore_state()
+        self.structure.restore_state()
+        kin0 = self.kin
+        dt1 = dt * (n // 2) / n  # whole fluid steps in each part (an odd count: one more in the second)
+        try:
+            a = self._implicit_split(w, t, dt1, splits - 1)
+            self.kin = a[1]["kinematics"]
+            b = self._implicit_split(w, t + dt1, dt - dt1, splits - 1)
+        finally:
+            self.kin = kin0
+        f = dt1 / dt
+        return (_joined(a[0], b[0], f), _joined(a[1], b[1], f), out[2] + a[2] + b[2], max(a[3], b[3]),
+                out[4] + a[4] + b[4], out[5] + a[5] + b[5])
+
+    def _trusted(self, d, d_next, guess):
+        """The step from ``d`` to ``d_next``, shortened by halves until no interface node of the new
+        iterate lies farther than ``trust_region`` particle spacings from its place in the window's
+        predictor ``guess`` (``d`` itself is inside; off without a fluid spacing or with 0)."""
+        radius = self.s.trust_region * self.radius_scale * float(self.f_desc.get("spacing", 0.0) or 0.0)
+        if radius <= 0.0:
+            return d_next
+        step = d_next - d
+
+        def farthest(y):
+            x = _unpack(y, self.names, self.sizes, self.scale, self.shapes)
+            return max(float(np.linalg.norm(np.asarray(x[n]["x"]) - np.asarray(guess[n]["x"]), axis=-1).max())
+                       for n in self.names)
+
+        scale = 1.0
+        while farthest(d + scale * step) > radius and scale > 1.0 / 1024:
+            scale *= 0.5
+        if scale < 1.0:
+            self.trust_cuts += 1
+        return d + scale * step
+
+    def _newton(self, evaluate, best, guess, budget):
+        """Newton's method on d = S(F(d)) from the best iterate ``best`` = (residual, d, d~) of a
+        window the accelerator did not converge in ``max_iterations`` (``newton_fallback``): the
+        Jacobian J = dS(F)/dd by forward differences (one evaluation per interface unknown, step
+        1e-4 of the residual), then steps d += (I - J)^-1 (d~ - d) within the trust region, each
+        halved (up to three times) while the residual does not fall, with Broyden's update of J
+        after each accepted step; at most ``budget`` evaluations after the differences. Returns the
+        best (residual, d, d~); the participants are left after the last evaluation, which is that
+        iterate when it converged."""
+        res, d, d_tilde = best
+        n = len(d)
+        h = 1e-4 * max(float(np.linalg.norm(d_tilde - d)), 1e-9 * self.thickness)
+        J = np.empty((n, n))
+        self.newton_windows += 1
+        try:
+            for i in range(n):
+                e = np.zeros(n)
+                e[i] = h
+                J[:, i] = (evaluate(d + e)[2] - d_tilde) / h
+        except Exception as exc:
+            if not _is_participant_failure(exc):
+                raise
+            return best
+        eye = np.eye(n)
+        while budget > 0 and res > self.s.tolerance:
+            try:
+                step = np.linalg.solve(eye - J, d_tilde - d)
+            except np.linalg.LinAlgError:
+                break
+            d_try = self._trusted(d, d + step, guess)
+            accepted = False
+            for _ in range(4):
+                if budget <= 0:
+                    break
+                budget -= 1
+                try:
+                    _, _, dt_try, res_try = evaluate(d_try)
+                except Exception as exc:
+                    if not _is_participant_failure(exc):
+                        raise
+                    d_try = d + 0.5 * (d_try - d)
+                    continue
+                if res_try < res:
+                    accepted = True
+                    break
+                d_try = d + 0.5 * (d_try - d)
+            if not accepted:
+                break
+            dd, dr = d_try - d, dt_try - d_tilde
+            J += np.outer(dr - J @ dd, dd) / float(dd @ dd)
+            d, d_tilde, res = d_try, dt_try, res_try
+        return res, d, d_tilde
 
     def finalize(self):
         out = {}

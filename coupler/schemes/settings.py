@@ -39,6 +39,10 @@ class Settings:
     iqn_reuse: int = 8
     iqn_filter: float = 1e-3
     predictor: str = "velocity"
+    trust_region: float = 0.5
+    newton_fallback: bool = True
+    newton_max_unknowns: int = 400
+    window_splits: int = 2
     instability_growth: float = 1.5
     instability_windows: int = 6
     instability_floor: float = 1e-3

@@ -140,11 +140,13 @@ def test_pareto_front():
 
 def test_coupled_rows_show_nonconvergence_and_oscillation(tmp_path, mpsfem):
     """Plate wet on one side: the serial-explicit row shows the detected limit cycle, the implicit
-    row held to 2 iterations (accepted with "warn") its non-converged windows."""
+    row held to 2 iterations of the accelerator alone (no Newton fallback, no split windows;
+    accepted with "warn") its non-converged windows."""
     out = tmp_path / "cp"
     rc, stdout, err = mpsfem("study", "dam_break_plate", "--vary", "coupling.scheme=serial-explicit,implicit",
                            "--set", "fluid.regions.0.box=[[0.0, 0.0], [0.48, 0.2]]", "--set", "scene.t_end=0.25",
                            "--set", "coupling.max_iterations=2", "--set", 'coupling.on_nonconvergence="warn"',
+                           "--set", "coupling.newton_fallback=false", "--set", "coupling.window_splits=0",
                            "--set", "output.frames=false", "--out", out)
     assert rc == 0, err
     explicit, implicit = _rows(out)

@@ -9,7 +9,7 @@ from adapters.mps import MPSAdapter
 from coupler.runs.coupled import participant_configs, run_coupled
 from coupler.app.scene import SceneError, load_scene
 from coupler.schemes.accelerators import Aitken
-from coupler.schemes.coupling import Coupling, _pack, _unpack
+from coupler.schemes.coupling import Coupling, _pack, _unpack, predict
 from coupler.schemes.handles import LocalHandle
 from coupler.schemes.records import WindowRecord
 from coupler.schemes.settings import AddedMassInstability, CouplingError, Settings
@@ -174,10 +174,10 @@ def test_single_aitken_factor_is_slow_where_one_per_field_is_not():
     not load, converge only by 1 - omega an iteration under the one small factor)."""
     one = _toy(100.0, "implicit", "aitken", t_end=0.1)
     one.acc = Aitken(0.5)
-    one.s.on_nonconvergence = "warn"
+    one.s.on_nonconvergence, one.s.newton_fallback, one.s.window_splits = "warn", False, 0  # the accelerator alone
     one.run()
     per_field = _toy(100.0, "implicit", "aitken", t_end=0.1)
-    per_field.s.max_iterations = 80
+    per_field.s.max_iterations, per_field.s.newton_fallback, per_field.s.window_splits = 80, False, 0
     per_field.run()
     assert one.nonconverged >= 5
     assert per_field.nonconverged == 0
@@ -194,7 +194,7 @@ class _Messages(logging.Handler):
 
 def test_nonconvergence_stops_by_default_and_warn_counts():
     c = _toy(100.0, "implicit", "iqn-ils")
-    c.s.max_iterations = 3
+    c.s.max_iterations, c.s.newton_fallback, c.s.window_splits = 3, False, 0
     with pytest.raises(CouplingError) as e:
         c.run()
     msg = str(e.value)
@@ -203,7 +203,7 @@ def test_nonconvergence_stops_by_default_and_warn_counts():
     assert 'on_nonconvergence = "warn"' in msg
     assert c.records == [] and c.nonconverged == 1  # the unconverged window is not accepted
     w = _toy(100.0, "implicit", "iqn-ils", t_end=0.05)
-    w.s.max_iterations, w.s.on_nonconvergence = 3, "warn"
+    w.s.max_iterations, w.s.on_nonconvergence, w.s.newton_fallback, w.s.window_splits = 3, "warn", False, 0
     seen = _Messages()
     logging.getLogger("mpsfem").addHandler(seen)
     try:
@@ -224,7 +224,7 @@ def test_unconverged_window_accepts_its_best_iterate():
     runs = {}
     for n in (1, 3):
         c = _toy(100.0, "implicit", "constant", t_end=0.01)
-        c.s.max_iterations, c.s.on_nonconvergence = n, "warn"
+        c.s.max_iterations, c.s.on_nonconvergence, c.s.newton_fallback, c.s.window_splits = n, "warn", False, 0
         c.run()
         runs[n] = c
     one, three = runs[1].records[0], runs[3].records[0]
@@ -233,10 +233,45 @@ def test_unconverged_window_accepts_its_best_iterate():
     assert np.allclose(runs[3].kin["plate"]["x"], runs[1].kin["plate"]["x"], rtol=0, atol=1e-15)
 
 
+def test_newton_fallback_converges_what_the_accelerator_does_not():
+    """Constant relaxation 0.5 at m_a/m_s = 100 diverges (the predictor stays its best iterate);
+    with ``newton_fallback`` each window goes on from there by Newton's method on the finite-
+    difference Jacobian (63 evaluations, one per interface unknown) and converges, on the toy's
+    linear fluid in one or two Newton steps, to the monolithic solution of the window."""
+    c = _toy(100.0, "implicit", "constant", t_end=0.03)
+    c.s.max_iterations = 3
+    tips = []
+    for _ in range(c.n_windows):
+        c.step_window()
+        tips.append(c.kin["plate"]["x"][-1, 0] - BEAM["root"][0])
+    n = 3 * c.sizes["plate"]
+    assert c.nonconverged == 0 and c.newton_windows == len(c.records) == 3
+    assert all(r.converged and r.residual <= 1e-6 for r in c.records)
+    assert all(3 + n < r.iterations <= 3 + n + 3 for r in c.records)
+    ref = _reference_tip(100.0)[:3]
+    assert np.abs(np.array(tips) - ref).max() < 1e-4 * np.abs(ref).max()
+
+
+def test_trust_region_halves_a_step_that_leaves_it():
+    """``_trusted``: a step whose farthest node would land 3 spacings from the predictor is halved
+    until it lands within trust_region = 0.5 spacings (1/8 of it here); inside, or without a fluid
+    spacing, a step is kept."""
+    c = _toy(100.0, "implicit", "iqn-ils", t_end=0.01)
+    guess = predict(c.kin, 0.01)
+    d = _pack(guess, c.names, c.scale)
+    step = np.zeros_like(d)
+    step[2 * (c.sizes["plate"] - 1)] = 0.03  # the tip node's x, 3 spacings of 0.01 m
+    assert np.array_equal(c._trusted(d, d + step, guess), d + step)  # the toy fluid reports no spacing
+    c.f_desc = dict(c.f_desc, spacing=0.01)
+    assert np.allclose(c._trusted(d, d + step, guess), d + step / 8) and c.trust_cuts == 1
+    assert np.array_equal(c._trusted(d, d + step / 20, guess), d + step / 20) and c.trust_cuts == 1
+
+
 @pytest.mark.parametrize("policy", ["stop", "warn"])
 def test_nonconverged_windows_in_results(tmp_path, policy):
     sc = load_scene("dam_break_plate", ONE_SIDED + ["scene.t_end=0.02", "coupling.scheme=\"implicit\"",
                                                     "coupling.tolerance=1e-14", "coupling.max_iterations=2",
+                                                    "coupling.newton_fallback=false", "coupling.window_splits=0",
                                                     f"coupling.on_nonconvergence=\"{policy}\""])
     res = run_coupled(sc, tmp_path, quiet=True)
     with h5py.File(tmp_path / "results.h5") as f:
@@ -334,3 +369,42 @@ def test_plate_thinner_than_two_layers_refused():
     with pytest.raises(SceneError) as e:
         load_scene("dam_break_plate", ["fluid.spacing=0.03"])
     assert e.value.key == "structures.0.thickness" and "two particle layers" in e.value.reason
+
+
+def test_joined_halves_make_one_window():
+    """``_joined``: the window load is the time mean of its parts' loads (eq. 15 over all its fluid
+    steps: 1 and 3 steps here), frames and probe samples are kept in order, step counts and wall
+    times add up, and the rest (kinematics, PPE counts so far) is the second part's."""
+    from coupler.schemes.coupling import _joined
+
+    a = {"loads": {"p": np.full((2, 3), 4.0)}, "interface": {"p": {"force_fluid": np.array([1.0, 0.0])}},
+         "frames": [{"time": 0.1}], "probes": {"time": np.array([0.1]), "values": np.array([[1.0]])},
+         "stats": {"steps": 1, "wall": 0.5, "ppe_missed": 0}, "kinematics": "a"}
+    b = {"loads": {"p": np.zeros((2, 3))}, "interface": {"p": {"force_fluid": np.array([5.0, 4.0])}},
+         "frames": [{"time": 0.2}], "probes": {"time": np.array([0.2, 0.3]), "values": np.array([[2.0], [3.0]])},
+         "stats": {"steps": 3, "wall": 1.0, "ppe_missed": 2}, "kinematics": "b"}
+    j = _joined(a, b, 0.25)
+    assert np.allclose(j["loads"]["p"], 1.0) and np.allclose(j["interface"]["p"]["force_fluid"], [4.0, 3.0])
+    assert [f["time"] for f in j["frames"]] == [0.1, 0.2]
+    assert j["probes"]["time"].tolist() == [0.1, 0.2, 0.3] and j["probes"]["values"].shape == (3, 1)
+    assert j["stats"] == {"steps": 4, "wall": 1.5, "ppe_missed": 2} and j["kinematics"] == "b"
+
+
+def test_split_windows_keep_every_fluid_step(tmp_path):
+    """A window that does not converge is taken again as two halves, each of which splits again
+    (window_splits = 2): the window k = 10 of the one-sided plate becomes parts of 2, 3, 2 and 3
+    fluid steps, and results.h5 still holds every fluid step once (steps, probe samples), the
+    structure steps of the parts and each window's mean load."""
+    sc = load_scene("dam_break_plate", ONE_SIDED + ["scene.t_end=0.02", "coupling.scheme=\"implicit\"",
+                                                    "coupling.tolerance=1e-14", "coupling.max_iterations=2",
+                                                    "coupling.newton_fallback=false",
+                                                    "coupling.on_nonconvergence=\"warn\""])
+    res = run_coupled(sc, tmp_path, quiet=True)
+    with h5py.File(tmp_path / "results.h5") as f:
+        w = {k: f["coupling/windows"][k][()] for k in ("fluid_steps", "structure_steps", "iterations", "load")}
+        n_probe = len(f["probes/plate_foot/time"][()])
+        splits = int(f.attrs["split_windows"])
+    assert res.status == "completed"
+    assert w["fluid_steps"].tolist() == [10, 10] and w["structure_steps"].tolist() == [4, 4]
+    assert n_probe == 20 and splits == 2 * 3  # each window: itself, then its two halves
+    assert w["iterations"].tolist() == [2 + 2 * (2 + 2 * 2)] * 2 and np.isfinite(w["load"]).all()

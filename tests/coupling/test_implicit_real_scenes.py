@@ -9,6 +9,7 @@ structure's acceleration, which at low density ratio changes sign from window to
 """
 import h5py
 import numpy as np
+import pytest
 
 from coupler.app.scene import load_scene
 from coupler.runs.coupled import run_coupled
@@ -41,7 +42,8 @@ def test_dam_break_plate_implicit_converges_in_every_window_with_the_defaults(tm
 def test_without_the_frozen_decisions_the_same_run_stalls_and_stops(tmp_path):
     """The mechanism: fluid.freeze_in_iterations = false decides again in every iteration, and an
     impact window misses the tolerance (the default "stop" then ends the run with the diagnosis)."""
-    res, d = _run(tmp_path, "dam_break_plate", "fluid.freeze_in_iterations=false", "scene.t_end=0.35")
+    res, d = _run(tmp_path, "dam_break_plate", "fluid.freeze_in_iterations=false", "scene.t_end=0.35",
+                  "coupling.newton_fallback=false", "coupling.window_splits=0")  # the accelerator alone
     assert res.status == "diverged"
     assert "did not converge in window" in res.message and "coupling.on_nonconvergence" in res.message
     assert d["t_final"] < 0.35
@@ -59,3 +61,26 @@ def test_walhorn_obstacle_at_density_ratio_0_05_completes_with_every_window_conv
     assert d["iterations"].mean() < 8.0  # measured 5.4
     assert np.isfinite(d["tip"]).all()
     assert 0.005 < np.abs(d["tip"][:, 0]).max() < 0.08  # bounded: less than the obstacle's length
+
+
+def test_walhorn_obstacle_at_density_ratio_0_01_completes_with_every_window_converged(tmp_path):
+    """structures.0.density = 10 (ratio 0.01), implicit with the defaults, to 0.3 s: every window
+    converges (at most 30 iterations; before the trust region, the Newton fallback and the split
+    windows this run completed too, but neighbouring settings diverged: the slow tests below)."""
+    res, d = _run(tmp_path, "walhorn_obstacle", "scene.t_end=0.3", "structures.0.density=10.0")
+    assert res.status == "completed", res.message
+    assert len(d["converged"]) == 300 and d["converged"].all() and d["nonconverged"] == 0
+    assert d["residual"].max() <= 1e-4
+    assert d["iterations"].mean() < 9.0  # measured 6.0
+    assert np.isfinite(d["tip"]).all() and np.abs(d["tip"]).max() < 0.08  # bounded by the obstacle's height
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", ["coupling.iqn_reuse=2", "coupling.iqn_filter=0.01"])
+def test_walhorn_density_ratio_0_01_neighbouring_settings_complete(tmp_path, variant):
+    """Two settings next to the defaults at density ratio 0.01 that diverged at 0.187 s and 0.221 s with
+    the accelerator alone: with the Newton fallback (and, for the filter, one split window) every
+    window converges and the run completes."""
+    res, d = _run(tmp_path, "walhorn_obstacle", "scene.t_end=0.3", "structures.0.density=10.0", variant)
+    assert res.status == "completed", res.message
+    assert len(d["converged"]) == 300 and d["converged"].all() and d["nonconverged"] == 0
