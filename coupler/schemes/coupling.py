@@ -535,11 +535,12 @@ class Coupling:
             return max(float(np.linalg.norm(np.asarray(x[n]["x"]) - np.asarray(guess[n]["x"]), axis=-1).max())
                        for n in self.names)
 
-        scale = 1.0
+        if farthest(d_next) <= radius:
+            return d_next
+        scale = 0.5
         while farthest(d + scale * step) > radius and scale > 1.0 / 1024:
             scale *= 0.5
-        if scale < 1.0:
-            self.trust_cuts += 1
+        self.trust_cuts += 1
         return d + scale * step
 
     def _newton(self, evaluate, best, guess, budget):
