@@ -34,7 +34,12 @@ and exceeds ``instability_floor``, or when it exceeds ``instability_limit``
 left the fluid behind), the run is stopped with
 :class:`AddedMassInstability`, which names the cause and suggests implicit coupling.
 
-Non-convergence (implicit): a window that reaches ``max_iterations`` is logged with its
+Safeguards (implicit; docs/coupling.md): iterates stay within ``trust_region`` fluid spacings of
+the window's predictor; a window the accelerator does not converge in ``max_iterations`` goes on by
+Newton's method on the finite-difference interface Jacobian (``newton_fallback``), and one that
+still does not converge is taken again as two half windows (``window_splits`` times at most).
+
+Non-convergence (implicit): a window that none of these converges is logged with its
 residual and counted (``Coupling.nonconverged``; results.h5 attribute ``nonconverged_windows``
 and ``/coupling/windows/converged``); with ``on_nonconvergence = "stop"`` (default) the run
 ends with :class:`CouplingError` (status "diverged") saying what to change, with "warn" the
