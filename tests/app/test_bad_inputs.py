@@ -48,8 +48,8 @@ CASES = [
     ("name_parent", ["validate", "dam_break", "--set", "scene.name=\"..\""], "scene.name"),
     ("name_slash", ["validate", "dam_break", "--set", "scene.name=\"a/b\""], "scene.name"),
     ("name_newline", ["validate", "dam_break", "--set", "scene.name=\"a\\nb\""], "scene.name"),
-    # a tank side that is not a whole number of spacings (a gap in the floor's lattice: the water leaks)
-    ("tank_not_whole_spacings", ["validate", "dam_break", "--set", "tank.interior=[[0,0],[1.2025,0.6]]"],
+    # a tank side half a spacing or more off a whole number of spacings (a hole in the floor: the water leaks)
+    ("tank_not_whole_spacings", ["validate", "dam_break", "--set", "tank.interior=[[0,0],[1.2035,0.6]]"],
      "tank.interior"),
     ("tank_not_whole_spacings_3d", ["validate", "kleefsman_box_3d", "--set", "fluid.spacing=0.025", "--set",
                                     "tank.interior=[[0,0,0],[3.22,1,1]]"], "tank.interior"),
