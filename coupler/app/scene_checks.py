@@ -181,27 +181,6 @@ def structure_tip(st: dict) -> list:
     return [st["root"][k] + st["length"] * d[k] / n for k in range(len(d))]
 
 
-def _check_tank_lattice(tank: dict, l0: float, dim: int) -> None:
-    """Each wall of the tank carries the particle lattice of its own box (fluid_mps.geometry), so a
-    side that is not a whole number of spacings long leaves the fraction bare in the floor next to
-    the far wall (and, with a lid, under the lid): a hole of 1 + fraction spacings between two wall
-    particles. At 0.8 (the 3.22 m Kleefsman tank at 0.025 m: 128.8 spacings) the water leaked
-    through it; at 0.33 (walhorn_obstacle and elastic_window at the coarse spacings of
-    tests/app/test_builtin_scenes.py) it held. A fraction of half a spacing or more is refused.
-    Horizontal sides always; the height only under a lid."""
-    lo, hi = tank["interior"]
-    axes = range(dim) if not tank["open_top"] else range(dim - 1)
-    for d in axes:
-        n = (hi[d] - lo[d]) / l0
-        if n - math.floor(n + 1e-6) >= 0.5:
-            fit = [list(lo), [hi[e] if e != d else lo[e] + round(n) * l0 for e in range(dim)]]
-            fit = [[round(v, 12) for v in c] for c in fit]
-            raise SceneError("tank.interior", f"is {hi[d] - lo[d]:g} m along {'xyz'[d]}, {n:.4g} particle spacings "
-                             f"of {l0:g} m: the walls' particle lattices would leave {n - math.floor(n):.2g} "
-                             f"spacing bare in the tank's floor there, a hole the water leaks through; make each "
-                             f"side a whole number of spacings (e.g. interior = {fit}) or choose another fluid.spacing")
-
-
 def _check_consistency(sc: dict) -> None:
     dim = sc["scene"]["dim"]
     if "tank" in sc:
@@ -245,7 +224,6 @@ def _check_consistency(sc: dict) -> None:
     _check_structure_placement(sc)
     if min(thi[d] - tlo[d] for d in range(dim)) < 4 * l0:
         raise SceneError("tank.interior", f"is smaller than 4 particle spacings ({l0} m) across")
-    _check_tank_lattice(sc["tank"], l0, dim)
     for i, r in enumerate(fl["regions"]):
         lo, hi = r["box"]
         if not _inside(tlo, thi, lo, hi, tol):

@@ -48,11 +48,6 @@ CASES = [
     ("name_parent", ["validate", "dam_break", "--set", "scene.name=\"..\""], "scene.name"),
     ("name_slash", ["validate", "dam_break", "--set", "scene.name=\"a/b\""], "scene.name"),
     ("name_newline", ["validate", "dam_break", "--set", "scene.name=\"a\\nb\""], "scene.name"),
-    # a tank side half a spacing or more off a whole number of spacings (a hole in the floor: the water leaks)
-    ("tank_not_whole_spacings", ["validate", "dam_break", "--set", "tank.interior=[[0,0],[1.2035,0.6]]"],
-     "tank.interior"),
-    ("tank_not_whole_spacings_3d", ["validate", "kleefsman_box_3d", "--set", "fluid.spacing=0.025", "--set",
-                                    "tank.interior=[[0,0,0],[3.22,1,1]]"], "tank.interior"),
     # a sample of what already worked (kept so that it stays so)
     ("unknown_key", ["validate", "dam_break", "--set", "fluid.spacingg=0.01"], "fluid.spacingg"),
     ("negative_spacing", ["validate", "dam_break", "--set", "fluid.spacing=-0.01"], "fluid.spacing"),
@@ -154,9 +149,9 @@ def test_read_only_out_is_one_line(tmp_path, capsys, argv):
 
 
 def test_a_tank_side_of_a_fractional_spacing_count_leaves_a_gap_in_the_floor():
-    """Why tank_not_whole_spacings is refused: each wall box carries its own lattice, so a floor of
-    128.8 spacings (the Kleefsman tank's 3.22 m at 0.025 m) holds 128 particles a row and leaves
-    0.8 spacing bare next to the far wall; at 129 spacings the floor reaches the wall."""
+    """Each wall box carries its own lattice, so a floor of 128.8 spacings (the Kleefsman tank's 3.22 m
+    at 0.025 m, where the water leaked) holds 128 particles a row and leaves 0.8 spacing bare next to
+    the far wall; at 129 spacings the floor reaches the wall. (Not refused: docs/validation.md.)"""
     import numpy as np
 
     from fluid_mps.geometry import build_solids, solid_layers, tank_boxes
