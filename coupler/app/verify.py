@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from coupler.app.analysis import crossing_frequency
 from coupler.app.verify_row import row
 
 
@@ -381,15 +382,6 @@ def case_cantilever_elastica():
     return rows
 
 
-def _crossing_frequency(t, x):
-    """Mean frequency from the first to the last upward zero crossing (linear interpolation)."""
-    i = np.flatnonzero((x[:-1] < 0) & (x[1:] >= 0))
-    if len(i) < 2:
-        return float("nan")
-    tc = t[i] - x[i] * (t[i + 1] - t[i]) / (x[i + 1] - x[i])
-    return (len(tc) - 1) / (tc[-1] - tc[0])
-
-
 def case_plate_vibration():
     """Built-in scene plate_vibration: f1 of the seed plate from the tip history; with alpha2 = 0.025
     its damping ratio."""
@@ -403,7 +395,7 @@ def case_plate_vibration():
     d = _structure_series(path, st["name"])
     axis = np.asarray(st["direction"], float) / math.hypot(*st["direction"])
     w = d["tip"] @ np.array([-axis[1], axis[0]])
-    f_sim = _crossing_frequency(d["time"], np.sign(w[0]) * w)
+    f_sim = crossing_frequency(d["time"], np.sign(w[0]) * w)
     beam = build_beam(st, 0)
     f_eb = float(sf.cantilever_frequencies(beam, 1)[0])
     rows = [

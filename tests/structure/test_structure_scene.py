@@ -9,6 +9,7 @@ import pytest
 from coupler.app import cli
 
 from coupler.app import verify
+from coupler.app.analysis import crossing_frequency
 from coupler.app.scene import SceneError, builtin_scenes, load_scene, markdown, parse_toml, resolve, to_toml
 
 STRIP = """
@@ -229,7 +230,7 @@ def test_set_density_changes_the_frequency(tmp_path):
     res = run_structure(sc, tmp_path / "pv", quiet=True)
     assert res.status == "completed"
     d, _ = _series(tmp_path / "pv" / "results.h5", "plate")
-    f = verify._crossing_frequency(d["time"], d["tip"][:, 0])
+    f = crossing_frequency(d["time"], d["tip"][:, 0])
     assert abs(f / (2 * 1.6385) - 1) < 0.01
 
 
