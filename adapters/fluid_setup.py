@@ -33,7 +33,7 @@ def build_particles(scene: Scene):
     fl, tank = scene.fluid, scene.tank
     l0 = fl.spacing
     layers = geometry.solid_layers(fl.re_ratio)
-    tlo, thi = (np.asarray(c, float) for c in tank.interior)
+    tlo, thi = geometry.lattice_interior(tank.interior, l0, tank.open_top)  # the walls on one lattice
     boxes = geometry.tank_boxes((tlo, thi), tank.open_top, layers * l0)
     boxes += [(np.asarray(w.box[0], float), np.asarray(w.box[1], float)) for w in scene.walls]
     space_hi = thi.copy()

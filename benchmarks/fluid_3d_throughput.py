@@ -56,7 +56,7 @@ def dam_break_3d(n_fluid, a=0.2, width=0.2, ppe="amg"):
     """MPSSolver of the 3D dam break with about ``n_fluid`` fluid particles."""
     l0 = (2.0 * a * a * width / n_fluid) ** (1.0 / 3.0)
     layers = geometry.solid_layers(2.1)
-    tlo, thi = np.zeros(3), np.array([6 * a, width, 3 * a])
+    tlo, thi = geometry.lattice_interior((np.zeros(3), np.array([6 * a, width, 3 * a])), l0)  # walls on one lattice
     boxes = geometry.tank_boxes((tlo, thi), True, layers * l0)
     space_hi = thi.copy()
     space_hi[-1] = np.inf

@@ -2,7 +2,8 @@
 
 Fluid and solid particles sit on the square (cubic) lattice of spacing l0,
 aligned to the corner of the box they fill (x0 + (i + 1/2) l0). Solid boxes
-are filled the same way; a solid particle whose lattice neighbourhood touches
+are filled the same way (a tank's on the interior of :func:`lattice_interior`,
+so that its walls are one lattice); a solid particle whose lattice neighbourhood touches
 the space the fluid may occupy is a wall particle (kind 1, solved in the PPE),
 the next ``layers - 1`` layers are dummy particles (kind 2, completing the
 number density), and deeper solid particles are not created.
@@ -68,6 +69,28 @@ def tank_boxes(interior, open_top, thickness):
         blo[-1], bhi[-1] = hi[-1], hi[-1] + thickness
         boxes.append((blo, bhi))
     return boxes
+
+
+def lattice_interior(interior, spacing, open_top=True):
+    """The tank interior whose sides stand on the particle lattice: the upper corner moved to the
+    nearest whole number of spacings from the lower one, x1' = x0 + floor((x1 - x0) / l0 + 1/2) l0
+    (the height of an open tank is kept: its walls close nothing at the top).
+
+    Each solid box carries its own lattice, aligned to its lower corner, so the walls of a tank close
+    only when their boxes' corners lie on one lattice. A tank 128.8 spacings long (3.22 m at 0.025 m)
+    otherwise keeps a floor of 128 particles a row, 1.8 l0 short of the far wall's first row (the water
+    leaks through the slot), and where two boxes overlap at a corner their lattices, a fraction of a
+    spacing apart, put particles closer than l0. On the interior returned here the tank's wall and
+    dummy particles are one lattice, l0 apart everywhere; a side moves by at most l0/2.
+    """
+    lo = np.asarray(interior[0], float)
+    hi = np.asarray(interior[1], float)
+    counts = np.floor((hi - lo) / spacing + 0.5)
+    whole = np.abs(hi - lo - counts * spacing) <= 1e-9 * np.maximum(spacing, np.abs(hi))
+    snapped = np.where(whole, hi, lo + counts * spacing)  # a side already whole keeps its value to the bit
+    if open_top:
+        snapped[-1] = hi[-1]
+    return lo, snapped
 
 
 def _inside_any(points, boxes, tol):

@@ -392,6 +392,14 @@ def _validate(args) -> int:
           f"t_end {info.t_end} s, spacing {fl.spacing} m")
     from coupler.app.scene_checks import MEMORY_FRACTION, available_memory, memory_estimate
 
+    from fluid_mps.geometry import lattice_interior
+
+    tlo, thi = sc.tank.interior
+    _, snapped = lattice_interior(sc.tank.interior, fl.spacing, sc.tank.open_top)
+    moved = [f"{'xyz'[d]} {thi[d]:g} -> {snapped[d]:.12g} m" for d in range(info.dim) if snapped[d] != thi[d]]
+    if moved:
+        print(f"  tank: sides not whole multiples of the spacing stand on the nearest lattice plane "
+              f"({', '.join(moved)}; tank.interior's lower corner fixes the lattice)")
     need, have = memory_estimate(info.dim, len(pos), n_fluid), available_memory()
     print(f"  memory: about {need / 1e6:.0f} MB estimated for {info.dim}D ({have / 1e9:.3g} GB available; "
           f"scenes above {MEMORY_FRACTION:.0%} of it are refused)")

@@ -146,23 +146,3 @@ def test_read_only_out_is_one_line(tmp_path, capsys, argv):
     err = capsys.readouterr().err.strip()
     assert rc == 2, err
     assert len(err.splitlines()) == 1 and "--out" in err, err
-
-
-def test_a_tank_side_of_a_fractional_spacing_count_leaves_a_gap_in_the_floor():
-    """Each wall box carries its own lattice, so a floor of 128.8 spacings (the Kleefsman tank's 3.22 m
-    at 0.025 m, where the water leaked) holds 128 particles a row and leaves 0.8 spacing bare next to
-    the far wall; at 129 spacings the floor reaches the wall. (Not refused: docs/validation.md.)"""
-    import numpy as np
-
-    from fluid_mps.geometry import build_solids, solid_layers, tank_boxes
-
-    l0 = 0.025
-    for length, gap in ((3.22, 0.8 * l0), (3.225, 0.0)):
-        interior = ([0.0, 0.0], [length, 0.5])
-        boxes = tank_boxes(interior, True, solid_layers(2.1) * l0)
-        pos, kind = build_solids(boxes, l0, solid_layers(2.1), np.array(interior[0]),
-                                 np.array([length, 10.0]))
-        floor = pos[(pos[:, 1] < 0) & (pos[:, 1] > -l0)]  # the wall row of the floor
-        xs = np.sort(floor[:, 0])
-        widest = np.diff(xs).max()
-        assert widest == pytest.approx(l0 + gap, abs=1e-9)
