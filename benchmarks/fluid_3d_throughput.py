@@ -18,17 +18,17 @@ so that its resident memory, less the process's memory before the particles were
 loaded on a small tank first), gives the memory per particle (of all particles, solids included): at
 its peak (ru_maxrss: set-up and AMG build included) and held after the timed steps (/proc/self/statm).
 
-Measured (one thread, a 2-core machine shared with other jobs; CPU ms a step, mean of 20 steps, 12 at 200k;
-two runs each; the phases in CPU ms with ``--clock cpu``):
+Measured (one thread, a 2-core machine shared with a coupled run; CPU ms a step, median of 20 steps,
+three runs each; the phases in CPU ms with ``--clock cpu``):
 
     fluid    all      CPU ms   fluid p-steps/s (CPU)  neighbours  explicit  assembly  PPE solve  correction  B/part.
-    48,778   179,833  157-164  3.0-3.1e5              27-29       25-26     11        70-74      16          710
-    94,608   298,824  317-323  2.9-3.0e5              65-66       49-50     25        128        30          772
-    194,672  518,030  770      2.5e5                  138         99        63        410        57          720
+    48,778   177,403  106-110  4.4-4.6e5              17          20        7         43-45      11          607
+    94,608   298,131  205-208  4.6e5                  33-34       37-38     13        84-86      21          657-669
+    194,672  514,196  488-489  4.0e5                  92-94       80        45-46     192-195    41          721
 
 (bytes a particle, all particles, at the peak).
 
-A particle-step at 200k costs 1.2x one at 50k (the PPE solve's share grows from 45 to 53 %).
+A particle-step at 200k costs 1.15x one at 50k (the neighbour search's share grows from 16 to 19 %).
 """
 from __future__ import annotations
 
