@@ -5,8 +5,9 @@ each spacing l0 with dt = l0 / 20 (Courant number 0.14 at 2.8 m/s), the plate's 
 the scene (tank 0.8 x 0.2 x 0.6 m, column 0.2 x 0.2 x 0.4 m, plate 0.3 x 0.1 x 0.04 m) is a whole number of
 spacings at 0.02, 0.01, 1/150 and 0.005 m (the default list). Prints, from results.h5, the window-mean normal
 force (its peak, its impulse over the run, its mean over 0.2-0.45 s) and the tip deflection along x (peak, RMS
-and mean over the run), the force balance (largest |F_structure - F_fluid| of a window over the peak), and a
-fit f = f0 + C l0^p of each quantity over the spacings with the change of the finest from f0.
+and mean over the run), the force balance (largest |F_structure - F_fluid| of a window over the peak), the
+change of each quantity from one spacing to the next and, where the last two changes allow it, the order p
+and the value f0 of f = f0 + C l0^p through the last three spacings.
 
     python benchmarks/narrow_plate_spacing.py [--spacings 0.02,0.01,0.006666666666666667,0.005] [--out DIR]
         [--reuse]     # read the results of an earlier run in DIR instead of running
@@ -21,7 +22,6 @@ from pathlib import Path
 
 import h5py
 import numpy as np
-from scipy.optimize import curve_fit
 
 NARROW = ["tank.interior=[[0.0, 0.0, 0.0], [0.8, 0.2, 0.6]]", "fluid.regions.0.box=[[0.0, 0.0, 0.0], [0.2, 0.2, 0.4]]",
           "structures.0.origin=[0.5, 0.05, 0.0]", "scene.t_end=0.6", "output.frames=false"]
@@ -46,16 +46,26 @@ def measure(folder: Path) -> dict:
             "balance": np.abs(fs - ff).max() / np.abs(fx).max(), **dict(zip(QUANTITIES, vals))}
 
 
-def fit(l0, f):
-    """f0, C, p of f = f0 + C l0^p by least squares (0 < p < 3); None with fewer than 4 spacings."""
-    if len(l0) < 4:
+def observed_order(l0, f):
+    """p and f0 of f = f0 + C l0^p through the last three spacings (Richardson with unequal ratios), or None
+    where the last two changes differ in sign or do not shrink as any 0 < p < 5 would make them."""
+    (h1, h2, h3), (f1, f2, f3) = l0[-3:], f[-3:]
+    d1, d2 = f2 - f1, f3 - f2
+    if d1 * d2 <= 0.0:
         return None
-    try:
-        (f0, c, p), _ = curve_fit(lambda h, f0, c, p: f0 + c * h ** p, l0, f, p0=(f[-1], f[0] - f[-1], 1.0),
-                                  bounds=([-np.inf, -np.inf, 0.05], [np.inf, np.inf, 3.0]), maxfev=20000)
-    except RuntimeError:
+
+    def excess(p):
+        return (h1 ** p - h2 ** p) / (h2 ** p - h3 ** p) - d1 / d2
+
+    lo, hi = 1e-3, 5.0
+    if excess(lo) * excess(hi) > 0.0:
         return None
-    return f0, c, p
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if excess(lo) * excess(mid) > 0.0 else (lo, mid)
+    p = 0.5 * (lo + hi)
+    c = d2 / (h3 ** p - h2 ** p)
+    return p, f3 - c * h3 ** p
 
 
 def main(argv=None):
@@ -86,9 +96,9 @@ def main(argv=None):
     for q in QUANTITIES:
         f = np.array([m[q] for _, m in rows])
         steps = " -> ".join(f"{100 * (f[i + 1] - f[i]) / f[i]:+.1f} %" for i in range(len(f) - 1))
-        r = fit(h, f)
-        tail = "" if r is None else (f"; fit f0 + C l0^p: f0 = {r[0]:.3f}, p = {r[2]:.2f}, "
-                                     f"the finest {100 * (f[-1] - r[0]) / r[0]:+.1f} % from f0")
+        r = observed_order(h, f) if len(f) >= 3 else None
+        tail = "" if r is None else (f"; observed order over the last three p = {r[0]:.2f}, extrapolated "
+                                     f"{r[1]:.3f}, the finest {100 * (f[-1] - r[1]) / r[1]:+.1f} % from it")
         print(f"{q}: changes {steps}{tail}")
 
 

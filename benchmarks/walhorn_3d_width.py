@@ -39,7 +39,8 @@ def main(argv=None):
             return float(np.max(np.abs(np.interp(t2[sel] + tau, t3, d3) - d2[sel])) / peak2)
 
         tau = min(np.arange(0.0, 0.0101, 0.0005), key=worst)
-        print(f"| {l0:g}, {across} ({across * l0:.3g} m), to {t_end:g} s | {1e3 * peak2:.2f} at {t2[d2.argmax()]:.3f} | "
+        print(f"| {l0:g}, {across} ({across * l0:.3g} m), to {t_end:g} s | "
+              f"{1e3 * peak2:.2f} at {t2[d2.argmax()]:.3f} | "
               f"{1e3 * d3.max():.2f} at {t3[d3.argmax()]:.3f} | {100 * (d3.max() - peak2) / peak2:+.1f} % | "
               f"{1e3 * tau:.1f} ms | {100 * worst(tau):.1f} % | {100 * worst(0.0):.1f} % |", flush=True)
 

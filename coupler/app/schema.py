@@ -201,9 +201,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "tank": {
         "interior": Key("box", REQUIRED, "m",
             "Inside of the rectangular tank, [[x0, y0], [x1, y1]]: lower-left and upper-right corners "
-            "([[x0, y0, z0], [x1, y1, z1]] in 3D, where the two side walls normal to y get the floor's wall model). The wall particles stand on the "
-            "lattice of the lower corner: a side that is not a whole number of spacings long moves to the "
-            "nearest one (at most half a spacing; `mpsfem validate` names it), the height of an open tank stays."),
+            "([[x0, y0, z0], [x1, y1, z1]] in 3D, where the two side walls normal to y get the floor's wall model). "
+            "The wall particles stand on the lattice of the lower corner: a side that is not a whole number of "
+            "spacings long moves to the nearest one (at most half a spacing; `mpsfem validate` names it), the "
+            "height of an open tank stays."),
         "open_top": Key("bool", True, "", "No lid: particles that fly out over the walls are removed (and counted)."),
     },
     "output": {
