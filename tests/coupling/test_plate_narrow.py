@@ -109,10 +109,12 @@ def test_the_tip_is_converged_in_the_plate_mesh(coarse, tmp_path):
 
 @pytest.mark.slow
 def test_two_spacings(coarse, tmp_path):
-    """l0 = 0.02 -> 0.01 m (16000 fluid particles, dt 5e-4 s, two to three minutes): the force balance holds
-    to round-off at the finer spacing too; the response is NOT converged in the spacing at these resolutions
-    (docs/validation.md: 0.02, 0.01, 0.0075 and 0.005 m) -- measured peak tip 3.96 -> 5.16 mm (+30 %), peak
-    normal force 27.2 -> 32.0 N (+18 %). The bounds below are those figures, rounded up."""
+    """l0 = 0.02 -> 0.01 m (16000 fluid particles, dt 5e-4 s, one to three minutes): the force balance holds
+    to round-off at the finer spacing too. The first refinement moves the response most (docs/validation.md,
+    0.02, 0.01, 1/150 and 0.005 m, benchmarks/narrow_plate_spacing.py: the impulse settles within 0.4 %, the
+    peaks still rise by 6-8 % at the finest) -- measured here peak tip 3.96 -> 5.19 mm (+31 %), peak normal
+    force 27.2 -> 32.0 N (+18 %), impulse 5.97 -> 6.45 N s (+8 %). The bounds below are those figures,
+    rounded up."""
     fine = narrow_run(tmp_path, ["fluid.spacing=0.01", "fluid.dt=5e-4"])
     m = significant(fine)
     np.testing.assert_allclose(fine["structure"][m], fine["fluid"][m], rtol=1e-9,
@@ -121,3 +123,5 @@ def test_two_spacings(coarse, tmp_path):
     assert abs(tip_f - tip_c) < 0.4 * tip_c
     F_c, F_f = (np.abs(r["fluid"][:, 0]).max() for r in (coarse, fine))
     assert abs(F_f - F_c) < 0.25 * F_c
+    I_c, I_f = (np.sum(r["fluid"][:, 0] * np.diff(np.concatenate([[0.0], r["t"]]))) for r in (coarse, fine))
+    assert abs(I_f - I_c) < 0.12 * I_c
