@@ -4,8 +4,9 @@
     python benchmarks/run_overhead.py --t-end 0.2 --repeats 5
     python benchmarks/run_overhead.py --set fluid.spacing=0.01
 
-(a) the bare loop: ``build_solver(scene)`` and ``solver.step(min(solver.stable_dt(courant),
-t_end - t))`` until t_end, nothing written;
+(a) the bare loop: ``build_solver(scene)`` and ``solver.step(landing_dt(solver.stable_dt(courant),
+t_end - t))`` until t_end (the step rule of ``FluidRun``, which ends without a sliver step), nothing
+written;
 (b) ``run_fluid(scene, out)``, what ``mpsfem run`` calls for a scene without structures: the
 same loop plus logging, the progress display (off, as with --quiet), probes every step, particle
 frames every ``scene.output_interval`` into results.h5 and results.xdmf (the scene's default output).
@@ -37,7 +38,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from coupler.runs.fluid import FluidRun, build_solver, run_fluid  # noqa: E402
+from coupler.runs.fluid import FluidRun, build_solver, landing_dt, run_fluid  # noqa: E402
 from coupler.io.output import ResultsWriter  # noqa: E402
 from coupler.app.scene import load_scene, to_toml  # noqa: E402
 
@@ -49,7 +50,7 @@ def bare_loop(sc: dict) -> int:
     eps = 1e-9 * t_end
     while solver.time < t_end - eps:
         dt = solver.stable_dt(courant) if fixed == "auto" else fixed
-        solver.step(min(dt, t_end - solver.time))
+        solver.step(landing_dt(dt, t_end - solver.time))
     return solver.steps
 
 
@@ -110,7 +111,7 @@ def interleaved(sc: dict, folder: str):
     while a.time < t_end - eps:
         t0 = time.perf_counter()
         dt = a.stable_dt(courant) if fixed == "auto" else fixed
-        a.step(min(dt, t_end - a.time))
+        a.step(landing_dt(dt, t_end - a.time))
         t1 = time.perf_counter()
         b.advance()
         t2 = time.perf_counter()
