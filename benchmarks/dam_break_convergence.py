@@ -89,6 +89,11 @@ def main(argv=None):
         p = math.log(d1 / d2) / math.log(spacings[-3] / spacings[-2]) if d2 > 0 else float("inf")
         print(f"\nself-convergence of Z(T), T in [1.5, 3.5]: mean |Z_h1 - Z_h2| = {d1:.4f}, "
               f"mean |Z_h2 - Z_h3| = {d2:.4f}, observed order p = {p:.2f}")
+    if len(runs) >= 2:
+        zf = np.interp(T_GRID, runs[-1]["T"], runs[-1]["Z"])
+        diffs = ", ".join(f"{float(np.mean(np.abs(np.interp(T_GRID, r['T'], r['Z']) - zf))):.3f} at {r['spacing']:g} m"
+                          for r in runs[:-1])
+        print(f"against the finest run ({runs[-1]['spacing']:g} m): mean |Z - Z_finest| over T in [1.5, 3.5] = {diffs}")
     print(f"\nruns in {out_root}")
     return 0
 
