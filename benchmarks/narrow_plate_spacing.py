@@ -22,6 +22,7 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+from scipy.optimize import brentq
 
 NARROW = ["tank.interior=[[0.0, 0.0, 0.0], [0.8, 0.2, 0.6]]", "fluid.regions.0.box=[[0.0, 0.0, 0.0], [0.2, 0.2, 0.4]]",
           "structures.0.origin=[0.5, 0.05, 0.0]", "scene.t_end=0.6", "output.frames=false"]
@@ -57,13 +58,9 @@ def observed_order(l0, f):
     def excess(p):
         return (h1 ** p - h2 ** p) / (h2 ** p - h3 ** p) - d1 / d2
 
-    lo, hi = 1e-3, 5.0
-    if excess(lo) * excess(hi) > 0.0:
+    if excess(1e-3) * excess(5.0) > 0.0:
         return None
-    for _ in range(100):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if excess(lo) * excess(mid) > 0.0 else (lo, mid)
-    p = 0.5 * (lo + hi)
+    p = brentq(excess, 1e-3, 5.0)
     c = d2 / (h3 ** p - h2 ** p)
     return p, f3 - c * h3 ** p
 

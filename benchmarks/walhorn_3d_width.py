@@ -14,9 +14,7 @@ from __future__ import annotations
 
 import argparse
 
-import numpy as np
-
-from coupler.app.verify_coupled import walhorn_3d_histories
+from coupler.app.verify_coupled import corner_difference, walhorn_3d_histories
 
 DEFAULT = "0.006:4:0.26,0.006:8:0.26,0.006:16:0.26,0.006:32:0.26,0.004:4:0.3"
 
@@ -33,12 +31,7 @@ def main(argv=None):
         across = int(across)
         t2, d2, t3, d3 = walhorn_3d_histories(l0, across, t_end)
         peak2 = float(d2.max())
-
-        def worst(tau):
-            sel = t2 + tau <= t3[-1] + 1e-12
-            return float(np.max(np.abs(np.interp(t2[sel] + tau, t3, d3) - d2[sel])) / peak2)
-
-        tau = min(np.arange(0.0, 0.0101, 0.0005), key=worst)
+        worst, tau = corner_difference(t2, d2, t3, d3)
         print(f"| {l0:g}, {across} ({across * l0:.3g} m), to {t_end:g} s | "
               f"{1e3 * peak2:.2f} at {t2[d2.argmax()]:.3f} | "
               f"{1e3 * d3.max():.2f} at {t3[d3.argmax()]:.3f} | {100 * (d3.max() - peak2) / peak2:+.1f} % | "

@@ -116,6 +116,19 @@ def walhorn_3d_histories(spacing=0.004, across=4, t_end=0.3):
     return tuple(got)
 
 
+def corner_difference(t2, d2, t3, d3):
+    """The worst difference of the 3D corner history from the 2D one, shifted by tau, over the 2D peak:
+    ``worst(tau)`` = max |dx3(t + tau) - dx2(t)| / max dx2 over the common span; and the delay, the shift in
+    [0, 10] ms (0.5 ms steps) that brings the histories closest. Returns (worst, delay)."""
+    peak2 = float(d2.max())
+
+    def worst(tau):
+        sel = t2 + tau <= t3[-1] + 1e-12
+        return float(np.max(np.abs(np.interp(t2[sel] + tau, t3, d3) - d2[sel])) / peak2)
+
+    return worst, min(np.arange(0.0, 0.0101, 0.0005), key=worst)
+
+
 def walhorn_3d_rows(case, spacing, across, t_end=0.3, shift=True):
     """3D corner history against 2D's at the same l0, dt and span: the first peak and its time within 5 %; the
     3D impact arrives later by a delay tau (the shift in [0, 10] ms that brings the histories closest), which is
@@ -128,18 +141,13 @@ def walhorn_3d_rows(case, spacing, across, t_end=0.3, shift=True):
 
     t2, d2, t3, d3 = walhorn_3d_histories(spacing, across, t_end)
     peak2, peak3 = float(d2.max()), float(d3.max())
-
-    def worst(tau):
-        sel = t2 + tau <= t3[-1] + 1e-12
-        return float(np.max(np.abs(np.interp(t2[sel] + tau, t3, d3) - d2[sel])) / peak2)
-
+    worst, tau = corner_difference(t2, d2, t3, d3)
     label = f"3D across {across} particles vs 2D, both at l0 = {spacing:g} m"
     rows = [row(case, f"first peak of the top-left corner's dx [m], {label}", peak2, peak3, 0.05),
             row(case, "time of the first peak [s]", float(t2[d2.argmax()]), float(t3[d3.argmax()]), 0.05)]
     if not shift:
         return rows + [row(case, f"worst |dx3(t) - dx2(t)| / 2D peak over t <= {t_end:g} s (absolute)", 0.0,
                            worst(0.0), 0.05, relative=False)]
-    tau = min(np.arange(0.0, 0.0101, 0.0005), key=worst)
     arrival = float(t2[np.argmax(d2 > 0.1 * peak2)])
     return rows + [
             row(case, f"arrival at the corner (dx > 10 % of the peak) [s]: 2D + 3D's delay {tau * 1e3:.1f} ms",
