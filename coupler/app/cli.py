@@ -394,7 +394,7 @@ def _validate(args) -> int:
 
     from fluid_mps.geometry import lattice_interior
 
-    tlo, thi = sc.tank.interior
+    thi = sc.tank.interior[1]
     _, snapped = lattice_interior(sc.tank.interior, fl.spacing, sc.tank.open_top)
     moved = [f"{'xyz'[d]} {thi[d]:g} -> {snapped[d]:.12g} m" for d in range(info.dim) if snapped[d] != thi[d]]
     if moved:
