@@ -42,7 +42,7 @@ __all__ = ["Hierarchy", "aggregate", "spectral_radius", "smoothed_prolongator", 
 
 
 # ------------------------------------------------------------------- set-up
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def aggregate(indptr, indices):
     """Aggregate index of every node (-1: isolated node), and the number of aggregates.
 
@@ -100,7 +100,7 @@ def aggregate(indptr, indices):
     return agg, na
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def coarse_factor(A):
     """The coarsest level's solver: an (n, n + 1) array holding the LU factors of P A with partial
     pivoting (unit-diagonal L below the diagonal, U on and above it) and, in its last column, the
@@ -145,7 +145,7 @@ def coarse_factor(A):
     return out, True
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _coarse_solve(coarse, b, x, o, n):
     """x[o:o+n] = A^-1 b[o:o+n] with :func:`coarse_factor`'s array, or with an explicit (pseudo)
     inverse in its first n columns when the last column is -1."""
@@ -168,7 +168,7 @@ def _coarse_solve(coarse, b, x, o, n):
         x[o + i] = s / coarse[i, i]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _lanczos(indptr, indices, data, steps):
     """Tridiagonal (alpha, beta) of ``steps`` Lanczos steps on S = D^-1/2 A D^-1/2.
 
@@ -228,7 +228,7 @@ def spectral_radius(indptr, indices, data, steps=12):
     return float(np.linalg.eigvalsh(T)[-1])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def tentative_prolongator(agg, na):
     """CSR arrays of T: row i has 1/sqrt(|a|) in column a = agg[i] (no entry where agg[i] < 0)."""
     n = agg.size
@@ -248,7 +248,7 @@ def tentative_prolongator(agg, na):
     return tp, ti, td
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _jacobi_smooth(indptr, indices, data, tp, ti, td, pp, pi, pd, omega):
     """In place on the CSR arrays (pp, pi, pd) of A T: P = T - omega D^-1 (A T).
 
@@ -275,7 +275,7 @@ def smoothed_prolongator(indptr, indices, data, agg, na, omega):
 
 
 # ------------------------------------------------------------------ cycling
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _gauss_seidel(indptr, indices, data, dinv, b, x, off, forward):
     """One Gauss-Seidel sweep on A x = b (x, b at offset ``off`` of their arrays).
 
@@ -291,7 +291,7 @@ def _gauss_seidel(indptr, indices, data, dinv, b, x, off, forward):
         x[off + i] += acc * dinv[i]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _smooth_from_zero(indptr, indices, data, dinv, b, x, res, off):
     """A forward Gauss-Seidel sweep from x = 0 and the residual res = b - A x after it, in one pass.
 
@@ -316,7 +316,7 @@ def _smooth_from_zero(indptr, indices, data, dinv, b, x, res, off):
                 res[off + j] -= data[k] * xi
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _level(lev, fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, dinv, v_off):
     """Views of level lev's CSR arrays and inverse diagonal: the fine matrix, or a stacked coarse one."""
     dv = dinv[v_off[lev]:v_off[lev + 1]]
@@ -326,7 +326,7 @@ def _level(lev, fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, dinv, v_off):
     return a_p[ap_off[k]:ap_off[k + 1]], a_i[an_off[k]:an_off[k + 1]], a_d[an_off[k]:an_off[k + 1]], dv
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _vcycle(fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn_off,
             r_p, r_i, r_d, rp_off, rn_off, dinv, coarse, sizes, v_off, b, x, res, fused_fine):
     """x = V(b): the V(1,1) cycle over the stacked level arrays (see :class:`Hierarchy`).
@@ -372,7 +372,7 @@ def _vcycle(fp, fi, fd, a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn
         _gauss_seidel(A_p, A_i, A_d, D, b, x, o, False)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _dot(a, b):
     """Sequential inner product (the same rounding whatever the thread count or BLAS)."""
     s = 0.0
@@ -381,7 +381,7 @@ def _dot(a, b):
     return s
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _pcg(indptr, indices, data, b, x, tol, maxiter,
          a_p, a_i, a_d, ap_off, an_off, p_p, p_i, p_d, pp_off, pn_off,
          r_p, r_i, r_d, rp_off, rn_off, dinv, coarse, sizes, v_off, fused_fine):

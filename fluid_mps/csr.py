@@ -10,7 +10,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def spmv(indptr, indices, data, x, xo, y, yo, add):
     """y[yo:] (+)= A x[xo:] (offsets into stacked level vectors; add=False overwrites)."""
     for i in range(indptr.size - 1):
@@ -23,13 +23,13 @@ def spmv(indptr, indices, data, x, xo, y, yo, add):
             y[yo + i] = s
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def csr_matvec(indptr, indices, data, x, y):
     """y = A x."""
     spmv(indptr, indices, data, x, 0, y, 0, False)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def diagonal(indptr, indices, data):
     """a_ii of every row (0 where the row stores no diagonal entry)."""
     n = indptr.size - 1
@@ -41,7 +41,7 @@ def diagonal(indptr, indices, data):
     return d
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def csr_transpose(indptr, indices, data, ncol):
     """CSR arrays of A^T for an (n x ncol) CSR matrix A (column indices come out sorted)."""
     n = indptr.size - 1
@@ -63,7 +63,7 @@ def csr_transpose(indptr, indices, data, ncol):
     return tp, ti, td
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def csr_matmat(ap, ai, ad, bp, bi, bd, ncol):
     """CSR arrays of C = A B (Gustavson's row-by-row product, two passes)."""
     n = ap.size - 1
@@ -100,7 +100,7 @@ def csr_matmat(ap, ai, ad, bp, bi, bd, ncol):
     return cp, ci, cd
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def inverse_diagonal(indptr, indices, data, out, off):
     """out[off + i] = 1 / a_ii (0 where the diagonal is missing or zero)."""
     d = diagonal(indptr, indices, data)
@@ -108,7 +108,7 @@ def inverse_diagonal(indptr, indices, data, out, off):
         out[off + i] = 1.0 / d[i] if d[i] != 0.0 else 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def csr_to_dense(indptr, indices, data, n):
     """The (n x n) dense array of a CSR matrix (duplicate entries summed)."""
     out = np.zeros((n, n))

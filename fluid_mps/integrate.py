@@ -12,7 +12,7 @@ from numba import njit, prange
 from .operators import FLUID
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True)
 def predict(pos, vel, lap, kind, dt, nu, g):
     """Explicit prediction of fluid particles: u* = u + dt (nu <lap u> + g), r* = r + dt u*.
 
@@ -38,7 +38,7 @@ def predict(pos, vel, lap, kind, dt, nu, g):
     return p_new, v_new
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True)
 def correct(pos, vel, grad, kind, dt, rho):
     """Pressure correction of fluid particles, in place (eq. 2 with eq. 3):
 
@@ -54,7 +54,7 @@ def correct(pos, vel, grad, kind, dt, rho):
             pos[i, d] += dt * du
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def state_health(pos, vel, kind):
     """(all positions and velocities finite, largest fluid speed)."""
     n, dim = pos.shape
@@ -71,7 +71,7 @@ def state_health(pos, vel, kind):
     return finite, np.sqrt(umax2)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def outside(pos, kind, lower, upper):
     """Mask of fluid particles outside the box [lower, upper], and their number."""
     n, dim = pos.shape

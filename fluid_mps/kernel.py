@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def weight(r, re):
     """W(r) of the MLParticle-SJTU kernel (zero at and beyond re)."""
     if r >= re:
@@ -29,7 +29,7 @@ def weight(r, re):
 
 # The pair helpers below take ``dim`` from the caller (its ``pos.shape[1]``, read once): reading
 # pos.shape inside the inlined helper made the collision kernel 30 % slower (numba 0.68).
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def pair_r2(pos, i, j, dim):
     """|r_ij|^2 with r_ij = r_j - r_i, summed over the ``dim`` coordinates in order.
 
@@ -43,14 +43,14 @@ def pair_r2(pos, i, j, dim):
     return r2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def pair_weight(pos, i, j, dim, re):
     """(|r_ij|^2, W(|r_ij|)) of the pair i, j (r_ij = r_j - r_i; W is finite at r = 0)."""
     r2 = pair_r2(pos, i, j, dim)
     return r2, weight(np.sqrt(r2), re)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def pair_weight_along(a, pos, i, j, dim, re):
     """(W(|r_ij|), a . r_ij) of the pair i, j for a vector ``a`` of ``dim`` components (the
     hydrostatic terms rho g.r_ij), in one pass over the coordinates (two passes cost 2-5 %)."""

@@ -52,7 +52,7 @@ class CellGrid:
         self.runs = ((lines * self.strides[:-1]).sum(axis=1) - self.reach).astype(np.int64)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True)
 def cell_keys(pos, origin, h, shape, strides, reach=1):
     """Flat cell index of every particle; particles outside are clamped into the padding."""
     n, dim = pos.shape
@@ -70,7 +70,7 @@ def cell_keys(pos, origin, h, shape, strides, reach=1):
     return keys
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _bucket(keys, ncells):
     """Counting sort: cell_start[c]..cell_start[c+1] index into ``order``."""
     n = keys.size
@@ -88,7 +88,7 @@ def _bucket(keys, ncells):
     return cell_start, order
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _fill_row(i, pos, spos, keys, cell_start, order, runs, span, re2, nbr, width, close2, near):
     """Neighbours of particle i into nbr[i] (up to ``width``); returns how many there are.
 
@@ -118,7 +118,7 @@ def _fill_row(i, pos, spos, keys, cell_start, order, runs, span, re2, nbr, width
     return c
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True)
 def _fill_table(pos, keys, cell_start, order, runs, span, re, width, rows, kind, dry_walls, close2, near):
     """Rows 0..rows-1 of the table (later particles get count 0 and no row); returns (nbr, count, largest count).
 

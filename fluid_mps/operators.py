@@ -18,7 +18,7 @@ from .kernel import pair_r2, pair_weight, pair_weight_along, weight
 FLUID, WALL, DUMMY, STRUCTURE = 0, 1, 2, 3
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True)
 def number_density(pos, nbr, count, re):
     """<n>_i = sum_j W(|r_ij|)   (eq. 7)."""
     n, dim = pos.shape
@@ -31,7 +31,7 @@ def number_density(pos, nbr, count, re):
     return out
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True)
 def density_and_asymmetry(pos, nbr, count, re, n0):
     """Number density (eq. 7) and |F| of the asymmetry vector (eq. 9) in one pass.
 
@@ -62,7 +62,7 @@ def density_and_asymmetry(pos, nbr, count, re, n0):
 
 # density_and_asymmetry's loop with the divergence fused in: one pass over the pairs a step (measured
 # faster than two), so the two loops look alike on purpose
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True)
 def density_asymmetry_divergence(pos, vel, nbr, count, re, n0):
     """:func:`density_and_asymmetry` and :func:`divergence` in one pass over the pairs.
 
@@ -109,7 +109,7 @@ def density_asymmetry_divergence(pos, vel, nbr, count, re, n0):
     return nd, fmag, div
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def free_surface(kind, nd, fmag, n0, f0, threshold, beta, beta_low):
     """Free-surface flags (eq. 10 combined with a number-density test).
 
@@ -137,7 +137,7 @@ def free_surface(kind, nd, fmag, n0, f0, threshold, beta, beta_low):
     return out
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True)
 def velocity_laplacian(pos, vel, nbr, count, re, n0, lam, kind):
     """<lap u>_i = 2D/(n0 lambda) sum_j (u_j - u_i) W   (eqs. 5, 6), for fluid i.
 
@@ -160,7 +160,7 @@ def velocity_laplacian(pos, vel, nbr, count, re, n0, lam, kind):
     return out
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True)
 def divergence(pos, vel, nbr, count, re, n0):
     """<div u>_i = D/n0 sum_j (u_j - u_i).r_ij / |r_ij|^2 W   (eq. 4)."""
     n, dim = pos.shape
@@ -181,7 +181,7 @@ def divergence(pos, vel, nbr, count, re, n0):
     return out
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True)
 def pressure_gradient(pos, p, nbr, count, re, n0, kind, use_min):
     """Pressure gradient at fluid particles.
 
@@ -219,7 +219,7 @@ def pressure_gradient(pos, p, nbr, count, re, n0, kind, use_min):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def collision(pos, vel, nbr, count, kind, distance, restitution, dt, near):
     """Collision model of Lee et al. (2011), applied to fluid particles.
 
@@ -238,7 +238,7 @@ def collision(pos, vel, nbr, count, kind, distance, restitution, dt, near):
     return _collide(pos, vel, nbr, count, kind, distance, restitution, dt, near, none, none, 0)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def collision_of_pairs(pos, vel, nbr, count, kind, restitution, dt, ids, pairs, stride):
     """:func:`collision` on a given set of pairs instead of those closer than the distance:
     ``pairs`` sorted keys ids[i] * stride + ids[j] (from :func:`close_pairs` of an earlier
@@ -247,7 +247,7 @@ def collision_of_pairs(pos, vel, nbr, count, kind, restitution, dt, ids, pairs, 
     return _collide(pos, vel, nbr, count, kind, 0.0, restitution, dt, np.zeros(0, np.bool_), ids, pairs, stride)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def close_pairs(pos, nbr, count, kind, distance, near, ids, stride):
     """Sorted keys ids[i] * stride + ids[j] of the pairs (fluid i, any j) closer than ``distance``:
     the pairs :func:`collision` can act on (``near`` as there)."""
@@ -274,7 +274,7 @@ def close_pairs(pos, nbr, count, kind, distance, near, ids, stride):
     return np.sort(out)
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True)
 def _collide(pos, vel, nbr, count, kind, distance, restitution, dt, near, ids, pairs, stride):
     """The correction of :func:`collision`; with ``stride`` > 0 the pairs are those listed in
     ``pairs`` (:func:`collision_of_pairs`), else those closer than ``distance``."""
@@ -315,7 +315,7 @@ def _collide(pos, vel, nbr, count, kind, distance, restitution, dt, near, ids, p
     return hits
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True)
 def solid_reaction(pos, p, nbr, count, re, n0, kind, use_min, volume, rows):
     """Force on each solid particle of ``rows`` from the pressure of its fluid neighbours.
 
@@ -356,7 +356,7 @@ def solid_reaction(pos, p, nbr, count, re, n0, kind, use_min, volume, rows):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def structure_dry(pos, nbr, count, kind, rows, normal):
     """Mask of the structure particles that are not wetted (they act as dummies).
 
@@ -389,7 +389,7 @@ def structure_dry(pos, nbr, count, kind, rows, normal):
     return dry
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def extrapolate_dry(pos, p, nbr, count, kind, dry, re, g, rho, rows):
     """Pressure of dry structure particles from their wetted structure neighbours.
 

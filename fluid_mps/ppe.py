@@ -36,7 +36,7 @@ from .kernel import pair_weight, pair_weight_along
 from .operators import FLUID
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True)
 def _row_active(kind, surface, dry, nbr, count, m):
     """Rows solved in the PPE: non-surface, non-dry particles with a fluid neighbour (or fluid)."""
     act = np.zeros(m, dtype=np.bool_)
@@ -54,7 +54,7 @@ def _row_active(kind, surface, dry, nbr, count, m):
     return act
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True)
 def assemble_csr(pos, nbr, count, re, m, active, diag_shift, dry):
     """CSR arrays of sum_j W_ij (P_i - P_j) + c P_i over the first m particles.
 
@@ -101,7 +101,7 @@ def assemble_csr(pos, nbr, count, re, m, active, diag_shift, dry):
     return indptr, indices, data
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True)
 def mixed_source(div, nd, active, n0, rho, dt, gamma, scale):
     """Right-hand side: -scale * [(1-gamma) rho/dt div - gamma rho/dt^2 (n - n0)/n0]  (eq. 8)."""
     m = active.size
@@ -112,7 +112,7 @@ def mixed_source(div, nd, active, n0, rho, dt, gamma, scale):
     return b
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _ic0(indptr, indices, data):
     """Incomplete Cholesky IC(0) of a CSR matrix with sorted column indices.
 
@@ -163,7 +163,7 @@ def _ic0(indptr, indices, data):
     return lp, li, lv
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _diagonal_inverse(indptr, data):
     """1 / a_ii of every row of the PPE matrix (:func:`assemble_csr` stores the diagonal first in each row)."""
     m = indptr.size - 1
@@ -173,7 +173,7 @@ def _diagonal_inverse(indptr, data):
     return dinv
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _precondition(r, z, y, dinv, lp, li, lv):
     """z = M^-1 r: IC(0), z = (L L^T)^-1 r, when the factor (lp, li, lv) of :func:`_ic0` has rows
     (y is work space); else Jacobi, z = D^-1 r with ``dinv`` = 1 / a_ii."""
@@ -196,7 +196,7 @@ def _precondition(r, z, y, dinv, lp, li, lv):
             z[li[q]] -= lv[q] * zi
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _pcg(indptr, indices, data, b, x, tol, maxiter, dinv, lp, li, lv):
     """Preconditioned conjugate gradients on A x = b, in place on x, in numba.
 
@@ -397,7 +397,7 @@ class PPESolver:
         return x, it, np.linalg.norm(b - A @ x) / bnorm
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _relative_residual(indptr, indices, data, b, x):
     """|b - A x| / |b| (0 when b = 0)."""
     rr = 0.0
@@ -411,7 +411,7 @@ def _relative_residual(indptr, indices, data, b, x):
     return np.sqrt(rr / bb) if bb > 0.0 else 0.0
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True)
 def dummy_neumann(pos, nbr, count, re, m, active, g, rho, dry):
     """Contribution of dummy neighbours to the right-hand side.
 

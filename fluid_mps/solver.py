@@ -444,7 +444,7 @@ class MPSSolver:
                               self.kind, self.p.re, self.p.spacing)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def probe_pressure(points, pos, pressure, kind, re, spacing):
     """Sensor pressure at each point (see :meth:`MPSSolver.probe`): one pass over the particles.
 

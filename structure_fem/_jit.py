@@ -7,6 +7,7 @@ try:  # pragma: no cover - exercised implicitly
     def njit(*args, **kwargs):
         kwargs.setdefault("cache", True)
         kwargs.setdefault("fastmath", False)
+        kwargs.setdefault("nogil", True)  # other threads (the wire's heartbeats) run while a kernel does
         return _numba_njit(*args, **kwargs)
 
     HAVE_NUMBA = True
