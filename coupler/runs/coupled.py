@@ -268,6 +268,7 @@ def _drive(scene: Scene, out, fluid, structure, quiet, mode, traffic=None, resta
     gone = None
 
     def show(c):
+        sig.check()  # a signal whose exception Python dropped (a __del__, a weakref callback) stops here
         r = c.records[-1]
         totals["fluid"] += r.wall_fluid
         totals["structure"] += r.wall_structure
@@ -311,6 +312,7 @@ def _drive(scene: Scene, out, fluid, structure, quiet, mode, traffic=None, resta
     except KeyboardInterrupt as exc:
         from coupler.runs.fluid import stop_status
 
+        sig.raise_now = False  # the stop under way is not cut short by a second signal
         status, message = stop_status(exc, sig, coupling.time)
     except Exception as exc:
         from adapters.base import AdapterError

@@ -131,6 +131,9 @@ def serve(endpoint: str, role: str, *, timeout: float = 5.0, curve=None, stream=
                 link.reply(msg, "error",
                            error_body(ErrorCode.SOLVER_ERROR, f"{role}: {type(exc).__name__}: {exc}", msg))
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM/SIGHUP (coupler/runtime/signals.py): tell the coupler
+        from coupler.runtime import signals
+
+        signals.stopping()  # a second signal must not cut the goodbye short
         try:
             link.send("error", error_body(ErrorCode.INTERRUPTED, f"the {role} process was stopped ({exc or 'SIGINT'})"))
             time.sleep(0.1)

@@ -60,6 +60,36 @@ MAX_DRAIN = 256  # frames handled per poll before heartbeats get a look in
 #: Environment variable through which ``mpsfem run`` hands its processes the run's token.
 TOKEN_ENV = "MPSFEM_RUN_TOKEN"
 
+
+class _Atomic(threading.local):
+    """Sends that an exception raised by a signal handler must not cut in two (per thread).
+
+    A message that has left but whose sequence number was not yet counted would be sent again
+    under the same number (a goodbye after Ctrl-C refused as out of sequence). The signal
+    handlers of coupler/runtime/signals.py leave their exception in :attr:`pending` while
+    :attr:`depth` > 0; :func:`atomic_send` raises it once the send is complete and counted."""
+
+    depth = 0
+    pending: BaseException | None = None
+
+
+ATOMIC = _Atomic()
+
+
+class atomic_send:
+    """``with atomic_send(): send; count`` -- a signal's exception is raised after the block."""
+
+    def __enter__(self):
+        ATOMIC.depth += 1
+
+    def __exit__(self, *exc):
+        ATOMIC.depth -= 1
+        if ATOMIC.depth == 0 and ATOMIC.pending is not None:
+            pending, ATOMIC.pending = ATOMIC.pending, None
+            raise pending
+        return False
+
+
 #: Refused-message log lines: at most BURST per PERIOD seconds, then one summary line.
 REFUSAL_LOG_BURST = 10
 REFUSAL_LOG_PERIOD = 10.0

@@ -1,9 +1,14 @@
 """A solver's side of the transport: a ZeroMQ DEALER that talks to the coupler's hub.
 
 ``PeerLink(endpoint, "fluid")`` connects (the hub need not be up yet); :meth:`PeerLink.hello`
-introduces the peer (with the run's token from ``MPSFEM_RUN_TOKEN`` when the caller puts it in
-the body) and waits for the welcome.  A failed CURVE handshake is read from the socket monitor
-and raised as :class:`~coupler.wire.errors.HandshakeError`.  Heartbeats, liveness and the
+introduces the peer and waits for the welcome. Given the run's token (``token=``, from
+``MPSFEM_RUN_TOKEN``) the hello carries a fresh nonce and HMAC(token, nonce), never the token,
+and a welcome that does not prove the hub knows the token (``proof``) raises
+:class:`~coupler.wire.errors.HubNotProven`: a program that bound the endpoint first learns
+nothing it can use and gets nothing done. A failed CURVE handshake is read from the socket monitor
+and raised as :class:`~coupler.wire.errors.HandshakeError`. A message larger than
+``LAZY_DECODE_BYTES`` is queued undecoded and decoded by the thread that takes it (:meth:`recv`),
+outside the lock and in pieces, so heartbeats go on while a big ``restore`` state is decoded.  Heartbeats, liveness and the
 background thread: coupler/wire/endpoint.py.
 """
 
@@ -17,15 +22,30 @@ import time as _time
 import zmq
 from zmq.utils.monitor import recv_monitor_message
 
-from coupler.wire.endpoint import DEFAULT_HEARTBEAT_INTERVAL, DEFAULT_TIMEOUT, HUB_NAME, Counters, Endpoint, RateLimit
-from coupler.wire.errors import HandshakeError, PeerLost, TransportTimeout, check_reply
+from coupler.wire.endpoint import DEFAULT_HEARTBEAT_INTERVAL, DEFAULT_TIMEOUT, HUB_NAME, Counters, Endpoint, \
+    RateLimit, atomic_send
+from coupler.wire.errors import HandshakeError, HubNotProven, PeerLost, TransportTimeout, check_reply
 from coupler.wire.keys import CurveClient, check_z85_key
 from coupler.wire.protocol import DEFAULT_MAX_BYTES, Message, ProtocolError, SequenceChecker, decode, encode, \
-    error_body
+    error_body, hello_auth, new_nonce, same_mac, welcome_proof
 
 __all__ = ["PeerLink"]
 
 log = logging.getLogger(__name__)
+
+#: Messages larger than this are decoded by the thread that takes them (PeerLink.recv), outside
+#: the lock, so that the heartbeat thread keeps sending while a big message is decoded.
+LAZY_DECODE_BYTES = 64 * 1024
+
+
+class _Raw:
+    """A message kept undecoded until it is taken (see LAZY_DECODE_BYTES)."""
+
+    __slots__ = ("data",)
+
+    def __init__(self, data):
+        self.data = data
+
 
 _HANDSHAKE_EVENTS = (zmq.EVENT_HANDSHAKE_FAILED_AUTH | zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL
                      | zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL)
@@ -58,6 +78,7 @@ class PeerLink(Endpoint):
         self._checker = SequenceChecker()
         self._inbox: collections.deque = collections.deque()
         self._registered = False
+        self._raw_pending = 0
         self._last_heard = self._last_sent = _time.monotonic()
         self._lost: str | None = None
         self._handshake_failure: str | None = None
@@ -91,16 +112,22 @@ class PeerLink(Endpoint):
 
     # -- public API --------------------------------------------------------
 
-    def hello(self, body: dict | None = None, timeout: float = 30.0) -> dict:
+    def hello(self, body: dict | None = None, timeout: float = 30.0, token: str | None = None) -> dict:
         """Introduce this peer to the hub and wait for its welcome.
 
         Returns the welcome body.  Raises RemoteError if the hub refuses the
         hello (e.g. unknown or duplicate name), HandshakeError if the
         connection is refused (e.g. CURVE key not authorised),
-        TransportTimeout if the hub does not answer.
+        TransportTimeout if the hub does not answer, HubNotProven if ``token``
+        is given and the welcome does not prove that the hub knows it.
         """
         info = {"pid": os.getpid()}
         info.update(body or {})
+        nonce = None
+        if token:  # prove the token without sending it; the welcome must prove it back
+            nonce = new_nonce()
+            info.pop("token", None)
+            info.update(nonce=nonce, auth=hello_auth(token, self.name, nonce))
         with self._lock:
             self._check_open()
             self._checker.forget(self.hub_name)
@@ -110,13 +137,18 @@ class PeerLink(Endpoint):
             if self._handshake_failure is not None:
                 raise HandshakeError(self._handshake_failure)
             for i, m in enumerate(self._inbox):
-                if m.kind in ("hello", "error"):
+                if isinstance(m, Message) and m.kind in ("hello", "error"):
                     del self._inbox[i]
                     return m
             return None
 
         reply = self._wait(ready, timeout, lambda: f"the welcome of {self.hub_name}")
         check_reply(self.hub_name, reply, "hello")
+        if nonce is not None and not same_mac(reply.body.get("proof"), welcome_proof(token, self.name, nonce)):
+            with self._lock:
+                self._inbox.clear()  # nothing from an impostor is ever used
+            raise HubNotProven(f"the hub at {self.endpoint} did not prove that it knows this run's token "
+                               "(another program holds the endpoint?)")
         with self._lock:
             self._registered = True
             self._last_heard = _time.monotonic()
@@ -147,7 +179,15 @@ class PeerLink(Endpoint):
             self._raise_if_lost()
             return self._inbox.popleft() if self._inbox else None
 
-        return self._wait(ready, timeout, lambda: f"a message from {self.hub_name}")
+        deadline = _time.monotonic() + timeout
+        while True:
+            item = self._wait(ready, max(0.0, deadline - _time.monotonic()),
+                              lambda: f"a message from {self.hub_name}")
+            if not isinstance(item, _Raw):
+                return item
+            msg = self._take_raw(item)  # decoded here, without the lock
+            if msg is not None:
+                return msg
 
     def request(self, kind: str, body: dict | None = None, *, window: int = 0,
                 time: float = 0.0, timeout: float = 10.0, expect: str | None = None) -> Message:
@@ -181,11 +221,14 @@ class PeerLink(Endpoint):
               deadline: float | None = None) -> int | None:
         seq = self._seq
         data = encode(Message(self.name, kind, window, time, seq, body), self.max_bytes)
-        if not self._send_frames([data], deadline):
+        with atomic_send():  # a signal right after the send is raised once seq is counted
+            sent = self._send_frames([data], deadline)
+            if sent:
+                self._seq = seq + 1
+        if not sent:
             if deadline is not None:
                 raise TransportTimeout(f"{self.name}: send queue to {self.hub_name} stayed full")
             return None
-        self._seq = seq + 1
         self._last_sent = _time.monotonic()
         self._counters.bytes_sent += len(data)
         self._counters.messages_sent += 1
@@ -209,22 +252,46 @@ class PeerLink(Endpoint):
         if len(frames) != 1:
             self._refuse(ProtocolError(f"expected 1 frame, got {len(frames)}"), None)
             return
+        if len(frames[0]) > LAZY_DECODE_BYTES or self._raw_pending:
+            # large (or behind a large one, to keep the seq order): decoded by the taker
+            self._raw_pending += 1
+            self._inbox.append(_Raw(frames[0]))
+            return
         try:
             msg = decode(frames[0], self.max_bytes)
         except ProtocolError as err:
             self._refuse(err, None)
             return
+        if self._accept(msg):
+            self._inbox.append(msg)
+
+    def _take_raw(self, item: _Raw) -> Message | None:
+        """Decode a deferred message (outside the lock, in pieces that yield the GIL), then check
+        it in order; the message, or None if it was refused or a heartbeat."""
+        try:
+            msg, err = decode(item.data, self.max_bytes), None
+        except ProtocolError as exc:
+            msg, err = None, exc
+        with self._lock:
+            self._raw_pending = max(0, self._raw_pending - 1)
+            if err is not None:
+                self._refuse(err, None)
+                return None
+            return msg if self._accept(msg) else None
+
+    def _accept(self, msg: Message) -> bool:
+        """Sender and seq checks of a decoded message; True if it is to be delivered (not a
+        heartbeat, not refused)."""
         if msg.sender != self.hub_name:
             self._refuse(ProtocolError(f"sender {msg.sender!r} is not the hub "
                                        f"{self.hub_name!r}", "sender_mismatch"), msg)
-            return
+            return False
         try:
             self._checker.check(msg.sender, msg.seq)
         except ProtocolError as err:
             self._refuse(err, msg)
-            return
-        if msg.kind != "heartbeat":
-            self._inbox.append(msg)
+            return False
+        return msg.kind != "heartbeat"
 
     def _on_other_events(self, events: dict) -> None:
         if self._monitor not in events:

@@ -65,7 +65,7 @@ def test_dead_peer_is_named_within_seconds(tmp_path, victim, sig):
                 with h5py.File(tmp_path / "results.h5", "r", locking=False) as f:
                     if "structure/plate/time" in f and f["structure/plate/time"].shape[0] > 0:
                         break
-            except (OSError, KeyError):
+            except (OSError, KeyError, RuntimeError):  # RuntimeError: h5py reading a file mid-write
                 pass
             time.sleep(0.2)
         time.sleep(1.0)
@@ -151,7 +151,7 @@ def test_ctrl_c_stops_all_three_processes(tmp_path):
             with h5py.File(out / "results.h5", "r", locking=False) as f:
                 if f["structure/plate/time"].shape[0] > 5:
                     break
-        except (OSError, KeyError):
+        except (OSError, KeyError, RuntimeError):  # RuntimeError: h5py reading a file mid-write
             pass
         time.sleep(0.2)
     kids = [int(c) for c in Path(f"/proc/{p.pid}/task/{p.pid}/children").read_text().split()]
@@ -271,7 +271,7 @@ def test_a_huge_stranger_message_during_a_run_changes_nothing(tmp_path):
                 with h5py.File(tmp_path / "hit" / "results.h5", "r", locking=False) as f:
                     if f["structure/plate/time"].shape[0] > 2:
                         break
-            except (OSError, KeyError):
+            except (OSError, KeyError, RuntimeError):  # RuntimeError: h5py reading a file mid-write
                 pass
             time.sleep(0.1)
         s = ctx.socket(zmq.DEALER)

@@ -32,7 +32,7 @@ def _frames(h5):
     try:
         with h5py.File(h5, "r", locking=False) as f:
             return len(f["fluid/frames"])
-    except (OSError, KeyError):
+    except (OSError, KeyError, RuntimeError):  # RuntimeError: h5py reading a file mid-write
         return 0
 
 
@@ -40,7 +40,7 @@ def _windows(h5):
     try:
         with h5py.File(h5, "r", locking=False) as f:
             return len(f["coupling/windows/window"])
-    except (OSError, KeyError):
+    except (OSError, KeyError, RuntimeError):  # RuntimeError: h5py reading a file mid-write
         return 0
 
 
@@ -149,7 +149,7 @@ def test_sigterm_stops_a_structure_run_as_interrupted(tmp_path):
         try:
             with h5py.File(out / "results.h5", "r", locking=False) as f:
                 return len(f["structure/plate/time"])
-        except (OSError, KeyError):
+        except (OSError, KeyError, RuntimeError):  # RuntimeError: h5py reading a file mid-write
             return 0
     try:
         _wait(lambda: samples() > 10, 60, "the first flushed samples")
