@@ -25,6 +25,7 @@ built participant), so a state of the wrong shape is refused before it is used.
 from __future__ import annotations
 
 import math
+import time
 
 import msgpack
 import numpy as np
@@ -34,6 +35,12 @@ VERSION = 1
 _T = "__t__"
 _ALLOWED_KINDS = "biufc"  # bool, signed/unsigned ints, floats, complex: fixed-size numbers only
 MAX_DEPTH = 64
+
+#: States larger than this are decoded PIECE bytes at a time, yielding the interpreter between the
+#: pieces: one msgpack call over a big state holds the GIL throughout (a 379 MB checkpoint held it
+#: past the 5 s heartbeat timeout), and the transport's heartbeat thread needs it (issue 23).
+PIECES_ABOVE = 1 << 20
+PIECE = 256 * 1024
 
 
 class StateError(ValueError):
@@ -155,6 +162,33 @@ def _dec(obj, classes: dict, depth: int):
     raise StateError(f"unknown or malformed tagged value {str(tag)[:40]!r} in a state")
 
 
+def unpack_in_pieces(data, limits: dict, piece: int = PIECE):
+    """``msgpack.unpackb(data, **limits)`` fed ``piece`` bytes at a time (msgpack's streaming
+    unpacker resumes where it stopped), with ``time.sleep(0)`` between the pieces so that other
+    threads get the GIL. The same object, and the same errors (msgpack.ExtraData for trailing
+    bytes, ValueError for a truncated document), as one call."""
+    view = memoryview(data).cast("B")
+    size = view.nbytes
+    u = msgpack.Unpacker(max_buffer_size=max(size, 1), **limits)
+    obj, done = None, False
+    for i in range(0, size, piece):
+        if done:
+            raise msgpack.ExtraData(obj, b"")
+        u.feed(view[i:i + piece])
+        try:
+            obj, done = u.unpack(), True
+        except msgpack.OutOfData:
+            pass
+        time.sleep(0)  # let other threads run
+    if not done:
+        raise ValueError("truncated document")
+    try:
+        u.unpack()
+    except msgpack.OutOfData:
+        return obj
+    raise msgpack.ExtraData(obj, b"")
+
+
 def _class_table(classes) -> dict:
     """{"module.Class": class} of a sequence of classes; a mapping is taken as it is (a caller's
     table may add old names of moved classes, e.g. coupler/io/checkpoint.py ``ALIASES``)."""
@@ -179,9 +213,10 @@ def loads(data, classes=(), what: str = "state"):
         raise StateError(f"{what}: looks like a Python pickle, which is refused (loading a pickle "
                          "can run arbitrary code); this program reads msgpack states only")
     n = len(data)
-    try:
-        top = msgpack.unpackb(data, raw=False, strict_map_key=True, use_list=True,
-                              max_bin_len=n, max_str_len=n, max_array_len=n, max_map_len=n, max_ext_len=0)
+    limits = dict(raw=False, strict_map_key=True, use_list=True, max_bin_len=n, max_str_len=n,
+                  max_array_len=n, max_map_len=n, max_ext_len=0)
+    try:  # a big state in pieces: the heartbeat thread keeps running while it is decoded
+        top = msgpack.unpackb(data, **limits) if n <= PIECES_ABOVE else unpack_in_pieces(data, limits)
     except Exception as exc:
         raise StateError(f"{what}: not a msgpack state ({type(exc).__name__}: {str(exc)[:80]})") from None
     if not isinstance(top, dict) or top.get("format") != FORMAT or set(top) != {"format", "version", "data"}:

@@ -12,7 +12,7 @@ from __future__ import annotations
 from coupler.wire.protocol import Message, ProtocolError
 
 __all__ = ["REPLY_KIND", "TransportError", "TransportTimeout", "PeerLost", "RemoteError", "HandshakeError",
-           "ReplyMismatch", "check_reply"]
+           "HubNotProven", "BindError", "ReplyMismatch", "check_reply"]
 
 #: The kind a peer answers each request kind with (besides "error").
 REPLY_KIND = {
@@ -54,6 +54,15 @@ class RemoteError(TransportError):
 
 class HandshakeError(TransportError):
     """The ZeroMQ handshake failed (e.g. CURVE key not authorised)."""
+
+
+class HubNotProven(TransportError):
+    """The welcome did not prove that the hub knows the run's token: whoever answered is not the
+    coupler of this run (e.g. a program that bound its port first); nothing it sends is used."""
+
+
+class BindError(TransportError):
+    """The hub could not bind its endpoint ("cannot bind tcp://...: Address already in use")."""
 
 
 class ReplyMismatch(TransportError, ProtocolError):

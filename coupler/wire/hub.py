@@ -1,24 +1,29 @@
 """The coupler's side of the transport: a ZeroMQ ROUTER serving a fixed set of named peers.
 
 A peer's frame is identified by its routing id (the envelope) before its body is decoded: a
-connection that has not said hello may send at most ``PRE_HELLO_MAX_BYTES`` (64 KiB), so a
-stranger's message is refused without the cost of decoding it; maps and lists are length-capped
-by msgpack itself (``protocol.MAX_MAP_LEN``).  An introduced peer's message larger than
-``LAZY_DECODE_BYTES`` is queued undecoded and decoded by the thread that takes it
-(:meth:`Hub.recv`), outside the lock and in pieces that yield the GIL (``protocol.STREAM_BYTES``),
-so the heartbeat thread is never held up by a decode.  A hello is accepted only with the run's
-token when the hub has one (``token=``; ``mpsfem run`` hands a fresh one to its processes in
-``MPSFEM_RUN_TOKEN``) and, with CURVE (coupler/wire/keys.py), only from a key authorised for that
-peer name.  Every reply must name its request (same window, body key ``ref_seq`` = the request's
-seq); :meth:`Hub.request` and :meth:`Hub.recv_reply` raise
-:class:`~coupler.wire.errors.ReplyMismatch` on anything else.  Heartbeats, liveness and the
+connection that has not said hello may send at most ``PRE_HELLO_MAX_BYTES`` (4 KiB, a hello),
+larger ones are refused unread, and a stranger's message is decoded under a small element budget
+(``protocol.decode_hello``: 16 entries a map or list), so it costs microseconds whatever it holds;
+an introduced peer's maps and lists are length-capped by msgpack itself (``protocol.MAX_MAP_LEN``).
+An introduced peer's message larger than ``LAZY_DECODE_BYTES`` is queued undecoded and decoded by
+the thread that takes it (:meth:`Hub.recv`), outside the lock and in pieces that yield the GIL
+(``protocol.STREAM_BYTES``), so the heartbeat thread is never held up by a decode.
+
+A hello is accepted only with the run's token when the hub has one (``token=``; ``mpsfem run``
+hands a fresh one to its processes in ``MPSFEM_RUN_TOKEN``): the hello carries HMAC(token, nonce)
+(``protocol.hello_auth``; the token itself in clear is still accepted from older programs), each
+nonce is admitted once, and the welcome proves that the hub knows the token
+(``protocol.welcome_proof`` of the nonce). With CURVE (coupler/wire/keys.py) a hello is accepted
+only from a key authorised for that peer name. Every reply must name its request (same window,
+body key ``ref_seq`` = the request's seq); :meth:`Hub.request` and :meth:`Hub.recv_reply` raise
+:class:`~coupler.wire.errors.ReplyMismatch` on anything else. A bind that fails raises
+:class:`~coupler.wire.errors.BindError` naming the endpoint. Heartbeats, liveness and the
 background thread: coupler/wire/endpoint.py.
 """
 
 from __future__ import annotations
 
 import collections
-import hmac
 import itertools
 import logging
 import time as _time
@@ -29,17 +34,17 @@ import zmq
 import zmq.auth.thread
 
 from coupler.wire.endpoint import DEFAULT_HEARTBEAT_INTERVAL, DEFAULT_TIMEOUT, HUB_NAME, Counters, Endpoint, RateLimit
-from coupler.wire.errors import REPLY_KIND, PeerLost, TransportError, check_reply
+from coupler.wire.errors import REPLY_KIND, BindError, PeerLost, TransportError, check_reply
 from coupler.wire.keys import CurveServer, KeyList, check_z85_key
-from coupler.wire.protocol import DEFAULT_MAX_BYTES, Message, ProtocolError, SequenceChecker, decode, encode, \
-    error_body, valid_name
+from coupler.wire.protocol import DEFAULT_MAX_BYTES, HELLO_MAX_BYTES, Message, ProtocolError, SequenceChecker, \
+    decode, decode_hello, encode, error_body, hello_auth, same_mac, valid_name, valid_nonce, welcome_proof
 
 __all__ = ["Hub", "PRE_HELLO_MAX_BYTES", "LAZY_DECODE_BYTES"]
 
 log = logging.getLogger(__name__)
 
-#: Largest message accepted from a connection that has not said hello (a hello is ~100 bytes).
-PRE_HELLO_MAX_BYTES = 64 * 1024
+#: Largest message accepted from a connection that has not said hello (a hello is ~200 bytes).
+PRE_HELLO_MAX_BYTES = HELLO_MAX_BYTES
 
 #: An introduced peer's messages larger than this are decoded by the thread that takes them
 #: (Hub.recv), outside the hub's lock, so heartbeats never wait for a decode.
@@ -91,7 +96,8 @@ class Hub(Endpoint):
     ):
         super().__init__(name, heartbeat_interval, peer_timeout, max_bytes)
         self.peer_names = frozenset(peer_names)
-        self._token = token.encode() if token else None
+        self._token = token or None
+        self._nonces: set[str] = set()  # of the hellos admitted: a replayed hello is refused
         self._roles = dict(curve.roles) if curve is not None and curve.roles is not None else None
         self._frame_user: str | None = None
         self._refusals = RateLimit()
@@ -119,7 +125,10 @@ class Hub(Endpoint):
                 self._sock.curve_server = True
                 self._sock.curve_publickey = check_z85_key(curve.public_key, "server public key")
                 self._sock.curve_secretkey = check_z85_key(curve.secret_key, "server secret key")
-            self._sock.bind(endpoint)
+            try:
+                self._sock.bind(endpoint)
+            except zmq.ZMQError as exc:  # e.g. another program holds the port: one line, not a traceback
+                raise BindError(f"cannot bind {endpoint}: {zmq.strerror(exc.errno)}") from None
             self.endpoint: str = self._sock.getsockopt_string(zmq.LAST_ENDPOINT)
         except BaseException:
             self._closed = True
@@ -352,7 +361,8 @@ class Hub(Endpoint):
             self._refuse(rid, ProtocolError(f"expected 1 frame, got {len(parts)}"), None)
             return
         # the sender is known from the envelope (routing id) before anything is decoded: a
-        # connection that has not said hello gets a small cap, checked on the raw size
+        # connection that has not said hello gets a small cap, checked on the raw size, and a
+        # small element budget (decode_hello), so that a stranger's frame costs no decoding time
         limit = self.max_bytes if name is not None else min(self.max_bytes, PRE_HELLO_MAX_BYTES)
         if len(parts[0]) > limit:
             self._refuse(rid, ProtocolError(
@@ -366,7 +376,7 @@ class Hub(Endpoint):
             self._inbox[name].append((next(self._arrival), _Raw(rid, parts[0])))
             return
         try:
-            msg = decode(parts[0], limit)
+            msg = decode(parts[0], limit) if name is not None else decode_hello(parts[0])
         except ProtocolError as err:
             self._refuse(rid, err, None)
             return
@@ -430,12 +440,10 @@ class Hub(Endpoint):
                 f"peer name {name!r} is not expected (expected: {', '.join(sorted(self.peer_names))})",
                 "unknown_peer"), msg)
             return
-        if self._token is not None:
-            given = msg.body.get("token")
-            if not isinstance(given, str) or not hmac.compare_digest(given.encode(), self._token):
-                self._refuse(rid, ProtocolError(
-                    f"hello as {name!r} without this run's token", "bad_token"), msg)
-                return
+        if self._token is not None and not self._token_shown(name, msg.body):
+            self._refuse(rid, ProtocolError(
+                f"hello as {name!r} without this run's token", "bad_token"), msg)
+            return
         if self._roles is not None:
             user = self._frame_user.encode("ascii", "replace") if self._frame_user else None
             if user is None or user not in self._roles.get(name, ()):
@@ -458,19 +466,35 @@ class Hub(Endpoint):
         now = _time.monotonic()
         self._checker.forget(name)
         self._checker.check(name, msg.seq)
-        info = {k: v for k, v in msg.body.items() if k != "token"}
+        nonce = msg.body.get("nonce")
+        if self._token is not None and valid_nonce(nonce):
+            self._nonces.add(nonce)
+        info = {k: v for k, v in msg.body.items() if k not in ("token", "auth")}
         self._peers[name] = _Peer(name, rid, now, now, info)
         self._rid_name[rid] = name
         self._lost.pop(name, None)
         self.peer_info[name] = dict(info)
         log.info("hub: peer %s said hello", name)
-        self._send_to(rid, "hello", {
+        welcome = {
             "accepted": True,
             "heartbeat_interval": self.heartbeat_interval,
             "peer_timeout": self.timeout,
             "max_bytes": self.max_bytes,
             "ref_seq": msg.seq,
-        }, msg.window, msg.time)
+        }
+        if self._token is not None and valid_nonce(nonce):  # the hub proves it knows the token
+            welcome["proof"] = welcome_proof(self._token, name, nonce)
+        self._send_to(rid, "hello", welcome, msg.window, msg.time)
+
+    def _token_shown(self, name: str, body: dict) -> bool:
+        """The hello proves the run's token: ``auth`` = HMAC(token, name, ``nonce``) with a nonce not
+        admitted before (a replay), or (older programs) the token itself as ``token``."""
+        nonce = body.get("nonce")
+        if "auth" in body:
+            return (valid_nonce(nonce) and nonce not in self._nonces
+                    and same_mac(body["auth"], hello_auth(self._token, name, nonce)))
+        given = body.get("token")
+        return isinstance(given, str) and same_mac(given, self._token)
 
     def _declare_lost(self, name: str, reason: str) -> None:
         peer = self._peers.pop(name, None)

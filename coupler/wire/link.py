@@ -8,7 +8,8 @@ and a welcome that does not prove the hub knows the token (``proof``) raises
 nothing it can use and gets nothing done. A failed CURVE handshake is read from the socket monitor
 and raised as :class:`~coupler.wire.errors.HandshakeError`. A message larger than
 ``LAZY_DECODE_BYTES`` is queued undecoded and decoded by the thread that takes it (:meth:`recv`),
-outside the lock and in pieces, so heartbeats go on while a big ``restore`` state is decoded.  Heartbeats, liveness and the
+outside the lock and in pieces, so heartbeats go on while a big ``restore`` state is decoded.
+Heartbeats, liveness and the
 background thread: coupler/wire/endpoint.py.
 """
 

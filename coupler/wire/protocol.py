@@ -28,9 +28,11 @@ rule per sender.  The full specification is ``docs/protocol.md``.
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import math
 import re
-import time as _time
+import secrets
 from dataclasses import dataclass, field
 from typing import Any, Hashable
 
@@ -38,6 +40,7 @@ import msgpack
 import numpy as np
 
 from adapters.base import ErrorCode
+from adapters.statecodec import unpack_in_pieces
 
 __all__ = [
     "PROTOCOL_VERSION",
@@ -55,6 +58,13 @@ __all__ = [
     "error_body",
     "SequenceChecker",
     "valid_name",
+    "HELLO_MAX_BYTES",
+    "decode_hello",
+    "new_nonce",
+    "hello_auth",
+    "welcome_proof",
+    "valid_nonce",
+    "same_mac",
 ]
 
 #: The protocol version this module speaks.  Receivers refuse any other.
@@ -106,6 +116,16 @@ MAX_ARRAY_LEN = 1 << 20
 #: threads (the transport's heartbeats) keep running while it is decoded.
 STREAM_BYTES = 1 << 20
 STREAM_CHUNK = 256 * 1024
+
+#: A connection that has not said hello may send at most this many bytes (a hello is ~200), and
+#: its message is decoded under HELLO_LIMITS: no map or list of more than 16 entries, no string or
+#: bin longer than 256 bytes, so that a stranger's message costs microseconds to decode whatever it
+#: holds (before, 65,000 empty lists under the old 64 KiB cap took up to 438 ms each; issue 23).
+HELLO_MAX_BYTES = 4096
+HELLO_LIMITS = dict(max_map_len=16, max_array_len=16, max_str_len=256, max_bin_len=256, max_ext_len=0)
+
+#: Bytes of randomness in a hello's nonce (sent as hex).
+NONCE_BYTES = 16
 
 #: Arrays of at least this many bytes are packed from a view of their memory, not a copy.
 ZERO_COPY_BYTES = 4096
@@ -351,29 +371,12 @@ def _from_wire(obj: Any, depth: int) -> Any:
 
 
 def _unpack_stream(data, size: int, limits: dict):
-    """msgpack.unpackb in STREAM_CHUNK pieces (the same result and errors), yielding between them."""
-    u = msgpack.Unpacker(max_buffer_size=size, **limits)
-    view = memoryview(data).cast("B")
-    obj, done = None, False
-    for i in range(0, size, STREAM_CHUNK):
-        if done:
-            raise msgpack.ExtraData(obj, b"")
-        u.feed(view[i:i + STREAM_CHUNK])
-        try:
-            obj, done = u.unpack(), True
-        except msgpack.OutOfData:
-            pass
-        _time.sleep(0)  # let other threads run
-    if not done:
-        raise ValueError("truncated message")
-    try:
-        u.unpack()
-    except msgpack.OutOfData:
-        return obj
-    raise msgpack.ExtraData(obj, b"")
+    """msgpack.unpackb in STREAM_CHUNK pieces (the same result and errors), yielding between them
+    (adapters/statecodec.py: unpack_in_pieces, shared with the states' decoding)."""
+    return unpack_in_pieces(data, limits, STREAM_CHUNK)
 
 
-def _decode(data: Any, max_bytes: int) -> Message:
+def _decode(data: Any, max_bytes: int, budget: dict | None = None) -> Message:
     if not isinstance(data, (bytes, bytearray, memoryview)):
         raise ProtocolError(f"expected bytes, got {type(data).__name__}", ErrorCode.MALFORMED)
     size = memoryview(data).nbytes
@@ -383,6 +386,7 @@ def _decode(data: Any, max_bytes: int) -> Message:
         raise ProtocolError("empty message", ErrorCode.MALFORMED)
     limits = dict(raw=False, strict_map_key=True, use_list=True, max_str_len=size, max_bin_len=size,
                   max_map_len=min(MAX_MAP_LEN, size), max_array_len=min(MAX_ARRAY_LEN, size))
+    limits.update(budget or {})
     try:
         obj = msgpack.unpackb(data, **limits) if size <= STREAM_BYTES else _unpack_stream(data, size, limits)
     except Exception as exc:
@@ -428,6 +432,62 @@ def decode(data: bytes, max_bytes: int = DEFAULT_MAX_BYTES) -> Message:
         raise ProtocolError(
             f"undecodable message ({type(exc).__name__}: {str(exc)[:80]})", ErrorCode.MALFORMED
         ) from None
+
+
+def decode_hello(data: bytes) -> Message:
+    """Decode the message of a connection that has not said hello (a stranger's): at most
+    HELLO_MAX_BYTES, under the element budget HELLO_LIMITS; ProtocolError (and nothing else) if
+    refused. The hub calls it before it knows who sent the frame, so it must stay cheap."""
+    try:
+        return _decode(data, HELLO_MAX_BYTES, HELLO_LIMITS)
+    except ProtocolError as exc:
+        if exc.code == ErrorCode.TOO_LARGE:
+            raise ProtocolError(f"{exc.reason}: a connection that has not said hello may send "
+                                f"{HELLO_MAX_BYTES} bytes at most", exc.code) from None
+        raise
+    except Exception as exc:
+        raise ProtocolError(
+            f"undecodable message ({type(exc).__name__}: {str(exc)[:80]})", ErrorCode.MALFORMED
+        ) from None
+
+
+# ----------------------------------------------------------------------------
+# the run token: a hello proves it, the welcome proves it back (docs/protocol.md, section 5)
+# ----------------------------------------------------------------------------
+
+
+def new_nonce() -> str:
+    """A fresh random nonce for a hello (hex)."""
+    return secrets.token_hex(NONCE_BYTES)
+
+
+def _mac(token: str, label: bytes, name: str, nonce: str) -> str:
+    return hmac.new(token.encode(), label + b"\0" + name.encode() + b"\0" + nonce.encode(),
+                    hashlib.sha256).hexdigest()
+
+
+def hello_auth(token: str, name: str, nonce: str) -> str:
+    """What a hello as ``name`` carries instead of the token: HMAC-SHA256(token, "mpsfem-hello",
+    name, nonce) in hex. Whoever receives it learns nothing that lets it say hello elsewhere
+    with another nonce."""
+    return _mac(token, b"mpsfem-hello", name, nonce)
+
+
+def welcome_proof(token: str, name: str, nonce: str) -> str:
+    """What the hub's welcome to ``name`` carries: HMAC-SHA256(token, "mpsfem-welcome", name,
+    nonce) in hex, computed from the hello's nonce; only a hub that knows the token can send it
+    (the other label keeps a peer's own ``hello_auth`` from passing as a proof)."""
+    return _mac(token, b"mpsfem-welcome", name, nonce)
+
+
+def valid_nonce(nonce: Any) -> bool:
+    """True for a hello nonce: a str of 16 to 128 hex digits."""
+    return isinstance(nonce, str) and 16 <= len(nonce) <= 128 and all(c in "0123456789abcdef" for c in nonce)
+
+
+def same_mac(given: Any, expected: str) -> bool:
+    """``given`` (anything from the wire) equals the hex MAC ``expected``, compared in constant time."""
+    return isinstance(given, str) and hmac.compare_digest(given.encode(), expected.encode())
 
 
 # ----------------------------------------------------------------------------
