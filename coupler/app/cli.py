@@ -7,6 +7,7 @@
     mpsfem coupler SCENE --bind ENDPOINT [--out DIR] [--set KEY=VALUE ...]
     mpsfem fluid --connect ENDPOINT        mpsfem structure --connect ENDPOINT
     mpsfem keygen DIR NAME
+    mpsfem cache [show|build|clear]
     mpsfem plot DIR [--times t1,t2,...] [--no-animation] [--format png|pdf|svg] [--dpi N] [--magnify M]
     mpsfem export DIR [--vtk] [--csv] [--out DIR]
     mpsfem study SCENE --vary KEY=v1,v2,... [--vary ...] [--set KEY=VALUE ...] [--reference finest|data]
@@ -20,6 +21,8 @@ A scene error is one line on stderr and exit code 2, never a traceback.
 A diverged run exits with code 3, an interrupted one with 130, a failed one (a write error, an
 unexpected exception: the reason is in results.h5 and run.log) with 1. An output folder that
 cannot be written, or whose results.h5 is open elsewhere, is one line naming --out and exit 2.
+Output cut short by its reader (``mpsfem validate X | head -1``) ends quietly with 141 (128 + SIGPIPE,
+as a shell reports a program stopped by SIGPIPE), without a BrokenPipeError traceback.
 """
 from __future__ import annotations
 
@@ -36,6 +39,7 @@ EXIT_SCENE = 2
 EXIT_DIVERGED = 3
 EXIT_INTERRUPTED = 130
 EXIT_FAILED = 1
+EXIT_PIPE = 141  # stdout's reader went away (128 + SIGPIPE)
 
 
 def _where(out: Path) -> str:
@@ -70,8 +74,10 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--version", action="version", version=f"mpsfem {__version__}")
     sub = ap.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run a scene (a TOML file or a built-in scene name)")
-    r.add_argument("scene", nargs="?", help="scene file or built-in name (not with --restart)")
-    r.add_argument("--restart", metavar="DIR", help="coupled runs: continue the run in DIR from its newest checkpoint")
+    r.add_argument("scene", nargs="?", help="scene file or built-in name (with --restart: may differ from the run's "
+                   "scene only where --set may)")
+    r.add_argument("--restart", metavar="DIR", help="continue the run in DIR from its newest checkpoint (--set may "
+                   "change scene.t_end, scene.output_interval, output.* and the checkpoint settings only)")
     r.add_argument("--out", help="output folder (default runs/<scene name>)")
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scene key by its dotted path (repeatable)")
@@ -96,10 +102,18 @@ def _parser() -> argparse.ArgumentParser:
         pr.add_argument("--timeout", type=float, default=5.0, help="seconds of coupler silence before giving up")
         pr.add_argument("--curve-secret", help="CURVE: this peer's *.key_secret file")
         pr.add_argument("--curve-server", help="CURVE: the coupler's public *.key file")
+        pr.add_argument("--adapter", metavar="NAME",
+                        help="build only this adapter (a config naming another is refused); without it any "
+                             "but \"external\", which runs a program the coupler's config names: give "
+                             "--adapter external to allow that (mpsfem run passes the scene's adapter)")
+        pr.add_argument("--start-timeout", type=float, default=60.0, metavar="S",
+                        help="seconds to wait for the coupler's welcome (default 60, as coupling.start_timeout)")
     kg = sub.add_parser("keygen", help="write a CURVE key pair NAME.key / NAME.key_secret into DIR")
     kg.add_argument("dir")
     kg.add_argument("name")
     sub.add_parser("scenes", help="list the built-in scenes")
+    ca = sub.add_parser("cache", help="numba's kernel cache: show it, build it ahead of a run, or clear it")
+    ca.add_argument("action", nargs="?", choices=("show", "build", "clear"), default="show")
     v = sub.add_parser("validate", help="check a scene without running it")
     v.add_argument("scene")
     v.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
@@ -139,7 +153,11 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    rc = _main(argv)
+    try:
+        rc = _main(argv)
+        sys.stdout.flush()  # a reader that went away is seen here, not in the interpreter's last flush
+    except BrokenPipeError:
+        return _reader_gone()
     from coupler.io import output
 
     # as a program (not a call): an HDF5 file that broke on a failed write would crash at exit
@@ -148,6 +166,18 @@ def main(argv=None) -> int:
         sys.stderr.flush()
         os._exit(rc)
     return rc
+
+
+def _reader_gone() -> int:
+    """stdout's (or stderr's) reader closed the pipe (``| head -1``): point both at /dev/null so that
+    no later write or the interpreter's final flush raises again, and end with EXIT_PIPE."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        for stream in (sys.stdout, sys.stderr):
+            os.dup2(devnull, stream.fileno())
+    except (OSError, ValueError, AttributeError):  # streams without a descriptor (a test's capture)
+        pass
+    return EXIT_PIPE
 
 
 def _main(argv=None) -> int:
@@ -168,6 +198,8 @@ def _main(argv=None) -> int:
             return 0
         if args.command == "scenes":
             return _scenes()
+        if args.command == "cache":
+            return _cache(args)
         if args.command == "validate":
             return _validate(args)
         if args.command == "verify":
@@ -203,15 +235,25 @@ def _run_coupled(sc, out: Path, quiet: bool, args=None):
 
 
 def _restart(args) -> int:
-    """mpsfem run --restart DIR: the same processes as the first run, from the newest checkpoint."""
+    """mpsfem run --restart DIR: the same processes as the first run, from the newest checkpoint;
+    --set (or a scene given beside it) may change the keys a restart allows (restart_scene)."""
     from coupler.runs import coupled as coupled_run
 
     out = Path(args.restart)
-    sc, path = restart_scene(out)
-    if args.single_process:
+    if args.out and Path(args.out) != out:
+        raise UsageError(f"--out {args.out}: a restart writes into the folder it continues (--restart {out})")
+    sc, path, changes = restart_scene(out, args.overrides, args.scene)
+    if changes and not args.quiet:
+        print(f"mpsfem: the restart changes {', '.join(changes)}", file=sys.stderr)
+    check_out_folder(out)
+    if sc.coupling is None:
+        from coupler.runs.fluid import run_fluid
+
+        res = run_fluid(sc, out, quiet=args.quiet, restart=path)
+    elif args.single_process:
         res = coupled_run.run_coupled(sc, out, quiet=args.quiet, restart=path)
     else:
-        res = coupled_run.launch(None, [], sc, out, quiet=args.quiet, restart=True)
+        res = coupled_run.launch(None, changes, sc, out, quiet=args.quiet, restart=True)
     return _outcome(res, args.quiet, f"mpsfem: run {res.status}: {res.message}; {_where(out)}",
                     f"mpsfem: completed to t = {res.time:.4g} s (restarted from {path.name}); results in "
                     f"{out}/results.h5")
@@ -222,7 +264,7 @@ def _coupler(args) -> int:
 
     restart = None
     if args.restart:
-        sc, restart = restart_scene(args.restart)
+        sc, restart, _ = restart_scene(args.restart, args.overrides, args.scene)
         args.out = args.out or args.restart
     elif not args.scene:
         raise SceneError("", "give a scene (or --restart DIR)")
@@ -238,8 +280,20 @@ def _coupler(args) -> int:
     from coupler.wire.endpoint import TOKEN_ENV
 
     check_out_folder(out)
-    res = coupled_run.run_coupler(sc, out, args.bind, quiet=args.quiet, curve=curve, restart=restart,
-                                  token=os.environ.get(TOKEN_ENV) or None)
+    import zmq
+
+    from coupler.wire import errors as wire_errors
+
+    bind_error = getattr(wire_errors, "BindError", ())  # the hub's own error for a failed bind, where it has one
+    try:
+        res = coupled_run.run_coupler(sc, out, args.bind, quiet=args.quiet, curve=curve, restart=restart,
+                                      token=os.environ.get(TOKEN_ENV) or None)
+    except bind_error as exc:
+        raise UsageError(f"--bind: {exc}") from None
+    except zmq.ZMQError as exc:  # the hub's bind (pyzmq names the address): one line naming --bind
+        if "addr=" not in str(exc):
+            raise
+        raise UsageError(f"--bind: cannot bind {args.bind}: {str(exc).split(' (addr=')[0]}") from None
     return _outcome(res, args.quiet, f"mpsfem coupler: run {res.status}: {res.message}",
                     f"mpsfem coupler: completed {res.steps} fluid steps to t = {res.time:.4g} s in "
                     f"{res.wall_time:.1f} s; results in {out}/results.h5")
@@ -293,14 +347,19 @@ def _reason(exc) -> str:
 
 
 def _check_bind(bind: str, curve: bool, insecure: bool) -> None:
-    """A tcp bind beyond loopback without CURVE needs --insecure, and then warns loudly."""
+    """A tcp bind beyond loopback without CURVE needs --insecure, and then warns loudly; an IPv6
+    address is refused in one line (before: a ZMQError traceback from the hub's bind)."""
     import ipaddress
 
-    if not bind.startswith("tcp://") or curve:
+    if bind.startswith("tcp://["):  # zmq's IPv6 form; the hub and the peers' sockets are IPv4 only
+        raise UsageError(f"--bind {bind}: IPv6 addresses are not supported by the coupler's sockets; use an IPv4 "
+                         "address (tcp://127.0.0.1:PORT on this machine)")
+    if curve or bind.startswith(("ipc://", "inproc://")):  # this machine only (ipc: the file's permissions)
         return
-    host = bind[len("tcp://"):].rsplit(":", 1)[0].strip("[]")
+    # tipc://, ws:// and every other transport reach beyond this machine as tcp does: the same rule
+    host = bind[len("tcp://"):].rsplit(":", 1)[0].strip("[]") if bind.startswith("tcp://") else ""
     try:
-        loopback = host == "localhost" or ipaddress.ip_address(host).is_loopback
+        loopback = host == "localhost" or (bool(host) and ipaddress.ip_address(host).is_loopback)
     except ValueError:  # "*", an interface name or a host name: not provably loopback
         loopback = False
     if loopback:
@@ -324,7 +383,8 @@ def _peer(args) -> int:
     from coupler.runtime.signals import handled
 
     with handled(raise_now=True):  # SIGTERM/SIGHUP stop the peer like Ctrl-C
-        return serve(args.connect, args.command, timeout=args.timeout, curve=curve)
+        return serve(args.connect, args.command, timeout=args.timeout, curve=curve, adapter_name=args.adapter,
+                     start_timeout=args.start_timeout)
 
 
 def _run(args) -> int:
@@ -346,9 +406,9 @@ def _run(args) -> int:
     if not args.quiet:
         print(f"mpsfem: running {sc.scene.name} -> {out}/results.h5", file=sys.stderr)
         if has_fluid:
-            from coupler.io.progress import kernels_compiled
+            from coupler.runtime import kernels
 
-            if not kernels_compiled():
+            if not kernels.compiled():
                 print("mpsfem: first run: compiling the numba kernels into numba's cache before the first "
                       "step (once; later runs load them)", file=sys.stderr)
     res = runner(sc, out, quiet=args.quiet) if runner is not _run_coupled else runner(sc, out, args.quiet, args)
@@ -361,6 +421,24 @@ def _run(args) -> int:
     xdmf = "".join(f" and {out}/{n}" for n in ("results.xdmf", "structure.xdmf") if (out / n).exists())
     return _outcome(res, args.quiet, failed, f"mpsfem: completed {res.steps} steps to t = {res.time:.4g} s in "
                                              f"{res.wall_time:.1f} s; results in {out}/results.h5{xdmf}")
+
+
+def _cache(args) -> int:
+    """mpsfem cache [show|build|clear]: what numba has compiled, compile it now, or delete it."""
+    from coupler.runtime import kernels
+
+    if args.action == "build":
+        try:
+            took = kernels.build()
+        except RuntimeError as exc:
+            print(f"mpsfem cache: {exc}", file=sys.stderr)
+            return EXIT_FAILED
+        print("built: " + ", ".join(f"{role} kernels in {s:.1f} s" for role, s in took))
+    elif args.action == "clear":
+        print(f"removed {kernels.clear()} cached kernel files")
+    for line in kernels.summary():
+        print(line)
+    return 0
 
 
 def _scenes() -> int:

@@ -8,8 +8,8 @@ steps only: the first update, which follows the first step and so any one-time n
 compilation, starts the clock; until a later update has measured some progress the ETA
 reads ``--:--``.
 
-:func:`kernels_compiled` tells whether the fluid kernels are in numba's on-disk cache,
-so that a first run can say that it compiles them (``mpsfem run`` prints one line).
+(Whether the kernels are in numba's on-disk cache, so that a first run can say that it compiles
+them: coupler/runtime/kernels.py.)
 """
 from __future__ import annotations
 
@@ -103,38 +103,3 @@ def _hms(s: float) -> str:
         return "--:--"
     s = int(round(s))
     return f"{s // 3600:d}:{s % 3600 // 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60:02d}:{s % 60:02d}"
-
-
-def kernels_compiled(package: str = "fluid_mps") -> bool:
-    """Whether every ``cache=True`` numba kernel of ``package`` that a step uses has an index in
-    numba's on-disk cache (False on a first run, or after the sources changed). Looks up the
-    index file each dispatcher would load; unknown numba internals count as compiled."""
-    import importlib
-    import pkgutil
-
-    try:
-        pkg = importlib.import_module(package)
-    except ImportError:
-        return True
-    found = missing = 0
-    for info in pkgutil.iter_modules(pkg.__path__):
-        try:
-            mod = importlib.import_module(f"{package}.{info.name}")
-        except Exception:  # noqa: BLE001 - a module that does not import is no kernel of ours
-            continue
-        for obj in vars(mod).values():
-            cache = getattr(obj, "_cache", None)
-            impl = getattr(cache, "_impl", None)
-            locator = getattr(impl, "locator", None)
-            if locator is None or getattr(obj, "__module__", None) != mod.__name__:
-                continue
-            try:
-                index = os.path.join(locator.get_cache_path(), cache._cache_file._index_name)
-            except AttributeError:
-                continue
-            if os.path.exists(index):
-                found += 1
-            else:
-                missing += 1
-    # a first run has none; a partial cache (kernels that no step calls) still loads the hot ones
-    return not (missing and found < missing)

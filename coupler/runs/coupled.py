@@ -75,16 +75,24 @@ def participant_configs(scene: Scene):
 class Recorder:
     """Writes a coupled run into results.h5 as the windows complete."""
 
-    def __init__(self, scene: Scene, out: Path, mode: str, restarting: bool = False):
+    def __init__(self, scene: Scene, out: Path, mode: str, restarting: bool = False, run_id: str = ""):
         self.scene = scene = Scene.coerce(scene)
         self.probe_names = [p.name for p in scene.probes]
         self.restarting = restarting
         self.out = Path(out)
-        # a restart writes beside the earlier results.h5 and swaps only once the copy is complete
-        output = scene.output
-        self.writer = ResultsWriter(out, scene.to_toml(), scene.dim, self.probe_names,
+        self.mode, self.run_id = mode, run_id
+        self.aside = None  # a damaged earlier results.h5, renamed to this when the restart commits
+        self.descs = ({}, {})
+        self._open()
+
+    def _open(self):
+        """A new results.h5 (under a temporary name on a restart: it replaces the earlier file only
+        once the first window from the checkpoint has succeeded, :meth:`commit`)."""
+        scene, output = self.scene, self.scene.output
+        self.writer = ResultsWriter(self.out, scene.to_toml(), scene.dim, self.probe_names,
                                     write_xdmf=output.xdmf and output.frames,
-                                    extra_attrs={"run": "coupled", "processes": mode}, defer_swap=restarting)
+                                    extra_attrs={"run": "coupled", "processes": self.mode, "run_id": self.run_id},
+                                    defer_swap=self.restarting)
         self.writer.structure_xdmf = output.xdmf
         self.writer.structure_xdmf_interval = scene.scene.output_interval
         g = self.writer.f.create_group("coupling/windows")
@@ -101,6 +109,7 @@ class Recorder:
         self.last_out = {}
 
     def on_start(self, f_desc, s_desc):
+        self.descs = (f_desc, s_desc)
         w = self.writer
         w.set_attr("n_particles", int(f_desc.get("n_particles", 0)))
         w.set_attr("n_fluid", int(f_desc.get("n_fluid", 0)))
@@ -129,20 +138,11 @@ class Recorder:
         received (it flushes them every 2 s, a crash loses the rest) are taken from there."""
         import h5py
 
+        from coupler.runs.fluid import replay_fluid
+
         eps = 1e-9 * max(1.0, abs(t))
         with h5py.File(path, "r") as f:
-            if self.frames_on and "fluid/frames" in f:
-                for name in sorted(f["fluid/frames"]):
-                    g = f["fluid/frames"][name]
-                    if float(g.attrs["time"]) <= t + eps:
-                        self.writer.frame(float(g.attrs["time"]), g["position"][()], g["velocity"][()],
-                                          g["pressure"][()], g["kind"][()])
-            names = self.probe_names
-            if names and all(f"probes/{n}" in f for n in names):
-                ts = f[f"probes/{names[0]}/time"][()]
-                vals = np.stack([f[f"probes/{n}/pressure"][()] for n in names], axis=1)
-                for k in np.flatnonzero(ts <= t + eps):
-                    self.writer.probe(float(ts[k]), vals[k])
+            replay_fluid(self.writer, f, t, self.frames_on, self.probe_names)
             for name in f.get("structure", {}):
                 g = f[f"structure/{name}"]
                 for k in np.flatnonzero(g["time"][()] <= t + eps):
@@ -166,6 +166,35 @@ class Recorder:
         """Without an earlier results.h5: the window records the checkpoint carries."""
         self.buf.extend(r for r in records if r.window < window)
         self.flush()
+
+    def replay_or_keep_aside(self, path, window: int, t: float, records, quiet: bool):
+        """A restart's copy of the earlier results.h5; one that cannot be read back (damaged) does
+        not stop the restart: said so, the new file starts from the checkpoint (its window records
+        included) and the damaged one is kept as results.h5.damaged when the restart commits."""
+        from coupler.io.output import WriteError
+        from coupler.runs.fluid import damaged_results
+
+        if not path.exists():
+            return self.replay_records(records, window)
+        try:
+            self.replay(path, window, t, records=records)
+        except WriteError:
+            raise
+        except (OSError, RuntimeError, ValueError, KeyError, IndexError) as exc:
+            self.writer.close("failed")  # our partial copy goes; the earlier file is not touched
+            self.buf, self.theta = [], {}
+            self._open()
+            self.on_start(*self.descs)
+            self.aside = damaged_results(path, exc, t, quiet, records=True)
+            self.replay_records(records, window)
+
+    def commit(self):
+        """The restart's file becomes results.h5 (a damaged earlier one is renamed aside first)."""
+        from coupler.runs.fluid import commit_results
+
+        if not self.writer.committed:
+            self.flush()
+            commit_results(self.writer, self.aside)
 
     def _frames(self, frames):
         if not self.frames_on:
@@ -194,6 +223,8 @@ class Recorder:
                 self.writer.probe(float(t), v)
         self._structure(so.get("output", {}), so.get("kinematics", {}))
         self.buf.append(rec)
+        if not self.writer.committed:  # the first window after a restart went well
+            self.commit()
         if time.perf_counter() - self.last_flush > 2.0:
             self.flush()
 
@@ -234,6 +265,7 @@ def _drive(scene: Scene, out, fluid, structure, quiet, mode, traffic=None, resta
     t_wall = time.perf_counter()
     st = settings(scene)
     ckpt, previous = None, None
+    run_id = checkpoint.new_run_id()
     if restart is not None:
         try:
             ckpt = checkpoint.load(restart)
@@ -241,10 +273,15 @@ def _drive(scene: Scene, out, fluid, structure, quiet, mode, traffic=None, resta
             from adapters.base import SceneError
 
             raise SceneError("--restart", str(exc)) from None
-        # the earlier results stay where they are until the new file holds all that is kept
+        # the earlier results stay where they are until the first window from the checkpoint succeeded
         previous = Path(out) / "results.h5"
+        run_id = checkpoint.run_id(ckpt) or run_id
+    else:  # a new run owns OUT/checkpoints: an earlier run's are moved aside
+        from coupler.runs.fluid import _set_aside_checkpoints
+
+        _set_aside_checkpoints(Path(out), quiet)
     try:
-        rec = Recorder(scene, out, mode, restarting=ckpt is not None)
+        rec = Recorder(scene, out, mode, restarting=ckpt is not None, run_id=run_id)
     except WriteError as exc:
         log.error("failed: cannot write the results: %s", exc)
         for h in (fluid, structure):  # tell the peers
@@ -258,7 +295,7 @@ def _drive(scene: Scene, out, fluid, structure, quiet, mode, traffic=None, resta
     if cp.checkpoint_interval > 0 or cp.checkpoint_windows > 0:
         coupling.checkpointer = checkpoint.Checkpointer(out, cp.checkpoint_interval, cp.checkpoint_windows,
                                                         cp.checkpoint_keep, scene.to_toml(),
-                                                        extra=lambda: _before_checkpoint(rec))
+                                                        extra=lambda: _before_checkpoint(rec), run_id=run_id)
     fcfg, scfg = participant_configs(scene)
     progress = Progress(scene.scene.t_end, scene.scene.name, quiet)
     status, message = "failed", ""
@@ -285,13 +322,9 @@ def _drive(scene: Scene, out, fluid, structure, quiet, mode, traffic=None, resta
                  f_desc.get("n_fluid", 0), f_desc.get("n_structure_particles", 0), len(s_desc.get("structures", [])),
                  st.k, st.dt_fluid, st.dt_structure, st.scheme)
         if ckpt is not None:
-            coupling.import_state(ckpt)
-            if previous is not None and previous.exists():
-                rec.replay(previous, coupling.window, coupling.time, records=coupling.records)
-            else:
-                rec.replay_records(coupling.records, coupling.window)
+            coupling.import_state(ckpt)  # each participant checks its state against the scene's
+            rec.replay_or_keep_aside(previous, coupling.window, coupling.time, coupling.records, quiet)
             rec.theta.update(ckpt.get("extra", {}).get("theta", {}))
-            rec.writer.commit()  # written, flushed: now it replaces the earlier file
             totals["steps"] = sum(r.fluid_steps for r in coupling.records)
             log.info("restarted from %s at window %d, t = %.6g s", restart, coupling.window, coupling.time)
             if not quiet:
@@ -300,6 +333,7 @@ def _drive(scene: Scene, out, fluid, structure, quiet, mode, traffic=None, resta
         coupling.run(progress=show)
         if coupling.time >= st.t_end * (1 - 1e-9):
             status = "completed"
+            rec.commit()  # (a restart from a checkpoint at t_end ran no window)
         else:
             message = f"the schedule stopped at t = {coupling.time:.6g} s before t_end = {st.t_end:g} s"
     except AddedMassInstability as exc:
@@ -362,6 +396,8 @@ def _drive(scene: Scene, out, fluid, structure, quiet, mode, traffic=None, resta
                 rec.writer.set_attr("seconds_checkpoints", coupling.checkpointer.seconds)
             except WriteError:
                 pass
+        if not rec.writer.committed:
+            message += f"; the restart did not get past its checkpoint: {Path(out) / 'results.h5'} is left as it was"
         problem = rec.close(status, wall_time=wall, steps=sum(r.fluid_steps for r in coupling.records),
                             removed_particles=getattr(rec, "removed", 0),
                             windows=len(coupling.records), message=message, seconds_fluid=totals["fluid"],
@@ -431,8 +467,12 @@ def run_coupler(scene: Scene, out, bind: str, quiet: bool = False, curve=None, r
             print(f"mpsfem coupler: listening on {hub.endpoint}, waiting for fluid and structure", file=sys.stderr)
         try:
             hub.wait_for_peers(timeout=cp.start_timeout)
-        except (TransportTimeout, PeerLost) as exc:
-            return RunResult("interrupted", f"peers did not connect: {exc}", 0, 0.0, 0.0, {})
+        except (TransportTimeout, PeerLost) as exc:  # "failed": nothing stopped it, the peers never came
+            missing = sorted(set(hub.peer_names) - set(hub.connected))
+            return RunResult("failed", f"{' and '.join(missing) or 'a peer'} did not connect within "
+                             f"{cp.start_timeout:g} s (coupling.start_timeout; {exc})", 0, 0.0, 0.0, {})
+
+        _say_compiling(hub, quiet)
 
         def traffic():
             c = hub.take_counters()
@@ -442,6 +482,20 @@ def run_coupler(scene: Scene, out, bind: str, quiet: bool = False, curve=None, r
                       traffic=traffic, restart=restart)
     finally:
         hub.close()
+
+
+def _say_compiling(hub, quiet: bool) -> None:
+    """A peer whose hello says it compiles its kernels (a first run on its machine) answers the
+    config only once they are built: say so, so that the wait does not look like a hang."""
+    names = [n for n in ("fluid", "structure") if hub.peer_info.get(n, {}).get("compiling") is True]
+    if not names:
+        return
+    bound = RemoteHandle.FIRST_ANSWER
+    who = " and ".join(names)
+    text = f"{who}: compiling the numba kernels (a first run on that machine); waiting up to {bound:g} s"
+    log.info(text)
+    if not quiet:
+        print(f"mpsfem coupler: {text}", file=sys.stderr)
 
 
 def curve_server(folder):

@@ -38,10 +38,19 @@ def _free_port():
         return s.getsockname()[1]
 
 
-def _pump(name, stream, sink):
+#: seconds a process gets after SIGTERM before the launcher sends SIGKILL (a stopped process, or
+#: one that ignores SIGTERM, would otherwise keep the launcher waiting for ever)
+KILL_GRACE = 10.0
+
+
+def _pump(name, stream, sink, last=None):
+    """Copy a peer's output to ``sink`` line by line; ``last[name]`` keeps its last non-empty line
+    (the reason a peer gives when it exits, shown again on the launcher's last line)."""
     for line in iter(stream.readline, ""):
         sink.write(f"[{name}] {line}" if not line.startswith("mpsfem") else line)
         sink.flush()
+        if last is not None and line.strip():
+            last[name] = line.strip()[:300]
     stream.close()
 
 
@@ -67,15 +76,19 @@ def launch(scene: str, overrides, sc: Scene, out, quiet: bool = False, stream=sy
     sets = [a for kv in overrides for a in ("--set", kv)]
     base = _mpsfem()
     head = ["coupler", "--restart", str(out)] if restart else ["coupler", scene]
-    cmds = {"coupler": base + head + ["--bind", endpoint, "--out", str(out)] + sets
-            + (["--quiet"] if quiet else [])}
+    status_file = Path(tmp) / "coupler.status.json"  # the coupler's own last word (coupler/app/cli.py)
+    cmds = {"coupler": base + head + ["--bind", endpoint, "--out", str(out), "--status-file", str(status_file)]
+            + sets + (["--quiet"] if quiet else [])}
     timeout = ["--timeout", str(cp.heartbeat_timeout)]
     for role in ("fluid", "structure"):
         part = _participant(sc, role)
         if part.adapter == "external":  # its keys and the run token come in the environment
             cmds[role] = list(part.command) + [endpoint]
         else:
-            cmds[role] = base + [role, "--connect", endpoint] + timeout
+            # the peer builds only the adapter it is started for (a config naming another, or
+            # "external", is refused) and waits for the welcome as long as the coupler for it
+            cmds[role] = base + [role, "--connect", endpoint, "--adapter", part.adapter,
+                                 "--start-timeout", str(cp.start_timeout)] + timeout
             if cp.curve_keys:
                 keys = Path(cp.curve_keys)
                 cmds[role] += ["--curve-secret", str(keys / f"{role}.key_secret"),
@@ -98,8 +111,11 @@ def launch(scene: str, overrides, sc: Scene, out, quiet: bool = False, stream=sy
             envs[role].update(MPSFEM_CURVE_SECRET=str(keys / f"{role}.key_secret"),
                               MPSFEM_CURVE_SERVER=str(keys / "coupler.key"))
     status = None
+    last_lines = {}
+    log_failed = {}
+    stopped = {}
     guard = signals.handled(raise_now=True)  # SIGTERM/SIGHUP like Ctrl-C: stop the three in order
-    guard.__enter__()
+    catcher = guard.__enter__()
     try:
         for name, cmd in cmds.items():
             pipe = None if name == "coupler" else subprocess.PIPE
@@ -111,12 +127,12 @@ def launch(scene: str, overrides, sc: Scene, out, quiet: bool = False, stream=sy
                                            start_new_session=True, preexec_fn=_die_with_parent())
         for name, pr in procs.items():  # the pumps start after the forks (preexec_fn and threads)
             if pr.stdout is not None:
-                th = threading.Thread(target=_pump, args=(name, pr.stdout, stream), daemon=True)
+                th = threading.Thread(target=_pump, args=(name, pr.stdout, stream, last_lines), daemon=True)
                 th.start()
                 pumps.append(th)
-        log_failed = {}
         deadline = None
         while True:
+            catcher.check()  # a signal whose exception was dropped
             rc = procs["coupler"].poll()
             if rc is not None:
                 break
@@ -125,11 +141,15 @@ def launch(scene: str, overrides, sc: Scene, out, quiet: bool = False, stream=sy
                 if r not in (None, 0) and name not in log_failed:
                     log_failed[name] = r
                     stream.write(f"mpsfem: the {name} process exited with status {r}\n")
+                    # the coupler notices within its heartbeat timeout and writes its status
                     deadline = time.monotonic() + cp.heartbeat_timeout + 5.0
             if deadline is not None and time.monotonic() > deadline:
-                procs["coupler"].terminate()
+                _escalate(procs["coupler"], stopped, "it did not stop after a peer exited")
             time.sleep(0.1)
+        if rc != 0:  # the coupler failed (e.g. it could not bind): nobody is left to finalize the peers
+            _wait_all({n: p for n, p in procs.items() if n != "coupler"}, PEER_GRACE)
     except KeyboardInterrupt as exc:
+        signals.stopping()  # a second Ctrl-C must not cut the orderly stop short
         status = "interrupted"
         how = f" by {exc.signame}" if isinstance(exc, signals.Interrupted) else ""
         stream.write(f"mpsfem: interrupted{how}; stopping the coupler, fluid and structure\n")
@@ -138,12 +158,64 @@ def launch(scene: str, overrides, sc: Scene, out, quiet: bool = False, stream=sy
             c.send_signal(getattr(signal, getattr(exc, "signame", "SIGINT"), signal.SIGINT))
         _stop_coupler_then_peers(procs, cp.heartbeat_timeout + 10.0)
     finally:
+        signals.stopping()
         _wait_all(procs, cp.heartbeat_timeout + 10.0)
         for th in pumps:
             th.join(timeout=2.0)
+        own = _read_status(status_file)
         shutil.rmtree(tmp, ignore_errors=True)
         guard.__exit__(None, None, None)
-    return _result_from_file(out, status, time.perf_counter() - t0, {n: p.returncode for n, p in procs.items()})
+    codes = {n: p.returncode for n, p in procs.items()}
+    res = _result_from_file(out, status, time.perf_counter() - t0, codes, own)
+    return _peer_failure(res, log_failed, last_lines, stopped)
+
+
+def _escalate(proc, stopped, why):
+    """SIGTERM once, SIGKILL ``KILL_GRACE`` seconds later (``stopped`` remembers when and why)."""
+    now = time.monotonic()
+    if proc.poll() is not None:
+        return
+    if "term" not in stopped:
+        stopped["term"], stopped["why"] = now, why
+        proc.terminate()
+    elif now - stopped["term"] > KILL_GRACE and "kill" not in stopped:
+        stopped["kill"] = now
+        proc.kill()
+
+
+def _read_status(path):
+    """The coupler's status file (``{"status", "message"}``), or None when it wrote none."""
+    import json
+
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(data, dict) or not isinstance(data.get("status"), str):
+        return None
+    return {"status": data["status"], "message": str(data.get("message", ""))}
+
+
+def _peer_failure(res: RunResult, failed: dict, last_lines: dict, stopped: dict) -> RunResult:
+    """A run that did not complete because a peer failed says so on its last line: "failed",
+    the peer, its exit status and its own last line (a refused CURVE key, a lost coupler ...).
+    A peer stopped by a signal (exit 130) has already said goodbye: the coupler's status stands."""
+    if res.status == "completed":
+        return res
+    bad = {n: rc for n, rc in failed.items() if rc not in (130, -signal.SIGTERM, -signal.SIGINT)}
+    if not bad and "kill" not in stopped:
+        return res
+    parts = [f"the {n} process exited with status {rc}" + (f" ({last_lines[n]})" if n in last_lines else "")
+             for n, rc in bad.items()]
+    if "kill" in stopped:
+        parts.append(f"the coupler was killed after {KILL_GRACE:g} s ({stopped.get('why', '')})")
+    reason = "; ".join(parts)
+    message = reason if not res.message or res.message in reason else f"{reason}; the coupler: {res.message}"
+    return RunResult("failed", message, res.steps, res.time, res.wall_time, res.phase_seconds)
+
+
+#: seconds the peers get to exit by themselves after the coupler failed, then SIGTERM
+PEER_GRACE = 1.0
 
 
 def _participant(sc: Scene, role: str):
@@ -204,6 +276,7 @@ def _stop_coupler_then_peers(procs, grace, peer_grace=2.0):
 
 
 def _wait_all(procs, grace):
+    """Wait ``grace`` seconds for all, then SIGTERM the rest, then SIGKILL after ``KILL_GRACE``."""
     end = time.monotonic() + grace
     for p in procs.values():
         try:
@@ -212,13 +285,18 @@ def _wait_all(procs, grace):
             p.terminate()
     for p in procs.values():
         try:
-            p.wait(timeout=3.0)
+            p.wait(timeout=KILL_GRACE)
         except subprocess.TimeoutExpired:
             p.kill()
             p.wait()
 
 
-def _result_from_file(out, status, wall, codes) -> RunResult:
+def _result_from_file(out, status, wall, codes, own=None) -> RunResult:
+    """The run's result: results.h5's status, else the coupler's status file ``own`` (a coupler
+    that stopped before it wrote results: peers that never connected, a bad restart ...).
+
+    A Ctrl-C that came after the coupler had completed (exit 0, "completed" in the file) leaves
+    the run completed: every result was written."""
     import h5py
 
     path = Path(out) / "results.h5"
@@ -231,12 +309,17 @@ def _result_from_file(out, status, wall, codes) -> RunResult:
             times = f.get("coupling/windows/t")
             t = float(times[-1]) if times is not None and len(times) else 0.0
     except OSError:
-        st = "interrupted"
+        st = "failed" if status is None else "interrupted"
         message = f"the coupler wrote no results (exit statuses {codes})"
+    if own is not None and (st == "running" or message.startswith("the coupler wrote no results")
+                            or own["status"] != "completed"):
+        st, message = own["status"], own["message"] or message  # the coupler's own word, when it has one
     if st == "running":
-        st, message = "interrupted", f"the coupler stopped before the end (exit statuses {codes})"
-    if status == "interrupted" and st == "completed":
-        st = "interrupted"
-    if st == "completed" and any(c not in (0, None) for c in codes.values()):
-        st, message = "interrupted", f"a process failed (exit statuses {codes})"
+        st, message = "failed", f"the coupler stopped before the end (exit statuses {codes})"
+    late = status == "interrupted" and st == "completed"  # the signal came after the last window
+    if late:
+        message = message or "completed before the interrupt arrived"
+    stopped_by_us = (130, -signal.SIGINT, -signal.SIGTERM, -signal.SIGHUP) if late else ()
+    if st == "completed" and any(c not in (0, None) + stopped_by_us for c in codes.values()):
+        st, message = "failed", f"a process failed (exit statuses {codes})"
     return RunResult(st, message, steps, t, wall, {})

@@ -6,7 +6,11 @@ says hello, and then answers the coupler's requests one at a time
 
 * ``config {"config": {...}}`` -> builds the adapter named by ``config["adapter"]``
   from its part of the scene (sent by the coupler: no shared files needed) and
-  answers ``config {"interface": ...}``;
+  answers ``config {"interface": ...}``. Only the adapter of ``--adapter NAME`` is built when
+  one is given (``mpsfem run`` passes the scene's); without it any adapter but ``external``.
+  A peer never starts a program named by a received config unless started with
+  ``--adapter external``: any other config is answered with ``error`` code "bad_config" and one
+  line on stderr;
 * ``advance {"dt", "data"}`` -> ``result {"data": ...}``: the adapter's ``advance`` (the interface
   data) and its ``output()`` (stats, frames, probes, ...) in one map (adapters.base.merge_result);
 * ``save`` / ``restore {"tag"}`` -> the same kind back; ``save {"export": true}``
@@ -22,8 +26,11 @@ than the heartbeat timeout the peer exits with status 4, naming it. A hello
 the coupler refuses (a CURVE key it does not authorise, a wrong run token) is
 one line and exit status 2.
 
-The hello carries the run's token from the environment (``MPSFEM_RUN_TOKEN``,
-set by ``mpsfem run``) when there is one. A state received in ``restore`` is
+With the run's token from the environment (``MPSFEM_RUN_TOKEN``, set by ``mpsfem run``) the
+hello proves the token without sending it, and a welcome that does not prove it back (a program
+that bound the coupler's port first) is one line and exit status 2: nothing it sends is used.
+The welcome is awaited ``start_timeout`` seconds (``--start-timeout``, default 60 s as
+``coupling.start_timeout``; then one line and exit status 4). A state received in ``restore`` is
 data-only msgpack (adapters/statecodec.py); a pickle or a state of the wrong
 shape is answered with ``error`` code "bad_state" and never loaded.
 """
@@ -43,21 +50,38 @@ EXIT_LOST = 4
 EXIT_REFUSED = 2
 
 
-def serve(endpoint: str, role: str, *, timeout: float = 5.0, curve=None, stream=sys.stderr) -> int:
+#: How long a peer waits for the coupler's welcome unless told (coupling.start_timeout's default).
+START_TIMEOUT = 60.0
+
+
+def serve(endpoint: str, role: str, *, timeout: float = 5.0, curve=None, stream=sys.stderr,
+          adapter_name: str | None = None, start_timeout: float = START_TIMEOUT) -> int:
+    """Serve the coupler at ``endpoint`` as ``role``; the exit status. ``adapter_name``: the only
+    adapter a config may name (None: any but "external"); ``start_timeout``: seconds to wait for
+    the welcome."""
     from coupler.wire.protocol import error_body
     from coupler.wire.endpoint import TOKEN_ENV
-    from coupler.wire.errors import HandshakeError, PeerLost, RemoteError, TransportTimeout
+    from coupler.wire.errors import HandshakeError, HubNotProven, PeerLost, RemoteError, TransportTimeout
     from coupler.wire.link import PeerLink
 
-    _warm_up(role)
+    from coupler.runtime import kernels
+
+    # hello first, compile after: a first run's compile (minutes on a busy machine) must not
+    # count against the coupler's start_timeout; the hello says so, the coupler waits and shows it
+    compiling = not kernels.compiled(kernels.PACKAGES[role])
     link = PeerLink(endpoint, role, hub_timeout=timeout, curve=curve)
     adapter = None
-    hello = {"role": role, "program": "mpsfem"}
-    if os.environ.get(TOKEN_ENV):
-        hello["token"] = os.environ[TOKEN_ENV]
+    hello = {"role": role, "program": "mpsfem", "compiling": compiling}
     try:
-        try:
-            link.hello(hello, timeout=3600.0)
+        try:  # with a token: HMAC(token, nonce) instead of the token, and the welcome must prove it
+            link.hello(hello, timeout=start_timeout, token=os.environ.get(TOKEN_ENV) or None)
+        except TransportTimeout:
+            print(f"mpsfem {role}: no welcome from the coupler at {endpoint} within {start_timeout:g} s "
+                  "(--start-timeout); stopping", file=stream)
+            return EXIT_LOST
+        except HubNotProven as exc:
+            print(f"mpsfem {role}: {exc}; stopping without using anything it sent", file=stream)
+            return EXIT_REFUSED
         except PeerLost as exc:
             print(f"mpsfem {role}: {exc}", file=stream)
             return EXIT_LOST
@@ -67,6 +91,11 @@ def serve(endpoint: str, role: str, *, timeout: float = 5.0, curve=None, stream=
         except RemoteError as exc:
             print(f"mpsfem {role}: the coupler refused this peer: {exc.code}: {exc.reason}", file=stream)
             return EXIT_REFUSED
+        if compiling and not _compile(role, link, stream):
+            print(f"mpsfem {role}: the coupler was lost while the kernels compiled ({link.lost}); stopping",
+                  file=stream)
+            return EXIT_LOST
+        _warm_up(role)  # loads what the child compiled (about a second)
         while True:
             try:
                 msg = link.recv(timeout=1.0)
@@ -82,8 +111,13 @@ def serve(endpoint: str, role: str, *, timeout: float = 5.0, curve=None, stream=
             try:
                 if kind == "config":
                     cfg = body.get("config", {})
-                    # tolerate the hub's timeout settings
-                    adapter = create(role, cfg.get("adapter", "mps" if role == "fluid" else "beam"))
+                    name = cfg.get("adapter", "mps" if role == "fluid" else "beam")
+                    refused = _adapter_refusal(role, name, adapter_name)
+                    if refused:  # never build (or start) what this peer was not started for
+                        print(f"mpsfem {role}: {refused}", file=stream)
+                        link.reply(msg, "error", error_body(ErrorCode.BAD_CONFIG, refused, msg))
+                        continue
+                    adapter = create(role, name)
                     desc = adapter.initialize(cfg)
                     link.reply(msg, "config", {"interface": desc})
                 elif kind == "advance":
@@ -155,16 +189,45 @@ def _interrupt_in_chain(exc):
     return None
 
 
+def _compile(role, link, stream) -> bool:
+    """A first run: compile the kernels in a child process while this one's transport thread keeps
+    answering heartbeats (compiling in this process would hold the GIL for seconds at a time).
+    False when the coupler was lost meanwhile."""
+    from coupler.runtime import kernels
+
+    print(f"mpsfem {role}: first run on this machine: compiling the numba kernels into numba's cache "
+          "(once; about a minute, longer on a busy machine; `mpsfem cache build` does it ahead)", file=stream)
+    t0 = time.perf_counter()
+    rc = kernels.compile_in_child(role, alive=lambda: link.lost is None)
+    if link.lost is not None:
+        return False
+    if rc != 0:  # never fatal: the kernels then compile on first use, and the run reports real problems
+        log.warning("%s: compiling the kernels in a child process failed (exit status %s)", role, rc)
+    else:
+        log.info("%s: kernels compiled in %.1f s", role, time.perf_counter() - t0)
+    return True
+
+
 def _warm_up(role):
-    """Compile the numerical kernels before the heartbeat clock starts (compiling holds the GIL)."""
+    """Load (or compile) every kernel of a step before the first request."""
+    from coupler.runtime import kernels
+
     try:
-        if role == "fluid":
-            from adapters.mps import warm_up
-        else:
-            from adapters.beam import warm_up
-        warm_up()
+        kernels.warm_up(role)
     except Exception as exc:  # never fatal: the run itself reports real problems
         log.warning("%s: warm-up failed: %s", role, exc)
+
+
+def _adapter_refusal(role, name, allowed):
+    """Why a config naming adapter ``name`` is refused by a peer started for ``allowed`` (None:
+    any adapter but "external", which starts a program named by the config); "" if accepted."""
+    if allowed is not None and name != allowed:
+        return (f"refused the coupler's config: it names adapter {str(name)[:40]!r}, this peer was "
+                f"started for {allowed!r} (--adapter)")
+    if allowed is None and name == "external":
+        return ("refused the coupler's config: adapter 'external' would start a program the config "
+                "names; start this peer with --adapter external to allow that")
+    return ""
 
 
 def _need(adapter, role):

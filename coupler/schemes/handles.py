@@ -81,7 +81,10 @@ class RemoteHandle:
     guarded by the peer's adapter: a call out of order comes back as a RemoteError of code
     ``out_of_order``."""
 
-    def __init__(self, name, hub, floor=60.0, factor=20.0, first=600.0):
+    #: seconds the first answer (the config: building the solver, compiling a first run's kernels) may take
+    FIRST_ANSWER = 600.0
+
+    def __init__(self, name, hub, floor=60.0, factor=20.0, first=FIRST_ANSWER):
         self.name = name
         self.hub = hub
         self.floor, self.factor, self.first = float(floor), float(factor), float(first)

@@ -100,7 +100,7 @@ def test_fit_drops_trailing_fields_first():
 
 def test_kernels_compiled_false_with_an_empty_numba_cache(tmp_path):
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "empty"))
-    code = "from coupler.io.progress import kernels_compiled; print(kernels_compiled())"
+    code = "from coupler.runtime.kernels import compiled; print(compiled())"
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
 
@@ -108,7 +108,9 @@ def test_kernels_compiled_false_with_an_empty_numba_cache(tmp_path):
 def test_first_run_announces_the_compile(monkeypatch, tmp_path, capsys):
     from coupler.app import cli
 
-    monkeypatch.setattr(prog, "kernels_compiled", lambda package="fluid_mps": False)
+    from coupler.runtime import kernels
+
+    monkeypatch.setattr(kernels, "compiled", lambda package="fluid_mps": False)
     rc = cli.main(["run", "hydrostatic", "--out", str(tmp_path / "h"), "--set", "scene.t_end=0.002",
                    "--set", "fluid.spacing=0.05"])
     err = capsys.readouterr().err
