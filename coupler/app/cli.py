@@ -96,6 +96,7 @@ def _parser() -> argparse.ArgumentParser:
                    "(NAME.key or NAME.*.key admits its key as the peer NAME only)")
     c.add_argument("--insecure", action="store_true",
                    help="allow a non-loopback --bind without CURVE (unencrypted, unauthenticated)")
+    c.add_argument("--status-file", help=argparse.SUPPRESS)  # mpsfem run: the coupler's last word, as JSON
     for role in ("fluid", "structure"):
         pr = sub.add_parser(role, help=f"the {role} process of a coupled run (gets its scene from the coupler)")
         pr.add_argument("--connect", required=True, help="the coupler's endpoint, e.g. tcp://HOST:5555")
@@ -212,17 +213,34 @@ def _main(argv=None) -> int:
             return _export(args)
     except SceneError as exc:
         print(f"mpsfem: scene error: {exc}", file=sys.stderr)
+        _write_status(args, "failed", f"scene error: {exc}")
         return EXIT_SCENE
     except OutputError as exc:
         print(f"mpsfem: {exc}", file=sys.stderr)
+        _write_status(args, "failed", str(exc))
         return EXIT_SCENE
     except UsageError as exc:
         print(f"mpsfem {args.command}: {exc}", file=sys.stderr)
+        _write_status(args, "failed", f"mpsfem {args.command}: {exc}")
         return EXIT_SCENE
-    except KeyboardInterrupt:
-        print("mpsfem: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        how = getattr(exc, "signame", "SIGINT")
+        print(f"mpsfem: interrupted by {how}", file=sys.stderr)
+        _write_status(args, "interrupted", f"interrupted by {how} before the run started")
         return EXIT_INTERRUPTED
     return 1
+
+
+def _write_status(args, status: str, message: str) -> None:
+    """``mpsfem coupler --status-file F``: the coupler's final status and reason as JSON, which the
+    launcher of ``mpsfem run`` shows on its last line when no results.h5 says it (best effort)."""
+    path = getattr(args, "status_file", None)
+    if not path:
+        return
+    try:
+        Path(path).write_text(json.dumps({"status": status, "message": message}))
+    except OSError:
+        pass
 
 
 def _run_coupled(sc, out: Path, quiet: bool, args=None):
@@ -294,6 +312,7 @@ def _coupler(args) -> int:
         if "addr=" not in str(exc):
             raise
         raise UsageError(f"--bind: cannot bind {args.bind}: {str(exc).split(' (addr=')[0]}") from None
+    _write_status(args, res.status, res.message)
     return _outcome(res, args.quiet, f"mpsfem coupler: run {res.status}: {res.message}",
                     f"mpsfem coupler: completed {res.steps} fluid steps to t = {res.time:.4g} s in "
                     f"{res.wall_time:.1f} s; results in {out}/results.h5")
