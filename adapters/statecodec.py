@@ -139,12 +139,16 @@ def _dec(obj, classes: dict, depth: int):
         return tuple(_dec(v, classes, depth + 1) for v in obj["items"])
     if tag == "map" and keys == {_T, "items"} and isinstance(obj["items"], list):
         out = {}
-        for item in obj["items"]:
+        for i, item in enumerate(obj["items"]):
             if not isinstance(item, list) or len(item) != 2:
                 raise StateError("bad map entry in a state")
             k = _dec(item[0], classes, depth + 1)
-            if isinstance(k, (list, dict, np.ndarray)):
-                raise StateError("unhashable map key in a state")
+            try:  # a list, map or array key, also one inside a tuple ([[1]] as a tuple: a TypeError before)
+                hash(k)
+            except TypeError:
+                held = " holding a list, map or array" if isinstance(k, tuple) else ""
+                raise StateError(f"unhashable map key (a {type(k).__name__}{held}) in entry {i} of a map "
+                                 "in a state") from None
             out[k] = _dec(item[1], classes, depth + 1)
         return out
     if tag == "obj" and keys == {_T, "class", "attrs"} and isinstance(obj["attrs"], dict):

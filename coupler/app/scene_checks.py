@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import math
 import os
+import reprlib
+import unicodedata
 
 from adapters.base import SceneError
 
@@ -24,6 +26,32 @@ BYTES_PER_PARTICLE = {2: 450.0, 3: 450.0}
 BYTES_PER_FLUID = {2: 350.0, 3: 1100.0}
 BASE_BYTES = 210e6
 MEMORY_FRACTION = 0.8  # a scene whose estimate is above this fraction of the available memory is refused
+# Time-step bounds. A run of more than MAX_STEPS steps (scene.t_end / dt, fluid or structure) is refused:
+# at the fastest, a coarse 2D step of a few hundred particles, about a millisecond, that is more than a day
+# of wall time, and every built-in scene takes fewer than 10**6. A step below MIN_DT is refused whatever
+# t_end: the pressure equation divides by dt^2 (fluid.dt = 1e-300 s underflowed to 0 and ended the run in a
+# ZeroDivisionError), and no scene this code can hold (fluid.max_particles) has a physical step that small.
+MAX_STEPS = 10**8
+MIN_DT = 1e-12
+SHOWN_CHARS = 80  # a value echoed in an error message is cut to this many characters (a 2,000,000-item
+# list would otherwise make a 10 MB "one line")
+_SHOWN = reprlib.Repr()
+_SHOWN.maxlevel, _SHOWN.maxlist, _SHOWN.maxtuple, _SHOWN.maxdict = 4, 8, 8, 8
+_SHOWN.maxstring, _SHOWN.maxother, _SHOWN.maxlong = SHOWN_CHARS, SHOWN_CHARS, SHOWN_CHARS
+# characters refused in a name that becomes a folder or an HDF5 group: control (Cc), format (Cf: the
+# bidirectional overrides such as U+202E, zero-width joiners), surrogates, private use, unassigned,
+# line and paragraph separators
+_NOT_PRINTABLE = ("Cc", "Cf", "Cs", "Co", "Cn", "Zl", "Zp")
+
+
+def shown(value, limit: int = SHOWN_CHARS) -> str:
+    """``repr(value)`` for an error message, at most ``limit`` characters: long lists, strings and
+    nested arrays end in "...", so an error stays one short line whatever the input held."""
+    try:
+        text = _SHOWN.repr(value)
+    except RecursionError:  # pragma: no cover - reprlib stops at maxlevel
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
 def _inside(box_lo, box_hi, lo, hi, tol):
@@ -33,12 +61,15 @@ def _inside(box_lo, box_hi, lo, hi, tol):
 
 
 def _check_plain_name(key: str, name: str) -> None:
-    """A name that becomes a folder or an HDF5 group: non-empty, no path separator, no control
-    characters, not "." or ".." (``scene.name = "/abs/path"`` must not write there)."""
-    bad = [c for c in name if c in "/\\" or ord(c) < 32 or ord(c) == 127]
+    """A name that becomes a folder or an HDF5 group: non-empty, no path separator, no control or
+    format characters, not "." or ".." (``scene.name = "/abs/path"`` must not write there, and a
+    right-to-left override U+202E must not make a folder whose name reads other than it is)."""
+    bad = [c for c in name if c in "/\\" or unicodedata.category(c) in _NOT_PRINTABLE]
     if not name.strip() or bad or name.strip() in (".", "..") or name != name.strip():
+        which = f"; it holds {', '.join(sorted({f'U+{ord(c):04X}' for c in bad}))[:60]}" if bad else ""
         raise SceneError(key, f"must be a plain name (letters, digits, '_', '-', '.'; no '/', no spaces at the "
-                         f"ends, not empty) (got {name!r})")
+                         f"ends, no control or bidirectional-format characters, not empty) (got {shown(name)}"
+                         f"{which})")
 
 
 def _segment_distance(a0, a1, b0, b1) -> float:
@@ -84,6 +115,93 @@ def _check_structure_placement(sc: dict) -> None:
                     raise SceneError(f"structures.{j}.root",
                                      f"structure \"{st['name']}\" lies inside walls.{i} {w['box']} (at "
                                      f"{[round(x, 9), round(y, 9)]})")
+
+
+def _check_steps(sc: dict) -> None:
+    """Time steps a run can take: at least MIN_DT, at most MAX_STEPS of them to scene.t_end, and a
+    coupled window (k fluid steps) no longer than the run (coupling.k = 10**9 made the whole run one
+    structure step, without a word)."""
+    t_end = sc["scene"]["t_end"]
+    steps = []
+    if "fluid" in sc and sc["fluid"]["dt"] != "auto":
+        steps.append(("fluid.dt", sc["fluid"]["dt"]))
+    if sc.get("structures") and not sc["structure"]["static"] and "fluid" not in sc:
+        steps.append(("structure.dt", sc["structure"]["dt"]))
+    for key, dt in steps:
+        if dt < MIN_DT:
+            raise SceneError(key, f"{dt:g} s is below the smallest step a run takes, {MIN_DT:g} s (a step's "
+                             f"equations divide by dt^2)")
+        if t_end / dt > MAX_STEPS:
+            raise SceneError(key, f"{dt:g} s would take {t_end / dt:.3g} steps to scene.t_end = {t_end:g} s, more "
+                             f"than the {MAX_STEPS:.0e} a run may take (use a larger step or a shorter t_end)")
+    cp = sc.get("coupling")
+    if cp is not None and sc["structure"]["dt"] > t_end * (1 + 1e-9):
+        dt_f = sc["fluid"]["dt"]
+        raise SceneError("coupling.k", f"{cp['k']} fluid steps a window make the structure step "
+                         f"{sc['structure']['dt']:g} s (k x fluid.dt {dt_f:g} s), longer than the whole run "
+                         f"(scene.t_end {t_end:g} s): the structure would take one step; use k <= "
+                         f"{max(1, math.floor(t_end / dt_f * (1 + 1e-9)))}")
+
+
+def _overlap(a, b, tol) -> bool:
+    """Whether the open boxes a and b ([lo, hi] each) share a volume thicker than ``tol``."""
+    return all(a[0][d] < b[1][d] - tol and b[0][d] < a[1][d] - tol for d in range(len(a[0])))
+
+
+def _check_fluid_left(sc: dict) -> None:
+    """Some fluid must be left once the solid boxes have taken their place: a [[walls]] box over the
+    fluid regions, or one filling the tank, made a run that "completed" with no fluid at all."""
+    import numpy as np
+
+    from fluid_mps import geometry
+
+    fl = sc["fluid"]
+    l0 = fl["spacing"]
+    regions = [r["box"] for r in fl["regions"]]
+    if not any(geometry.lattice_in_box(lo, hi, l0).size for lo, hi in regions):
+        raise SceneError("fluid.regions", f"hold no fluid particle at fluid.spacing {l0:g} m (every region is "
+                         f"thinner than one spacing)")
+    hits = [i for i, w in enumerate(sc["walls"]) if any(_overlap(r, w["box"], 1e-9 * l0) for r in regions)]
+    if not hits:  # the tank's own wall boxes lie outside its interior, which holds the regions
+        return
+    tank = sc["tank"]
+    tlo, thi = geometry.lattice_interior(tank["interior"], l0, tank["open_top"])
+    boxes = geometry.tank_boxes((tlo, thi), tank["open_top"], geometry.solid_layers(fl["re_ratio"]) * l0)
+    boxes += [(np.asarray(w["box"][0], float), np.asarray(w["box"][1], float)) for w in sc["walls"]]
+    fluid = geometry.build_fluid([(np.asarray(lo, float), np.asarray(hi, float)) for lo, hi in regions], l0, boxes)
+    if len(fluid) == 0:
+        walls = ", ".join(f"walls.{i}" for i in hits) + (" cover" if len(hits) > 1 else " covers")
+        raise SceneError(f"walls.{hits[0]}.box", f"{shown(sc['walls'][hits[0]]['box'])} leaves no fluid: {walls} "
+                         f"every fluid particle of fluid.regions (a solid box takes its place from the fluid)")
+
+
+def _centre_points(sc: dict, st: dict) -> list:
+    """Points of a structure's undeformed centre line (2D beam) or mid-surface (3D plate)."""
+    if st["kind"] == "plate":
+        c00, c01, c10, c11 = plate_corners("", st)
+        return [[(1 - u) * (1 - v) * c00[d] + (1 - u) * v * c01[d] + u * (1 - v) * c10[d] + u * v * c11[d]
+                 for d in range(3)] for u in (i / 10 for i in range(11)) for v in (j / 10 for j in range(11))]
+    root, tip = st["root"], structure_tip(st)
+    return [[root[d] + k / 20 * (tip[d] - root[d]) for d in range(len(root))] for k in range(21)]
+
+
+def _check_structures_dry(sc: dict) -> None:
+    """A structure must not stand inside the initial water: its particles would take the place of the
+    fluid there (removed without a word) and the run starts from a column with a hole. Touching the
+    water is allowed (the one-sided plates of tests/coupling stand against the column's face)."""
+    l0 = sc["fluid"]["spacing"]
+    for j, st in enumerate(sc.get("structures", [])):
+        pts = _centre_points(sc, st)
+        for i, r in enumerate(sc["fluid"]["regions"]):
+            lo, hi = r["box"]
+            tol = 1e-9 * max(l0, *(abs(v) for c in r["box"] for v in c))
+            for x in pts:
+                if all(lo[d] + tol < x[d] < hi[d] - tol for d in range(len(x))):
+                    key = "origin" if st["kind"] == "plate" else "root"
+                    raise SceneError(f"structures.{j}.{key}",
+                                     f"structure \"{st['name']}\" stands inside the initial water of fluid.regions.{i}"
+                                     f" {shown(r['box'])} (at {[round(float(v), 9) for v in x]}): place it out of the "
+                                     f"fluid regions (it may touch them)")
 
 
 def available_memory() -> float:
@@ -132,7 +250,7 @@ def _check_structure(prefix: str, st: dict) -> None:
     """Ranges that the per-key checks cannot express (beam model: structure_fem.Beam)."""
     name = st["name"]
     if not name.strip() or "/" in name or name in (".", ".."):
-        raise SceneError(f"{prefix}.name", f"must be a non-empty name without '/' (got {name!r})")
+        raise SceneError(f"{prefix}.name", f"must be a non-empty name without '/' (got {shown(name)})")
     if math.hypot(*st["direction"]) == 0.0:
         raise SceneError(f"{prefix}.direction", "must not be the zero vector")
     if not -1.0 < st["poisson_ratio"] < 0.5:
@@ -145,7 +263,8 @@ def _check_plate(prefix: str, st: dict) -> None:
                          ("faces", ("top", "bottom"))):
         bad = [v for v in st[key] if v not in allowed]
         if bad or len(set(st[key])) != len(st[key]):
-            raise SceneError(f"{prefix}.{key}", f"entries must be distinct, of {', '.join(allowed)} (got {st[key]!r})")
+            raise SceneError(f"{prefix}.{key}", f"entries must be distinct, of {', '.join(allowed)} "
+                             f"(got {shown(st[key])})")
     if set(st["clamped"]) & set(st["simply_supported"]):
         raise SceneError(f"{prefix}.simply_supported", "an edge cannot be clamped and simply supported")
     if not st["clamped"] and not st["simply_supported"]:
@@ -205,6 +324,7 @@ def _check_consistency(sc: dict) -> None:
         for sec in ("walls", "probes"):
             if sc[sec]:
                 raise SceneError(sec, "need a [fluid]; this scene has only structures")
+        _check_steps(sc)
         return
     fl = sc["fluid"]
     l0 = fl["spacing"]
@@ -222,6 +342,7 @@ def _check_consistency(sc: dict) -> None:
                          f" of memory, more than {MEMORY_FRACTION:.0%} of the {have / 1e9:.3g} GB available on "
                          f"this machine (use a coarser spacing or a smaller tank)")
     _check_structure_placement(sc)
+    _check_steps(sc)
     if min(thi[d] - tlo[d] for d in range(dim)) < 4 * l0:
         raise SceneError("tank.interior", f"is smaller than 4 particle spacings ({l0} m) across")
     for i, r in enumerate(fl["regions"]):
@@ -236,6 +357,8 @@ def _check_consistency(sc: dict) -> None:
         lo, hi = w["box"]
         if min(hi[d] - lo[d] for d in range(dim)) < l0 - tol:
             raise SceneError(f"walls.{i}.box", f"is thinner than one particle spacing ({l0} m)")
+    _check_fluid_left(sc)
+    _check_structures_dry(sc)
     dlo = [tlo[d] - layers * l0 for d in range(dim)]
     dhi = [thi[d] + layers * l0 for d in range(dim)]
     if sc["tank"]["open_top"]:
