@@ -22,7 +22,7 @@ from typing import Any
 from adapters.base import SceneError  # noqa: F401 (the scene errors are the adapters' own)
 from adapters.spec import Scene, scene_toml
 
-from .scene_checks import _check_consistency, _check_plain_name, _check_plate, _check_structure
+from .scene_checks import _check_consistency, _check_plain_name, _check_plate, _check_structure, shown
 from .schema import (ARRAYS, BOX_DOC, LOAD_KEYS, OPTIONAL, PLATE_LOAD_KEYS, REQUIRED, REQUIRED_SECTIONS,  # noqa: F401
                      SCHEMA, Key, dim_default, markdown)
 
@@ -58,10 +58,14 @@ def read_scene_text(scene: str) -> tuple[str, str]:
 
 
 def parse_toml(text: str, source: str) -> dict:
+    """The table of a scene's TOML text; a syntax error, or arrays and tables nested deeper than the
+    parser can follow (5000 nested arrays: a RecursionError), is one SceneError naming ``source``."""
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SceneError("", f"{source} is not valid TOML: {exc}") from None
+    except RecursionError:
+        raise SceneError("", f"{source} is not a scene: its arrays or tables are nested too deeply to read") from None
 
 
 def parse_value(text: str):
@@ -70,6 +74,8 @@ def parse_value(text: str):
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+    except RecursionError:
+        raise SceneError("", "the value is nested too deeply to read") from None
 
 
 def apply_override(raw: dict, assignment: str) -> None:
@@ -84,7 +90,7 @@ def apply_override(raw: dict, assignment: str) -> None:
     for i, part in enumerate(parts[:-1]):
         nxt = parts[i + 1]
         if not isinstance(node, (dict, list)):
-            raise SceneError(path, f"{'.'.join(parts[:i])} is a value ({node!r}), not a table or an array: "
+            raise SceneError(path, f"{'.'.join(parts[:i])} is a value ({shown(node)}), not a table or an array: "
                              f"it has no key {part!r}")
         if isinstance(node, list):
             if not part.isdigit() or int(part) >= len(node):
@@ -95,9 +101,12 @@ def apply_override(raw: dict, assignment: str) -> None:
             node[part] = [] if nxt.isdigit() else {}
         node = node[part]
     last = parts[-1]
-    val = parse_value(value.strip())
+    try:
+        val = parse_value(value.strip())
+    except SceneError as exc:
+        raise SceneError(path, exc.reason) from None
     if not isinstance(node, (dict, list)):
-        raise SceneError(path, f"{'.'.join(parts[:-1])} is a value ({node!r}), not a table or an array: "
+        raise SceneError(path, f"{'.'.join(parts[:-1])} is a value ({shown(node)}), not a table or an array: "
                          f"it has no key {last!r}")
     if isinstance(node, list):
         if not last.isdigit() or int(last) >= len(node):
@@ -112,53 +121,53 @@ def _type_check(key: str, spec: Key, value, dim: int):
     t = spec.type
     if t == "float":
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise SceneError(key, f"must be a number (got {value!r})")
+            raise SceneError(key, f"must be a number (got {shown(value)})")
         value = float(value)
         if not math.isfinite(value):
-            raise SceneError(key, f"must be finite (got {value!r})")
+            raise SceneError(key, f"must be finite (got {shown(value)})")
     elif t == "int":
         if isinstance(value, bool) or not isinstance(value, int):
-            raise SceneError(key, f"must be an integer (got {value!r})")
+            raise SceneError(key, f"must be an integer (got {shown(value)})")
     elif t == "bool":
         if not isinstance(value, bool):
-            raise SceneError(key, f"must be true or false (got {value!r})")
+            raise SceneError(key, f"must be true or false (got {shown(value)})")
     elif t == "str":
         if not isinstance(value, str):
-            raise SceneError(key, f"must be a string (got {value!r})")
+            raise SceneError(key, f"must be a string (got {shown(value)})")
     elif t == "float_or_auto":
         if value == "auto":
             return value
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise SceneError(key, f"must be a number or \"auto\" (got {value!r})")
+            raise SceneError(key, f"must be a number or \"auto\" (got {shown(value)})")
         value = float(value)
         if not value > 0:
-            raise SceneError(key, f"must be > 0 (got {value!r})")
+            raise SceneError(key, f"must be > 0 (got {shown(value)})")
     elif t == "strlist":
         if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-            raise SceneError(key, f"must be a list of strings (got {value!r})")
+            raise SceneError(key, f"must be a list of strings (got {shown(value)})")
         value = list(value)
     elif t == "float_or_never":
         if value == "never":
             return value
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise SceneError(key, f"must be a number or \"never\" (got {value!r})")
+            raise SceneError(key, f"must be a number or \"never\" (got {shown(value)})")
         value = float(value)
         if value < 0:
-            raise SceneError(key, f"must be >= 0 (got {value!r})")
+            raise SceneError(key, f"must be >= 0 (got {shown(value)})")
     elif t == "pair":
         if not isinstance(value, list) or len(value) != 2 or not all(
                 isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value):
-            raise SceneError(key, f"must be a list of 2 numbers (got {value!r})")
+            raise SceneError(key, f"must be a list of 2 numbers (got {shown(value)})")
         value = [float(v) for v in value]
         if spec.minimum is not None and min(value) < spec.minimum:
-            raise SceneError(key, f"entries must be >= {spec.minimum} (got {value!r})")
+            raise SceneError(key, f"entries must be >= {spec.minimum} (got {shown(value)})")
     elif t == "vector":
         if not isinstance(value, list) or len(value) != dim or not all(
                 isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
-            raise SceneError(key, f"must be a list of {dim} numbers as scene.dim = {dim} (got {value!r})")
+            raise SceneError(key, f"must be a list of {dim} numbers as scene.dim = {dim} (got {shown(value)})")
         value = [float(v) for v in value]
         if not all(math.isfinite(v) for v in value):
-            raise SceneError(key, f"must be finite (got {value!r})")
+            raise SceneError(key, f"must be finite (got {shown(value)})")
     elif t == "box":
         ok = (isinstance(value, list) and len(value) == 2 and all(
             isinstance(c, list) and len(c) == dim
@@ -166,21 +175,22 @@ def _type_check(key: str, spec: Key, value, dim: int):
             for c in value))
         if not ok:
             form = "[[x0, y0], [x1, y1]]" if dim == 2 else "[[x0, y0, z0], [x1, y1, z1]]"
-            raise SceneError(key, f"must be {form}, {dim} coordinates a corner as scene.dim = {dim} (got {value!r})")
+            raise SceneError(key, f"must be {form}, {dim} coordinates a corner as scene.dim = {dim} "
+                             f"(got {shown(value)})")
         value = [[float(v) for v in c] for c in value]
         if not all(math.isfinite(v) for c in value for v in c):
-            raise SceneError(key, f"corners must be finite (got {value!r})")
+            raise SceneError(key, f"corners must be finite (got {shown(value)})")
         if not all(value[1][d] > value[0][d] for d in range(dim)):
-            raise SceneError(key, f"upper corner must be above and right of the lower corner (got {value!r})")
+            raise SceneError(key, f"upper corner must be above and right of the lower corner (got {shown(value)})")
     if spec.choices and value not in spec.choices:
-        raise SceneError(key, f"must be one of {', '.join(map(repr, spec.choices))} (got {value!r})")
+        raise SceneError(key, f"must be one of {', '.join(map(repr, spec.choices))} (got {shown(value)})")
     if isinstance(value, (int, float)) and not isinstance(value, bool) and t in ("float", "int"):
         if spec.positive and not value > 0:
-            raise SceneError(key, f"must be > 0 (got {value!r})")
+            raise SceneError(key, f"must be > 0 (got {shown(value)})")
         if spec.minimum is not None and value < spec.minimum:
-            raise SceneError(key, f"must be >= {spec.minimum} (got {value!r})")
+            raise SceneError(key, f"must be >= {spec.minimum} (got {shown(value)})")
         if spec.maximum is not None and value > spec.maximum:
-            raise SceneError(key, f"must be <= {spec.maximum} (got {value!r})")
+            raise SceneError(key, f"must be <= {spec.maximum} (got {shown(value)})")
     return value
 
 
@@ -305,7 +315,7 @@ def _resolve_structures(raw: dict, sc: dict, dim: int) -> None:
     names = [st["name"] for st in out]
     for i, n in enumerate(names):
         if names.index(n) != i:
-            raise SceneError(f"structures.{i}.name", f"structure names must be unique ({n!r} is used twice)")
+            raise SceneError(f"structures.{i}.name", f"structure names must be unique ({shown(n)} is used twice)")
     sc["structures"] = out
     sc["structure"] = _fill_table("structure", raw.get("structure", {}), SCHEMA["structure"], dim)
     if plate and sc["structure"]["adapter"] not in ("plate", "external"):

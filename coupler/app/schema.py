@@ -20,6 +20,7 @@ from dataclasses import MISSING, dataclass, fields
 from typing import Any
 
 from adapters.registry import adapters as _registered
+from coupler.app.scene_checks import MAX_STEPS, MIN_DT
 from coupler.schemes.settings import ACCELERATORS, SCHEMES
 from fluid_mps import MPSParameters
 from fluid_mps.ppe import PPESolver
@@ -99,7 +100,8 @@ def dim_default(value, dim: int):
 # the tables are data, one Key a key: rows of the same shape by design (duplicates lists them)
 SCHEMA: dict[str, dict[str, Key]] = {
     "scene": {
-        "name": Key("str", REQUIRED, "", "Scene name; also the default output folder runs/<name>."),
+        "name": Key("str", REQUIRED, "", "Scene name; also the default output folder runs/<name>: no '/', no "
+            "control or format characters (e.g. the right-to-left override U+202E), not \".\" or \"..\"."),
         "description": Key("str", "", "", "One line shown by `mpsfem scenes`."),
         "dim": Key("int", 2, "",
             "Number of space dimensions, 2 (x, y) or 3 (x, y, z); the last axis is vertical. Vector keys and box "
@@ -111,7 +113,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "fluid": {
         "spacing": Key("float", REQUIRED, "m", "Initial particle spacing l0.", positive=True),
         "dt": Key("float_or_auto", "auto", "s",
-            "Fluid time step, or \"auto\": dt = courant l0 / max(|u|max, sqrt(2 g H)), capped by 0.2 l0^2/nu."),
+            "Fluid time step, or \"auto\": dt = courant l0 / max(|u|max, sqrt(2 g H)), capped by 0.2 l0^2/nu. "
+            f"A step below {MIN_DT:g} s, or one that needs more than {MAX_STEPS:.0e} steps to t_end, is refused."),
         "courant": Key("float", 0.2, "",
             "Courant number used when dt = \"auto\" (at most 0.5).", positive=True, maximum=0.5),
         "density": Key("float", MPS["density"], "kg/m^3", "Fluid density rho.", positive=True),
@@ -216,7 +219,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "structure": {
         "dt": Key("float", 0.002, "s",
-            "Structure time step (Newmark, docs/method.md eqs. 13-14); the last step is shortened to end at t_end.",
+            "Structure time step (Newmark, docs/method.md eqs. 13-14); the last step is shortened to end at t_end. "
+            f"Structure-only runs: a step below {MIN_DT:g} s, or more than {MAX_STEPS:.0e} steps, is refused.",
             positive=True),
         "static": Key("bool", False, "",
             "true: static analysis with load stepping (loads at full value, ramps and releases ignored); the "
@@ -260,7 +264,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "coupling": {
         "k": Key("int", 10, "",
             "Fluid steps per structure step: structure.dt = k fluid.dt (docs/method.md eqs. 15-16); give either dt "
-            "and the other is derived; a mismatch is refused.", positive=True),
+            "and the other is derived; a mismatch is refused, and so is a structure step longer than t_end.",
+            positive=True),
         "scheme": Key("str", "serial-explicit", "",
             "\"serial-explicit\" (the paper: fluid k steps with eq. 16 motion, mean load of eq. 15, then the "
             "structure), \"parallel-explicit\" (both at once on the last exchanged data) or \"implicit\" (sub-"
@@ -361,7 +366,8 @@ ARRAYS: dict[str, dict[str, Key]] = {
         "name": Key("str", "", "", "Optional label."),
         "box": Key("box", REQUIRED, "m",
             "Rigid solid box (dividing wall, step, obstacle), [[x0, y0], [x1, y1]]: lower-left and upper-right "
-            "corners (three coordinates each in 3D); its faces get wall and dummy layers."),
+            "corners (three coordinates each in 3D); its faces get wall and dummy layers. The fluid inside it is "
+            "removed; walls that leave no fluid particle are refused."),
     },
     "probes": {
         "name": Key("str", REQUIRED, "", "Probe name; output under /probes/<name>."),
@@ -372,7 +378,8 @@ ARRAYS: dict[str, dict[str, Key]] = {
         "name": Key("str", REQUIRED, "", "Structure name; output under /structure/<name>."),
         "kind": Key("str", "beam", "",
             "Structure model: a clamped-free plate per unit width as a 2D beam.", choices=("beam",)),
-        "root": Key("vector", REQUIRED, "m", "Centre of the clamped end."),
+        "root": Key("vector", REQUIRED, "m", "Centre of the clamped end. The centre line must not run inside a "
+            "fluid region (it may touch one)."),
         "direction": Key("vector", [float(v) for v in BEAM["direction"]], "",
             "Vector from the root to the free end (normalised; must not be zero)."),
         "length": Key("float", REQUIRED, "m", "Length L from root to free end.", positive=True),
@@ -418,7 +425,8 @@ ARRAYS["structures.plate"] = {  # [[structures]] of a 3D scene (scene.dim = 3): 
     "kind": Key("str", "plate", "",
         "Structure model in 3D: a rectangular Mindlin-Reissner plate (structure_fem, MITC4 elements; "
         "structure.adapter = \"plate\").", choices=("plate",)),
-    "origin": Key("vector", REQUIRED, "m", "Corner (0, 0) of the plate's mid-surface."),
+    "origin": Key("vector", REQUIRED, "m", "Corner (0, 0) of the plate's mid-surface, which must not lie inside a "
+        "fluid region (it may touch one)."),
     "axis_a": Key("vector", REQUIRED, "", "Direction e1 of the side `length` from the origin (normalised)."),
     "axis_b": Key("vector", OPTIONAL, "",
         "Direction of the side `width` (made orthogonal to e1); give it or `normal` (then e2 = normal x e1)."),
