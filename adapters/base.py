@@ -341,9 +341,14 @@ class Adapter(Guarded):
         try:
             state = loads(data, self.state_classes(), what=f"{self.role or 'participant'} state")
             check_like(self._state(), state, f"{self.role or 'participant'} state")
+            self._check_state(state)
         except StateError as exc:
             raise AdapterError(str(exc), ErrorCode.BAD_STATE) from None
         self._set_state(state)
+
+    def _check_state(self, state) -> None:
+        """Raise StateError when an imported ``state`` of the right structure still does not fit
+        this participant (array sizes, parameters of another scene); the default accepts it."""
 
     def checkpoint_exact(self) -> bool:
         """True when a restart from :meth:`export_state` now repeats the run bit for bit."""

@@ -262,12 +262,100 @@ class MPSAdapter(Adapter):
         hierarchy is rebuilt at the next step anyway (just after a reordering)."""
         return self.solver.ppe.method != "pyamg" or self.solver.ppe._ml is None
 
+    def _check_state(self, state) -> None:
+        """The imported solver must be one of this scene: its parameters, domain, grids and
+        particle arrays (adapters/mps.py :func:`solver_state_problem`)."""
+        from .statecodec import StateError
+
+        problem = solver_state_problem(self.solver, state["solver"])
+        if problem:
+            raise StateError(f"fluid state: {problem}")
+
     def _set_state(self, state):
         self.solver = state["solver"]
         self.kin = state["kin"]
         self.next_frame = state["next_frame"]
         if "rng" in state:
             np.random.set_state(state["rng"])
+
+
+def _same(a, b) -> bool:
+    """Equal values: numbers, strings, arrays, tuples and lists of them."""
+    if isinstance(a, (np.ndarray, list, tuple)) or isinstance(b, (np.ndarray, list, tuple)):
+        try:
+            return np.shape(a) == np.shape(b) and bool(np.array_equal(np.asarray(a), np.asarray(b)))
+        except (TypeError, ValueError):
+            return False
+    numbers = (int, float, np.number)
+    if isinstance(a, numbers) and isinstance(b, numbers) and not isinstance(a, bool) and not isinstance(b, bool):
+        return float(a) == float(b)
+    return type(a) is type(b) and a == b
+
+
+def _params_problem(fresh, loaded) -> str | None:
+    from dataclasses import fields
+
+    for f in fields(fresh.p):
+        a, b = getattr(fresh.p, f.name), getattr(loaded.p, f.name, None)
+        if not _same(a, b):
+            key = "scene.dim" if f.name == "dim" else f"fluid.{f.name}"
+            return f"{key} is {b!r:.40} in the checkpoint's state, {a!r:.40} in the scene"
+    return None
+
+
+def _arrays_problem(fresh, loaded) -> str | None:
+    """The per-particle arrays: one length n (at most the scene's count: particles are only removed),
+    the scene's trailing shape, indices inside [0, n)."""
+    n, dim = len(loaded.pos), fresh.dim
+    if np.shape(loaded.pos) != (n, dim) or n > len(fresh.pos):
+        return (f"positions of shape {np.shape(loaded.pos)}, the scene has {len(fresh.pos)} particles in "
+                f"{dim}D (a checkpoint of another scene?)")
+    for name in fresh._PER_PARTICLE + ("parent",):
+        a, ref = getattr(loaded, name), getattr(fresh, name)
+        if np.shape(a) != (n,) + np.shape(ref)[1:]:
+            return f"{name} of shape {np.shape(a)} beside {n} positions"
+    n_struct = len(fresh._struct_ids)
+    if np.shape(loaded._struct_ids) != (n_struct,) or np.shape(loaded._struct_idx) != (n_struct,):
+        return f"{len(loaded._struct_ids)} structure particles, the scene has {n_struct}"
+    if int(np.count_nonzero(loaded.kind == 3)) != n_struct or not np.isin(loaded.kind, (0, 1, 2, 3)).all():
+        return "particle kinds that are not the scene's"
+    if n and (loaded.parent.min() < -1 or loaded.parent.max() >= n or loaded._struct_idx.min(initial=0) < 0
+              or loaded._struct_idx.max(initial=0) >= n or not 0 <= loaded._m <= n):
+        return "particle indices out of range"
+    if getattr(loaded, "_nbr", None) is not None and not _neighbours_fit(loaded._nbr, loaded._count, n):
+        return "a neighbour table that does not fit the particles"
+    return None
+
+
+def _neighbours_fit(nbr, count, n: int) -> bool:
+    """The cached neighbour table: row i holds count[i] particle indices in [0, n) (the rest is unused)."""
+    if np.ndim(nbr) != 2 or np.ndim(count) != 1 or len(nbr) > n or len(count) < len(nbr):
+        return False
+    used = count[:len(nbr)]
+    if len(used) and (used.min() < 0 or used.max() > nbr.shape[1]):
+        return False
+    held = nbr[np.arange(nbr.shape[1]) < used[:, None]]
+    return not held.size or (held.min() >= 0 and held.max() < n)
+
+
+def solver_state_problem(fresh, loaded) -> str | None:
+    """Why the MPS solver ``loaded`` (from a checkpoint) cannot continue the run that ``fresh``
+    (built from the scene) starts, or None: other parameters, domain or grid, per-particle arrays
+    of different lengths, more particles than the scene has, indices out of range. The structure
+    check of adapters/statecodec.py sees types and dimensions only; these would otherwise reach
+    the compiled kernels (an edited scene "completed" with the old particles, a crafted one failed
+    in its first step)."""
+    problem = _params_problem(fresh, loaded)
+    if problem:
+        return problem
+    for name in ("domain", "n0", "lam", "f0"):
+        if not _same(getattr(fresh, name), getattr(loaded, name)):
+            return f"{name} differs from the scene's"
+    for name in ("grid", "_search_grid"):
+        a, b = vars(getattr(fresh, name)), vars(getattr(loaded, name))
+        if set(a) != set(b) or not all(_same(a[k], b[k]) for k in a):
+            return f"the cell grid ({name}) differs from the scene's"
+    return _arrays_problem(fresh, loaded)
 
 
 def warm_up() -> None:

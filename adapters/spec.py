@@ -166,6 +166,8 @@ class OutputSpec(_Section):
     """``[output]``."""
     frames: bool
     xdmf: bool
+    checkpoint_interval: float
+    checkpoint_steps: int
 
 
 @dataclass(frozen=True)

@@ -405,18 +405,87 @@ def to_toml(sc) -> str:
     return sc.to_toml() if isinstance(sc, Scene) else scene_toml(sc)
 
 
-def restart_scene(out) -> tuple[Scene, Path]:
-    """The scene and the newest checkpoint of an earlier run in ``out`` (``mpsfem run --restart``)."""
+def restart_scene(out, overrides=(), scene=None) -> tuple[Scene, Path, list[str]]:
+    """The scene and the newest checkpoint of an earlier run in ``out`` (``mpsfem run --restart``),
+    and the changes a restart applies, as ``KEY=VALUE`` overrides of the stored scene.
+
+    The scene is the one stored in the checkpoint; ``overrides`` (``--set``) or a ``scene`` given
+    beside ``--restart`` may change only the keys of
+    :data:`coupler.io.checkpoint.RESTART_KEYS` (the end time, the output, the checkpoint and
+    time-out settings): any other difference is refused naming the key, since the solvers' states
+    are of the stored scene. A results.h5 of another run in ``out`` is refused too."""
     from coupler.io import checkpoint
 
     path = checkpoint.latest(out)
     if path is None:
-        raise SceneError("", f"{out} has no checkpoints (checkpoints/window_*{checkpoint.SUFFIX}) to restart from")
+        prev = Path(out) / checkpoint.PREVIOUS
+        hint = (f"; {prev} holds an earlier run's, moved aside when a new run started (its results.h5 was "
+                "replaced)" if checkpoint.latest_previous(out) else "")
+        raise SceneError("--restart", f"{out} has no checkpoints (checkpoints/*{checkpoint.SUFFIX}) to restart "
+                         f"from{hint}")
     try:
         st = checkpoint.load(path)
     except checkpoint.CheckpointError as exc:
         raise SceneError("--restart", str(exc)) from None
-    return Scene.from_dict(resolve(parse_toml(st["scene"], str(path)))), path
+    stored = resolve(parse_toml(st["scene"], str(path)))
+    if scene is not None:
+        wanted = load_scene(scene, overrides)
+    else:
+        raw = parse_toml(st["scene"], str(path))
+        for ov in overrides:
+            apply_override(raw, ov)
+        wanted = resolve(raw)
+    changes = _restart_changes(stored, wanted, st, path, [ov.split("=", 1)[0].strip() for ov in overrides])
+    foreign = checkpoint.foreign_results(out, st)
+    if foreign:
+        raise SceneError("--restart", foreign)
+    return Scene.from_dict(wanted), path, changes
+
+
+def _flat(node, prefix: str = "") -> dict:
+    """{dotted key: value} of a resolved scene (arrays of tables by index)."""
+    if isinstance(node, dict):
+        out = {}
+        for k, v in node.items():
+            out.update(_flat(v, f"{prefix}{k}."))
+        return out
+    if isinstance(node, list) and node and all(isinstance(v, dict) for v in node):
+        out = {}
+        for i, v in enumerate(node):
+            out.update(_flat(v, f"{prefix}{i}."))
+        return out
+    return {prefix[:-1]: node}
+
+
+def _restart_changes(stored: dict, wanted: dict, st: dict, path, given=()) -> list[str]:
+    """The allowed differences of ``wanted`` from the checkpoint's scene as ``KEY=VALUE``; a
+    difference in any other key (named: one of ``given``, the --set keys, if it is among them,
+    else one not derived from others), or an end time not after the checkpoint, is a SceneError."""
+    import tomli_w
+
+    from coupler.io.checkpoint import RESTART_KEYS
+
+    a, b = _flat(stored), _flat(wanted)
+    changed = [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+    refused = [k for k in changed if not any(k == r or (r.endswith(".") and k.startswith(r)) for r in RESTART_KEYS)]
+    if refused:
+        key = next((k for k in refused if k in given), None) or next(
+            (k for k in refused if not k.endswith(".domain")), refused[0])
+        raise SceneError(key, f"cannot change on --restart ({a.get(key, '(none)')!r:.60} in the run of "
+                         f"{path.name}, {b.get(key, '(none)')!r:.60} given): its solvers' states are of that "
+                         f"scene; a restart may change only {', '.join(RESTART_KEYS)}")
+    changes = [k + "=" + tomli_w.dumps({"v": b[k]})[4:].strip() for k in changed]
+    t_end, t = b["scene.t_end"], st["time"]
+    if t_end == a["scene.t_end"]:
+        return changes
+    if t_end <= t * (1 + 1e-12):
+        raise SceneError("scene.t_end", f"{t_end:g} s is not after the checkpoint's t = {t:.6g} s ({path.name})")
+    if "window" in st and "structure.dt" in a:
+        h = a["structure.dt"]
+        if abs(t - st["window"] * h) > 1e-9 * max(h, t):  # the last, shortened window of the earlier run
+            raise SceneError("scene.t_end", f"the checkpoint {path.name} ends a shortened last window "
+                             f"(t = {t:.6g} s), so the run cannot go on past it; restart from an earlier one")
+    return changes
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -216,6 +216,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "xdmf": Key("bool", True, "",
             "Write results.xdmf next to results.h5 for ParaView (rewritten after the first frame, then at most "
             "every 10 s of wall time, and at the end)."),
+        "checkpoint_interval": Key("float", 30.0, "s",
+            "Fluid-only runs: wall time between checkpoints of the solver in OUT/checkpoints/ (0 = none; the "
+            "first after the first step, the newest 2 kept); `mpsfem run --restart OUT` resumes from the last. "
+            "Coupled runs take coupling.checkpoint_interval.", minimum=0.0),
+        "checkpoint_steps": Key("int", 0, "steps",
+            "Fluid-only runs: also checkpoint every this many steps (0 = by wall time only).", minimum=0),
     },
     "structure": {
         "dt": Key("float", 0.002, "s",
@@ -344,8 +350,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
             "Explicit schemes: the accelerations handed to eq. 16 are beta a_new + (1 - beta) a_previous (beta "
             "= this value; 1 = the structure's own).", positive=True, maximum=1.0),
         "checkpoint_interval": Key("float", 30.0, "s",
-            "Wall time between checkpoints of the coupler and both solvers in OUT/checkpoints/ (0 = none); "
-            "`mpsfem run --restart OUT` resumes from the last.", minimum=0.0),
+            "Wall time between checkpoints of the coupler and both solvers in OUT/checkpoints/ (0 = none; with "
+            "checkpoint_windows = 0 the first comes after the first window); `mpsfem run --restart OUT` resumes "
+            "from the last.", minimum=0.0),
         "checkpoint_windows": Key("int", 0, "windows",
             "Also checkpoint every this many windows (0 = by wall time only).", minimum=0),
         "checkpoint_keep": Key("int", 2, "", "Checkpoints kept (the oldest are deleted).", positive=True),

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import logging
 import math
 from pathlib import Path
+import sys
 import time
 
 import numpy as np
@@ -92,9 +93,11 @@ class FluidRun:
     :func:`run_fluid` drives it to the end.
     """
 
-    def __init__(self, scene: Scene, out, quiet: bool = False):
+    def __init__(self, scene: Scene, out, quiet: bool = False, restart=None):
+        from coupler.io import checkpoint
+
         self.out = Path(out)
-        setup_logging(self.out, quiet)
+        setup_logging(self.out, quiet, append=restart is not None)
         self.t_wall = time.perf_counter()
         self.scene = scene = Scene.coerce(scene)
         self.solver = solver = build_solver(scene)
@@ -104,23 +107,107 @@ class FluidRun:
         self.interval = info.output_interval
         self.probes = scene.probes
         self.probe_pos = np.array([p.position for p in self.probes], float).reshape(-1, info.dim)
+        self.phase = {k: 0.0 for k in PHASES}
+        self.frames_on = output.frames
+        self.eps = 1e-9 * self.t_end
+        self.next_frame = self.interval
+        self.aside = None  # a damaged results.h5 to keep as results.h5.damaged once the restart commits
+        ckpt = None
+        if restart is not None:
+            ckpt = checkpoint.load(restart)  # CheckpointError: the caller says so
+            self._import(ckpt["fluid"])  # RestartRefused before anything is written
+        else:
+            _set_aside_checkpoints(self.out, quiet)
+        self.run_id = (checkpoint.run_id(ckpt) if ckpt else "") or checkpoint.new_run_id()
         self.writer = ResultsWriter(self.out, scene.to_toml(), info.dim, [p.name for p in self.probes],
                                     write_xdmf=output.xdmf and output.frames,
-                                    extra_attrs={"n_particles": len(solver.pos), "n_fluid": solver.n_fluid})
+                                    extra_attrs={"n_particles": len(solver.pos), "n_fluid": solver.n_fluid,
+                                                 "run": "fluid", "run_id": self.run_id},
+                                    defer_swap=restart is not None)
         log.info("scene %s: %d particles (%d fluid), spacing %g m, re/l0 %g, n0 %.4f, lambda/l0^2 %.4f, |F|0 %.4f",
                  info.name, len(solver.pos), solver.n_fluid, fl.spacing, fl.re_ratio,
                  solver.n0, solver.lam / fl.spacing ** 2, solver.f0)
         self.progress = Progress(self.t_end, info.name, quiet)
-        self.phase = {k: 0.0 for k in PHASES}
-        self.frames_on = output.frames
-        self.eps = 1e-9 * self.t_end
-        if self.frames_on:
-            try:
+        self.checkpointer = None
+        if output.checkpoint_interval > 0 or output.checkpoint_steps > 0:
+            self.checkpointer = checkpoint.Checkpointer(self.out, output.checkpoint_interval, output.checkpoint_steps,
+                                                        2, scene.to_toml(), run_id=self.run_id)
+        try:
+            if ckpt is not None:
+                self._replay(restart, quiet)
+            elif self.frames_on:
                 self._save_frame()
-            except WriteError as exc:  # not even the first frame fits: close the file as failed
-                self.writer.close("failed", message=f"cannot write the results: {exc.strerror or exc}", t_final=0.0)
-                raise
-        self.next_frame = self.interval
+        except WriteError as exc:  # not even the first frame fits: close the file as failed
+            self.writer.close("failed", message=f"cannot write the results: {exc.strerror or exc}", t_final=0.0)
+            raise
+
+    def _import(self, data: bytes) -> None:
+        """Load a checkpoint's fluid state into the solver just built from the scene, after checking
+        it against that solver (statecodec's structure check, then :func:`solver_state_problem`)."""
+        from adapters.mps import solver_state_problem
+        from adapters.statecodec import StateError, check_like, loads
+
+        try:
+            state = loads(data, fluid_state_classes(), what="fluid state")
+            check_like(self._state(), state, "fluid state")
+        except StateError as exc:
+            raise RestartRefused(str(exc)) from None
+        problem = solver_state_problem(self.solver, state["solver"])
+        if problem:
+            raise RestartRefused(f"fluid state: {problem}")
+        self.solver, self.next_frame = state["solver"], state["next_frame"]
+        self.phase.update(state["phase"])
+        np.random.set_state(state["rng"])
+
+    def _state(self) -> dict:
+        """What a checkpoint holds of this run (bar the scene): the solver, the next frame time,
+        the phase timings and numpy's generator."""
+        return {"solver": self.solver, "next_frame": float(self.next_frame), "phase": dict(self.phase),
+                "rng": np.random.get_state()}
+
+    def _checkpoint_state(self) -> dict:
+        from adapters.statecodec import dumps
+
+        solver = self.solver
+        if solver.ppe.method == "pyamg":  # a pyamg hierarchy is not plain data: rebuilt after the restart
+            import copy
+
+            solver = copy.copy(solver)
+            solver.ppe = copy.copy(solver.ppe)
+            solver.ppe._ml = solver.ppe._M = None
+        return {"time": float(self.solver.time), "fluid": dumps(dict(self._state(), solver=solver),
+                                                                fluid_state_classes())}
+
+    def _replay(self, restart, quiet: bool) -> None:
+        """A restart: the frames and probe samples of the earlier results.h5 up to the checkpoint's
+        time go into the new file; a results.h5 that cannot be read is said so and kept aside."""
+        import h5py
+
+        previous = self.out / "results.h5"
+        t = self.solver.time
+        if previous.exists():
+            try:
+                with h5py.File(previous, "r") as f:
+                    replay_fluid(self.writer, f, t, self.frames_on, [p.name for p in self.probes])
+            except (OSError, RuntimeError, ValueError, KeyError, IndexError) as exc:
+                self.writer.close("failed")  # our partial copy: removed (the earlier file stays)
+                self.writer = ResultsWriter(self.out, self.scene.to_toml(), self.scene.dim,
+                                            [p.name for p in self.probes],
+                                            write_xdmf=self.scene.output.xdmf and self.frames_on,
+                                            extra_attrs={"n_particles": len(self.solver.pos),
+                                                         "n_fluid": self.solver.n_fluid, "run": "fluid",
+                                                         "run_id": self.run_id}, defer_swap=True)
+                self.aside = damaged_results(previous, exc, t, quiet)
+        self.writer.flush()
+        log.info("restarted from %s at step %d, t = %.6g s", restart, self.solver.steps, t)
+        if not quiet:
+            print(f"mpsfem: restarting from {restart} (step {self.solver.steps}, t = {t:.6g} s)", file=sys.stderr)
+
+    def _commit(self) -> None:
+        """A restart's new results.h5 takes the name once a step from the checkpoint has succeeded."""
+        if not self.writer.committed:
+            self.writer.flush()
+            commit_results(self.writer, self.aside)
 
     def _save_frame(self):
         s = self.solver
@@ -150,6 +237,11 @@ class FluidRun:
                      solver.time, solver.steps, dt, st.ppe_iterations, st.ppe_residual, solver.removed_total)
         self.progress.update(solver.time, solver.steps,
                              f"PPE {st.ppe_iterations:3d} it  removed {solver.removed_total}")
+        self._commit()
+        if self.checkpointer is not None:
+            self.writer.flush()  # the file holds every step the checkpoint covers
+            exact = solver.ppe.method != "pyamg" or solver.ppe._ml is None
+            self.checkpointer.after_step(solver.steps, exact, self._checkpoint_state)
         return self.running
 
     def finish(self, status: str = "completed", message: str = "") -> RunResult:
@@ -158,11 +250,17 @@ class FluidRun:
         self.progress.done()
         if status == "completed" and self.running:
             status, message = "failed", f"the run stopped at t = {solver.time:.6g} s before t_end = {self.t_end:g} s"
+        if status == "completed":
+            self._commit()
+        elif not self.writer.committed:
+            message += f"; the restart did not get past its checkpoint: {self.out / 'results.h5'} is left as it was"
         wall = time.perf_counter() - self.t_wall
         problem = self.writer.close(status, wall_time=wall, steps=solver.steps, removed_particles=solver.removed_total,
                                     message=message, t_final=float(solver.time), ppe_missed=solver.ppe_missed,
                                     ppe_failed=solver.ppe_failed, ppe_worst_residual=solver.ppe_worst,
-                                    **{f"seconds_{k}": v for k, v in self.phase.items()})
+                                    **{f"seconds_{k}": v for k, v in self.phase.items()},
+                                    **({"checkpoints_written": len(self.checkpointer.written),
+                                        "seconds_checkpoints": self.checkpointer.seconds} if self.checkpointer else {}))
         if problem:
             if status != "failed":
                 message = f"{message}; {problem}" if message else problem
@@ -173,13 +271,20 @@ class FluidRun:
         return RunResult(status, message, solver.steps, solver.time, wall, self.phase)
 
 
-def run_fluid(scene: Scene, out, quiet: bool = False) -> RunResult:
-    """Run a fluid-only scene to scene.t_end, writing ``out/results.h5`` and ``out/results.xdmf``."""
+def run_fluid(scene: Scene, out, quiet: bool = False, restart=None) -> RunResult:
+    """Run a fluid-only scene to scene.t_end, writing ``out/results.h5`` and ``out/results.xdmf``;
+    ``restart``: a checkpoint of an earlier run in ``out`` to continue from (coupler/io/checkpoint.py)."""
+    from coupler.io.checkpoint import CheckpointError
+
     with signals.handled(raise_now=False) as sig:
         try:
-            run = FluidRun(scene, out, quiet)
+            run = FluidRun(scene, out, quiet, restart=restart)
         except WriteError as exc:
             return RunResult("failed", f"cannot write the results: {exc.strerror or exc}", 0, 0.0, 0.0, {})
+        except (RestartRefused, CheckpointError) as exc:
+            log.error("failed: --restart: %s", exc)
+            return RunResult("failed", f"--restart: {exc}; {Path(out) / 'results.h5'} is left as it was",
+                             0, 0.0, 0.0, {})
         status, message = "failed", ""
         try:
             while run.running and run.advance():
@@ -201,6 +306,77 @@ def run_fluid(scene: Scene, out, quiet: bool = False) -> RunResult:
                 raise
         result = run.finish(status, message)
     return result
+
+
+class RestartRefused(ValueError):
+    """A checkpoint whose state does not fit the scene's solver (a crafted or another scene's state)."""
+
+
+def fluid_state_classes() -> tuple:
+    """The fluid_mps classes a solver state is made of (adapters/statecodec.py; as adapters/mps.py)."""
+    from fluid_mps.amg import Hierarchy
+    from fluid_mps.neighbors import CellGrid
+    from fluid_mps.ppe import PPESolver
+    from fluid_mps.solver import MPSParameters, MPSSolver
+
+    return (MPSSolver, MPSParameters, CellGrid, PPESolver, Hierarchy)
+
+
+def _set_aside_checkpoints(out: Path, quiet: bool) -> None:
+    """A new run owns OUT/checkpoints: an earlier run's are moved aside (said in run.log and on stderr)."""
+    from coupler.io import checkpoint
+    from coupler.io.output import OutputError
+
+    try:
+        note = checkpoint.set_aside(out)
+    except OSError as exc:
+        raise OutputError(f"cannot move the earlier run's checkpoints in {out / 'checkpoints'} aside: "
+                          f"{exc.strerror or exc}") from None
+    if note:
+        log.info(note)
+        if not quiet:
+            print(f"mpsfem: {note}", file=sys.stderr)
+
+
+def replay_fluid(writer, f, t: float, frames_on: bool, probe_names) -> None:
+    """Copy the particle frames and probe samples at times <= ``t`` from the open earlier
+    results.h5 ``f`` into ``writer`` (a restart)."""
+    eps = 1e-9 * max(1.0, abs(t))
+    if frames_on and "fluid/frames" in f:
+        for name in sorted(f["fluid/frames"]):
+            g = f["fluid/frames"][name]
+            if float(g.attrs["time"]) <= t + eps:
+                writer.frame(float(g.attrs["time"]), g["position"][()], g["velocity"][()], g["pressure"][()],
+                             g["kind"][()])
+    names = list(probe_names)
+    if names and all(f"probes/{n}" in f for n in names):
+        ts = f[f"probes/{names[0]}/time"][()]
+        vals = np.stack([f[f"probes/{n}/pressure"][()] for n in names], axis=1)
+        for k in np.flatnonzero(ts <= t + eps):
+            writer.probe(float(ts[k]), vals[k])
+
+
+def damaged_results(path: Path, exc: BaseException, t: float, quiet: bool, records: bool = False) -> Path:
+    """Say that the earlier results.h5 cannot be read back: the restart goes on from the checkpoint
+    alone and keeps the damaged file beside the new one. Returns where it will be kept."""
+    aside = path.with_name(path.name + ".damaged")
+    kept = ", the window records from the checkpoint" if records else ""
+    note = (f"warning: {path} cannot be read ({type(exc).__name__}: {str(exc)[:160]}): the restart goes on from "
+            f"the checkpoint alone (frames and samples from t = {t:.6g} s on{kept}) and keeps the damaged file "
+            f"as {aside} once its first step succeeds")
+    log.warning(note)
+    if not quiet:
+        print(f"mpsfem: {note}", file=sys.stderr)
+    return aside
+
+
+def commit_results(writer, aside: Path | None) -> None:
+    """Give a restart's new file the name results.h5; a damaged earlier one is renamed to ``aside`` first."""
+    import os
+
+    if aside is not None and writer.path.exists():
+        os.replace(writer.path, aside)
+    writer.commit()
 
 
 def stop_status(exc: BaseException, sig, t: float) -> tuple[str, str]:
