@@ -16,8 +16,11 @@ Model: each [[structures]] entry is a straight clamped-free beam per unit width,
 linear Euler-Bernoulli bending with Hermite cubics plus a linear bar (3 dofs per
 node, global u_x, u_y, theta), consistent mass, Rayleigh damping C = a1 M + a2 K
 (Zhang, Zou & Wan 2017 eqs. 11-12, docs/method.md), and Newmark average acceleration
-beta = 1/4, gamma = 1/2 (eqs. 13-14). It follows docs/protocol.md to the letter: it says hello with the run's
-token (``MPSFEM_RUN_TOKEN``, set by ``mpsfem run``) and, when ``MPSFEM_CURVE_SECRET`` and
+beta = 1/4, gamma = 1/2 (eqs. 13-14). It follows docs/protocol.md to the letter: with the run's token
+(``MPSFEM_RUN_TOKEN``, set by ``mpsfem run``) its hello carries a random nonce and HMAC-SHA256(token,
+"mpsfem-hello", name, nonce), never the token, and it stops unless the welcome's ``proof`` is
+HMAC-SHA256(token, "mpsfem-welcome", name, nonce) (another program that bound the port first gets
+nothing done); when ``MPSFEM_CURVE_SECRET`` and
 ``MPSFEM_CURVE_SERVER`` name key files, connects with CURVE; every reply carries the
 request's window and ``ref_seq``; a frame that is not a valid message or does not carry the
 next seq of the coupler is answered with an error and otherwise ignored.
@@ -30,6 +33,8 @@ Messages (bodies as the built-in adapters use them):
     save / restore {"tag"} -> the same kind;  finalize -> bye {"stats"}
     save {"tag", "export": true} -> save {"tag", "state": {...}}; restore {"tag", "state"} (checkpoints)
 """
+import hashlib
+import hmac
 import math
 import os
 import sys
@@ -287,12 +292,20 @@ class LinearBeam:
         self.u, self.v, self.a = u.copy(), v.copy(), a.copy()
 
 
+def run_mac(token, label, nonce):
+    """HMAC-SHA256(token, label NUL name NUL nonce) in hex (docs/protocol.md, section 5)."""
+    msg = label + b"\0" + NAME.encode() + b"\0" + nonce.encode()
+    return hmac.new(token.encode(), msg, hashlib.sha256).hexdigest()
+
+
 # ----------------------------------------------------------------------------- main loop
 def main(endpoint):
     link = Link(endpoint)
     hello = {"pid": os.getpid(), "program": "examples/external_beam.py"}
-    if os.environ.get("MPSFEM_RUN_TOKEN"):
-        hello["token"] = os.environ["MPSFEM_RUN_TOKEN"]
+    token = os.environ.get("MPSFEM_RUN_TOKEN")
+    if token:  # prove the token without sending it
+        nonce = os.urandom(16).hex()
+        hello.update(nonce=nonce, auth=run_mac(token, b"mpsfem-hello", nonce))
     link.send("hello", hello)
     beams, saved, dt_s, steps = {}, {}, None, 0
     welcomed = False
@@ -301,8 +314,14 @@ def main(endpoint):
         if msg is None:
             sys.exit("external_beam: no message from the coupler")
         kind, body = msg["kind"], msg["body"]
+        if not welcomed and kind not in ("hello", "error"):
+            continue  # nothing but the welcome counts before it
         try:
             if kind == "hello":
+                proof = body.get("proof")
+                if token and not (isinstance(proof, str) and hmac.compare_digest(
+                        proof.encode(), run_mac(token, b"mpsfem-welcome", nonce).encode())):
+                    sys.exit("external_beam: the coupler did not prove that it knows the run's token; stopping")
                 welcomed = True
                 link.timeout = float(body.get("peer_timeout", 5.0))
             elif kind == "error":

@@ -113,8 +113,9 @@ class Capture:
             before = {n: len(q) for n, q in hub._inbox.items()}
             orig_handle(hub, rid, name, parts)
             for n, q in hub._inbox.items():
-                if len(q) > before[n]:
-                    cap.seen.append((f"from_{n}", q[-1][1]))  # accepted into the inbox
+                if len(q) > before[n]:  # accepted into the inbox (a large one still undecoded: decode it)
+                    item = q[-1][1]
+                    cap.seen.append((f"from_{n}", decode(item.data) if isinstance(item, T._Raw) else item))
             if name is None and hub._rid_name.get(rid):  # an accepted hello
                 cap.seen.append((f"from_{hub._rid_name[rid]}", decode(parts[0], hub.max_bytes)))
 
