@@ -1,6 +1,7 @@
 """The ``mpsfem`` command line.
 
     mpsfem run SCENE [--out DIR] [--set KEY=VALUE ...] [--quiet]
+    mpsfem run --restart DIR [--set KEY=VALUE ...]    (only t_end, output and checkpoint keys may change)
     mpsfem scenes
     mpsfem validate SCENE [--set KEY=VALUE ...]
     mpsfem verify [CASE ...] [--json]

@@ -78,8 +78,9 @@ def test_a_new_run_sets_an_earlier_runs_checkpoints_aside(tmp_path):
 
 def test_restart_refuses_a_results_file_of_another_run(tmp_path):
     """A structure-only run into the folder replaced results.h5 and left the coupled run's
-    checkpoints: before, --restart went on and overwrote it with a "completed" mix; now it is
-    refused in one line (exit 2) and the file is untouched."""
+    checkpoints: before, --restart went on from the coupled checkpoint and failed on the other
+    file ("KeyError: 'beam'", exit 1); now it is refused in one line naming why (exit 2), before
+    anything starts, and the file is untouched."""
     out = _run(BASE, tmp_path / "run")
     r = subprocess.run(MPSFEM + ["run", "cantilever_elastica", "--out", str(out), "--quiet"], capture_output=True,
                        text=True, timeout=180, cwd=ROOT)
@@ -142,9 +143,10 @@ def test_a_checkpoint_whose_stored_scene_was_edited_is_refused(tmp_path):
 
 # --------------------------------------------------------------------------- item 3
 def test_a_crafted_state_of_wrong_shapes_leaves_the_results_untouched(tmp_path):
-    """Before: a fluid state whose velocities had 5 rows fewer than its positions was loaded, and
-    the run replaced the earlier results.h5 with a "failed" one. Now the state is refused before
-    anything is renamed: exit 1, one line naming the array, the earlier file byte for byte."""
+    """Before: a fluid state whose velocities had 5 rows fewer than its positions was loaded and
+    the restart "completed" with it, replacing the earlier results.h5 (the issue saw "failed" ones
+    replace it too). Now the state is refused before anything is renamed: exit 1, one line naming
+    the array, the earlier file byte for byte."""
     out = _run(BASE, tmp_path / "run")
     before = _sha(out / "results.h5")
     classes = MPSAdapter().state_classes()
