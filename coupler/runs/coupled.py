@@ -142,7 +142,7 @@ class Recorder:
 
         eps = 1e-9 * max(1.0, abs(t))
         with h5py.File(path, "r") as f:
-            replay_fluid(self.writer, f, t, self.frames_on, self.probe_names)
+            replay_fluid(self.writer, f, t, self.probe_names)
             for name in f.get("structure", {}):
                 g = f[f"structure/{name}"]
                 for k in np.flatnonzero(g["time"][()] <= t + eps):

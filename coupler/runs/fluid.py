@@ -188,7 +188,7 @@ class FluidRun:
         if previous.exists():
             try:
                 with h5py.File(previous, "r") as f:
-                    replay_fluid(self.writer, f, t, self.frames_on, [p.name for p in self.probes])
+                    replay_fluid(self.writer, f, t, [p.name for p in self.probes])
             except (OSError, RuntimeError, ValueError, KeyError, IndexError) as exc:
                 self.writer.close("failed")  # our partial copy: removed (the earlier file stays)
                 self.writer = ResultsWriter(self.out, self.scene.to_toml(), self.scene.dim,
@@ -338,11 +338,12 @@ def _set_aside_checkpoints(out: Path, quiet: bool) -> None:
             print(f"mpsfem: {note}", file=sys.stderr)
 
 
-def replay_fluid(writer, f, t: float, frames_on: bool, probe_names) -> None:
+def replay_fluid(writer, f, t: float, probe_names) -> None:
     """Copy the particle frames and probe samples at times <= ``t`` from the open earlier
-    results.h5 ``f`` into ``writer`` (a restart)."""
+    results.h5 ``f`` into ``writer`` (a restart; the frames also when the restart turned
+    output.frames off: they were written, they are kept)."""
     eps = 1e-9 * max(1.0, abs(t))
-    if frames_on and "fluid/frames" in f:
+    if "fluid/frames" in f:
         for name in sorted(f["fluid/frames"]):
             g = f["fluid/frames"][name]
             if float(g.attrs["time"]) <= t + eps:

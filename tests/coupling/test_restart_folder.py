@@ -18,7 +18,7 @@ from coupler.runs.coupled import run_coupled
 
 ROOT = Path(__file__).resolve().parents[2]
 MPSFEM = [sys.executable, "-m", "coupler.app.cli"]
-BASE = ["scene.t_end=0.2", "coupling.checkpoint_windows=10"]
+BASE = ["scene.t_end=0.2", "coupling.checkpoint_windows=10", "coupling.checkpoint_interval=0"]
 
 
 def _run(sets, out):
@@ -60,7 +60,7 @@ def test_a_new_run_sets_an_earlier_runs_checkpoints_aside(tmp_path):
     --restart resumed A: B's rows 0-19 then A's, "completed" at A's t_end. Now B moves A's
     checkpoints to checkpoints.previous (run.log says so) and the restart continues B."""
     out = tmp_path / "run"
-    _run(["scene.t_end=0.4", "coupling.checkpoint_windows=10"], out)  # A: checkpoints 30, 40
+    _run(["scene.t_end=0.4", "coupling.checkpoint_windows=10", "coupling.checkpoint_interval=0"], out)  # A: 30, 40
     _run(BASE + ["structures.0.youngs_modulus=2e7"], out)  # B: 10, 20
     names = sorted(p.name for p in (out / "checkpoints").iterdir())
     assert names == ["window_0000010.ckpt", "window_0000020.ckpt"], names
@@ -188,7 +188,7 @@ def test_a_fluid_only_run_restarts_bit_for_bit(tmp_path):
     """Before: fluid-only runs wrote no checkpoints, so --restart said "no checkpoints". Now
     output.checkpoint_steps checkpoints them and a restart repeats the run bit for bit."""
     full = tmp_path / "full"
-    sets = ["fluid.spacing=0.02", "scene.t_end=0.15", "output.checkpoint_steps=40"]
+    sets = ["fluid.spacing=0.02", "scene.t_end=0.15", "output.checkpoint_steps=40", "output.checkpoint_interval=0"]
     r = subprocess.run(MPSFEM + ["run", "dam_break", "--out", str(full), "--quiet"]
                        + [a for kv in sets for a in ("--set", kv)], capture_output=True, text=True, timeout=180,
                        cwd=ROOT)
@@ -212,8 +212,9 @@ def test_a_fluid_only_run_restarts_bit_for_bit(tmp_path):
 
 def test_a_run_stopped_before_its_first_interval_can_restart(tmp_path):
     """Before: by the wall-time interval alone (30 s) a shorter run had no checkpoint to restart
-    from. Now the first one comes after the first window; a restart from it repeats the run."""
-    out = _run(["scene.t_end=0.1"], tmp_path / "run")
+    from. Now the first one comes after the first window; a restart from it repeats the run.
+    (An interval of 600 s here: on the old code none within it either, on the new one only that.)"""
+    out = _run(["scene.t_end=0.1", "coupling.checkpoint_interval=600"], tmp_path / "run")  # none other in time
     assert [p.name for p in (out / "checkpoints").iterdir()] == ["window_0000001.ckpt"]
     ref = _series(out)
     r = _restart(out)
