@@ -270,7 +270,8 @@ def test_insecure_bind_warns_loudly(tmp_path):
                                  str(tmp_path), "--quiet", "--set", "coupling.start_timeout=0.5"],
                        capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert "WARNING" in r.stderr and "unencrypted" in r.stderr, r.stderr
-    assert r.returncode == 130  # it ran (and nobody came)
+    assert r.returncode == 1  # it ran, and nobody came: "failed" (peers did not connect), exit 1
+    assert "did not connect" in r.stderr.strip().splitlines()[-1]
 
 
 # ------------------------------------------------------------------ 4. hello hijack
