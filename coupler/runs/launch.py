@@ -199,10 +199,11 @@ def _read_status(path):
 def _peer_failure(res: RunResult, failed: dict, last_lines: dict, stopped: dict) -> RunResult:
     """A run that did not complete because a peer failed says so on its last line: "failed",
     the peer, its exit status and its own last line (a refused CURVE key, a lost coupler ...).
-    A peer stopped by a signal (exit 130) has already said goodbye: the coupler's status stands."""
+    A peer stopped by a signal (exit 130: it said goodbye; killed: the coupler reports it lost) leaves
+    the coupler's status ("interrupted") standing."""
     if res.status == "completed":
         return res
-    bad = {n: rc for n, rc in failed.items() if rc not in (130, -signal.SIGTERM, -signal.SIGINT)}
+    bad = {n: rc for n, rc in failed.items() if rc > 0 and rc != 130}
     if not bad and "kill" not in stopped:
         return res
     parts = [f"the {n} process exited with status {rc}" + (f" ({last_lines[n]})" if n in last_lines else "")
