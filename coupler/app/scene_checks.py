@@ -300,7 +300,28 @@ def structure_tip(st: dict) -> list:
     return [st["root"][k] + st["length"] * d[k] / n for k in range(len(d))]
 
 
+# adapters that are registered (Python code builds them) but that a scene cannot choose, each with the reason:
+# "added_mass" (adapters/toy.py) reads its added mass and pressure from config["options"], which no scene key
+# fills, so from a scene it ran with zero load and zero motion and "completed" (issue 24, item 2)
+NOT_IN_SCENES = {
+    ("fluid", "added_mass"): "is a test stand-in for the coupling schemes (adapters/toy.py), built in Python "
+                             "with its options (added_mass, pressure) that no scene key fills: from a scene it "
+                             "would run with zero load; use \"mps\" or \"external\"",
+}
+
+
+def _check_adapters(sc: dict) -> None:
+    """Refuse an adapter of :data:`NOT_IN_SCENES`: the schema's choices are every registered adapter,
+    but some exist only for tests that build them in code."""
+    for role in ("fluid", "structure"):
+        name = sc.get(role, {}).get("adapter")
+        reason = NOT_IN_SCENES.get((role, name))
+        if reason is not None:
+            raise SceneError(f"{role}.adapter", f"\"{name}\" {reason}")
+
+
 def _check_consistency(sc: dict) -> None:
+    _check_adapters(sc)
     dim = sc["scene"]["dim"]
     if "tank" in sc:
         tlo, thi = sc["tank"]["interior"]

@@ -20,7 +20,7 @@ from dataclasses import MISSING, dataclass, fields
 from typing import Any
 
 from adapters.registry import adapters as _registered
-from coupler.app.scene_checks import MAX_STEPS, MIN_DT
+from coupler.app.scene_checks import MAX_STEPS, MIN_DT, NOT_IN_SCENES
 from coupler.schemes.settings import ACCELERATORS, SCHEMES
 from fluid_mps import MPSParameters
 from fluid_mps.ppe import PPESolver
@@ -69,16 +69,18 @@ RAYLEIGH_STIFFNESS = ("material", "tangent", "initial")  # structure_fem.beam.RA
 
 class _adapter_names:
     """The choices of ``<role>.adapter``: the adapters of adapters.registry, the built-in ones and
-    those of entry points, looked up when a scene is checked (so an adapter installed later counts)."""
+    those of entry points, looked up when a scene is checked (so an adapter installed later counts).
+    The ones of scene_checks.NOT_IN_SCENES are left out of the listed choices but still pass the choice
+    check, so that scene_checks refuses them with their reason rather than as an unknown name."""
 
     def __init__(self, role: str):
         self.role = role
 
     def __iter__(self):
-        return iter(tuple(_registered()[self.role]))
+        return iter(tuple(n for n in _registered()[self.role] if (self.role, n) not in NOT_IN_SCENES))
 
     def __contains__(self, name) -> bool:
-        return name in tuple(self)
+        return name in _registered()[self.role]
 
     def __bool__(self) -> bool:
         return True
@@ -194,8 +196,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
             "(docs/coupling.md); false decides them again in every iteration."),
         "adapter": Key("str", "mps", "",
             "Fluid participant of a coupled run (docs/coupling.md): \"mps\" (fluid_mps), \"external\" (the "
-            "program of fluid.command, speaking docs/protocol.md), \"added_mass\" (a linear added-mass stand-in "
-            "for a fluid, adapters/toy.py) or any adapter registered under the entry-point group mpsfem.adapters.",
+            "program of fluid.command, speaking docs/protocol.md) or any adapter registered under the entry-point "
+            "group mpsfem.adapters. \"added_mass\" (adapters/toy.py, a linear stand-in fluid for testing schemes) is "
+            "refused here: tests build it in Python with its options.",
             choices=_adapter_names("fluid")),
         "command": Key("strlist", [], "",
             "adapter = \"external\": the program and its arguments; the coupler's endpoint is appended as the "
