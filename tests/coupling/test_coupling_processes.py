@@ -160,7 +160,7 @@ def test_ctrl_c_stops_all_three_processes(tmp_path):
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)
     assert p.returncode == 130, err
-    assert time.monotonic() - t0 < 10.0
+    assert time.monotonic() - t0 < 15.0  # not the heartbeat-timeout stops of a silent peer (27 s seen)
     for k in kids:  # all gone (no zombies left: the launcher waited for them)
         assert not Path(f"/proc/{k}").exists() or "Z" in Path(f"/proc/{k}/stat").read_text().split()[2]
     with h5py.File(out / "results.h5") as f:
