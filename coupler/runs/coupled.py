@@ -42,20 +42,10 @@ STRUCTURE_SECTIONS = ("scene", "structure", "structures", "output")
 
 # --------------------------------------------------------------------------- configuration
 def settings(scene: Scene) -> Settings:
-    """The schedule's settings of the scene's ``[coupling]`` (and the fluid step and end time)."""
+    """The schedule's settings of the scene's ``[coupling]`` (and the fluid step and end time): every
+    Settings field copied by name from the typed spec (:meth:`Settings.from_spec`), so no key is listed here."""
     scene = Scene.coerce(scene)
-    cp = scene.coupling
-    return Settings(k=cp.k, dt_fluid=scene.fluid.dt, t_end=scene.scene.t_end, scheme=cp.scheme,
-                    accelerator=cp.accelerator, relaxation=cp.relaxation, tolerance=cp.tolerance,
-                    max_iterations=cp.max_iterations, iqn_columns=cp.iqn_columns,
-                    iqn_reuse=cp.iqn_reuse, iqn_filter=cp.iqn_filter, predictor=cp.predictor,
-                    trust_region=cp.trust_region, newton_fallback=cp.newton_fallback,
-                    newton_max_unknowns=cp.newton_max_unknowns, window_splits=cp.window_splits,
-                    on_nonconvergence=cp.on_nonconvergence,
-                    oscillation_windows=cp.oscillation_windows, oscillation_threshold=cp.oscillation_threshold,
-                    acceleration_relaxation=cp.acceleration_relaxation,
-                    instability_growth=cp.instability_growth, instability_windows=cp.instability_windows,
-                    instability_floor=cp.instability_floor, instability_limit=cp.instability_limit)
+    return Settings.from_spec(scene.coupling, dt_fluid=scene.fluid.dt, t_end=scene.scene.t_end)
 
 
 def participant_configs(scene: Scene):
