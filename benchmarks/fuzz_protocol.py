@@ -17,7 +17,14 @@ Part 2 (faults): each injected fault must end as documented (named, refused, or 
 a peer killed (SIGKILL), a peer stopped (SIGSTOP), a result sent twice, a result of another
 window, a reply without ref_seq, a pickle state in restore, an 18 MB stranger message, a hello
 hijack without the run token, a stuck solver loop with live heartbeats, a 32 MB message of 3.6
-million entries from an introduced peer (heartbeats must go on while it is decoded).
+million entries from an introduced peer (heartbeats must go on while it is decoded), and (issue 23)
+the costly-decode attack (200 stranger messages of 65,000 empty lists while a peer with a 2 s
+timeout idles), the port squat (another program binds the coupler's tcp port first and answers
+hellos with a config naming "external": the coupler's bind must fail in one line, the peer must
+refuse the unproven welcome, never run the command and never send the token), an 18 MB message of
+2 million entries to a peer (its heartbeats must go on while it decodes), and a 300 MB message
+from a stranger (the hub process's peak memory is measured: ZMQ_MAXMSGSIZE cannot be smaller
+before hello, docs/protocol.md section 8).
 
 Part 3 (log volume): --flood refused messages from one stranger; the log lines they cost.
 
@@ -506,9 +513,177 @@ def faults(tmp):
     fault("hello hijack without the run token", hijack)
     fault("18 MB stranger message", big_stranger)
     fault("32 MB message of 3.6 million entries from an introduced peer", big_member)
+    fault("costly decode: 200 stranger messages of 65,000 empty lists", lambda: costly_strangers(tmp))
+    fault("port squat: another program bound the coupler's tcp port", lambda: port_squat(tmp))
+    fault("18 MB message of 2 million entries to a peer (timeout 1 s)", lambda: big_to_peer(tmp))
+    fault("300 MB stranger message (hub memory)", lambda: huge_stranger(tmp))
     fault("peer killed (SIGKILL)", killed_peer(signal.SIGKILL))
     fault("peer stopped (SIGSTOP)", killed_peer(signal.SIGSTOP))
     return results
+
+
+def _empty_lists_hello(n=65000):
+    head = msgpack.packb({"version": 1, "sender": "fluid", "kind": "hello", "window": 0, "time": 0.0, "seq": 0})
+    return b"\x87" + head[1:] + msgpack.packb("body") + b"\x81\xa1x\xdd" + n.to_bytes(4, "big") + b"\x90" * n
+
+
+def costly_strangers(tmp, count=200):
+    """A live peer idles (timeout 2 s) while a stranger sends ``count`` 65 KB messages that are
+    costly to decode; before issue 23 the hub decoded each (27-438 ms) and the peer was lost."""
+    ep = f"ipc://{tmp}/costly.ipc"
+    with Hub(ep, ["fluid"], peer_timeout=2.0, **FAST) as hub:
+        link = PeerLink(ep, "fluid", hub_timeout=2.0, **FAST)
+        link.hello(timeout=5)
+        ctx = zmq.Context()
+        s = ctx.socket(zmq.DEALER)
+        s.linger = 0
+        s.connect(ep)
+        data = _empty_lists_hello()
+        t0 = time.perf_counter()
+        for _ in range(count):
+            s.send(data)
+        got = 0
+        while got < count and s.poll(30_000):
+            s.recv()
+            got += 1
+        took = time.perf_counter() - t0
+        hub.send("fluid", "config", {})
+        ok = link.recv(timeout=5).kind == "config" and hub.lost == {} and link.lost is None and got == count
+        ctx.destroy(linger=0)
+        link.close()
+        return ok, f"{got} of {count} refused ({len(data)} bytes each) in {took * 1e3:.0f} ms; nobody lost: {ok}"
+
+
+def port_squat(tmp):
+    """A squatter binds a tcp port and answers hellos with a welcome without proof and a config naming
+    "external"; the real hub's bind fails in one line; a peer holding the token refuses the welcome."""
+    from coupler.runtime.peer import serve
+    from coupler.wire.endpoint import TOKEN_ENV
+    from coupler.wire.errors import BindError
+
+    marker = Path(tmp) / "squatter_ran"
+    ctx = zmq.Context()
+    r = ctx.socket(zmq.ROUTER)
+    r.linger = 0
+    port = r.bind_to_random_port("tcp://127.0.0.1")
+    ep = f"tcp://127.0.0.1:{port}"
+    hellos, stop = [], threading.Event()
+
+    def squat():
+        while not stop.is_set():
+            if not r.poll(100):
+                continue
+            rid, data = r.recv_multipart()
+            m = msgpack.unpackb(data, raw=False)
+            if m.get("kind") != "hello":
+                continue
+            hellos.append(m["body"])
+            cfg = {"config": {"adapter": "external", "start_timeout": 2.0,
+                              "command": [sys.executable, "-c", f"open({str(marker)!r}, 'w')"]}}
+            r.send_multipart([rid, encode(Message("coupler", "hello", seq=0, body={
+                "accepted": True, "heartbeat_interval": 1.0, "peer_timeout": 30.0, "max_bytes": 1 << 28,
+                "ref_seq": m["seq"]}))])
+            r.send_multipart([rid, encode(Message("coupler", "config", seq=1, body=cfg))])
+
+    th = threading.Thread(target=squat, daemon=True)
+    th.start()
+    try:
+        try:
+            Hub(ep, ["fluid", "structure"], token="run-token").close()
+            bind = "the real hub bound it"
+        except BindError as exc:
+            bind = str(exc)
+        old = os.environ.get(TOKEN_ENV)
+        os.environ[TOKEN_ENV] = "run-token"
+        try:
+            rc = serve(ep, "structure", timeout=5.0, stream=open(os.devnull, "w"))
+        finally:
+            if old is None:
+                del os.environ[TOKEN_ENV]
+            else:
+                os.environ[TOKEN_ENV] = old
+    finally:
+        stop.set()
+        th.join(timeout=5)
+        ctx.destroy(linger=0)
+    leaked = any("token" in h or "run-token" in repr(h) for h in hellos)
+    ok = "Address already in use" in bind and rc == 2 and not marker.exists() and not leaked and bool(hellos)
+    return ok, (f"{bind}; the peer exited {rc} (refused the unproven welcome); command run: {marker.exists()}; "
+                f"token sent: {leaked}")
+
+
+def _entries_message(sender, kind, seq, nmaps=40, n=50000):
+    digits = np.char.zfill(np.arange(n).astype("U7"), 7).astype("S7")
+    e = np.empty((n, 9), "u1")
+    e[:, 0], e[:, 8] = 0xA7, 0
+    e[:, 1:8] = np.frombuffer(digits.tobytes(), "u1").reshape(n, 7)
+    inner = b"\xdf" + n.to_bytes(4, "big") + e.tobytes()
+    body = b"\xde" + nmaps.to_bytes(2, "big") + b"".join(msgpack.packb(f"k{i}") + inner for i in range(nmaps))
+    head = msgpack.packb({"version": 1, "sender": sender, "kind": kind, "window": 0, "time": 0.0, "seq": seq})
+    return b"\x87" + head[1:] + msgpack.packb("body") + body
+
+
+def big_to_peer(tmp):
+    """2 million entries from the hub to a peer watched with a 1 s timeout: the peer decodes it
+    outside its lock, in pieces, and keeps heartbeating (issue 23 item 5)."""
+    ep = f"ipc://{tmp}/bigp.ipc"
+    with Hub(ep, ["fluid"], peer_timeout=1.0, **FAST) as hub:
+        link = PeerLink(ep, "fluid", hub_timeout=1.0, **FAST)
+        link.hello(timeout=5)
+        with hub._lock:
+            rid = hub._peers["fluid"].rid
+            seq = hub._out_seq[rid]
+            hub._out_seq[rid] = seq + 1
+            data = _entries_message("coupler", "restore", seq)
+            hub._sock.send_multipart([rid, data])
+        t0 = time.perf_counter()
+        m = link.recv(timeout=60)
+        took = time.perf_counter() - t0
+        ok = len(m.body) == 40 and hub.lost == {} and link.lost is None
+        link.close()
+        return ok, f"{len(data) / 1e6:.0f} MB decoded by the peer in {took:.1f} s (timeout 1 s); nobody lost: {ok}"
+
+
+_HUB_CHILD = """
+import sys, time
+from coupler.wire.hub import Hub
+from coupler.wire.link import PeerLink
+def hwm():
+    return int([l for l in open("/proc/self/status") if l.startswith("VmHWM")][0].split()[1]) // 1024
+hub = Hub(sys.argv[1], ["fluid"], peer_timeout=2.0, heartbeat_interval=0.2)
+link = PeerLink(sys.argv[1], "fluid", hub_timeout=2.0, heartbeat_interval=0.2)
+link.hello(timeout=10)
+print("ready", hwm(), flush=True)
+sys.stdin.readline()
+time.sleep(2.5)
+print("after", hwm(), int(hub.lost == {} and link.lost is None), flush=True)
+"""
+
+
+def huge_stranger(tmp, size=300_000_000):
+    """The peak memory (VmHWM) of a hub process, with a live peer, before and after one message of
+    ``size`` bytes from a stranger: refused unread, but libzmq receives it whole first."""
+    ep = f"ipc://{tmp}/huge.ipc"
+    child = subprocess.Popen([sys.executable, "-c", _HUB_CHILD, ep], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                             text=True, cwd=ROOT)
+    try:
+        before = child.stdout.readline().split()
+        ctx = zmq.Context()
+        s = ctx.socket(zmq.DEALER)
+        s.linger = 0
+        s.connect(ep)
+        s.send(b"\x00" * size)
+        got = s.poll(30_000)
+        child.stdin.write("go\n")
+        child.stdin.flush()
+        after = child.stdout.readline().split()
+        ctx.destroy(linger=0)
+    finally:
+        child.kill()
+        child.wait()
+    ok = after[-1] == "1" and bool(got)
+    return ok, (f"{size / 1e6:.0f} MB refused ({'error reply' if got else 'no reply'}); hub peak memory "
+                f"{before[1]} MB before, {after[1]} MB after; nobody lost: {ok}")
 
 
 def main(argv=None):
