@@ -78,6 +78,8 @@ def test_a_coupler_that_stops_answering_is_killed_and_named(tmp_path):
         if p.poll() is None:
             p.kill()
             p.wait()
+        if coupler is not None and Path(f"/proc/{coupler}").exists():  # a stopped process ignores PDEATHSIG
+            os.kill(coupler, signal.SIGKILL)
     assert p.returncode == 1, err[-2000:]
     last = _last_line(err)
     assert "failed" in last and "the coupler was killed" in last, last
