@@ -14,9 +14,8 @@ from __future__ import annotations
 
 from contextlib import contextmanager
 import signal
+import sys
 import threading
-
-from coupler.wire.endpoint import ATOMIC
 
 SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
 
@@ -40,7 +39,8 @@ class Catcher:
     it stops, so that its own stop (the status, the peers' goodbye) is not cut short; loops also
     call :meth:`check` between steps or windows, which catches a first signal that was dropped.
     A signal that arrives inside one of the wire's atomic sends (coupler/wire/endpoint.py,
-    :data:`~coupler.wire.endpoint.ATOMIC`) is raised when the send has completed and counted, so a
+    :data:`~coupler.wire.endpoint.ATOMIC`; looked up only where the wire is loaded, so fluid-only runs
+never import ZeroMQ) is raised when the send has completed and counted, so a
     message is never sent without its sequence number being used up.
     """
 
@@ -53,8 +53,9 @@ class Catcher:
         if self.received is None:
             self.received = name
         if self.raise_now:
-            if ATOMIC.depth > 0:  # mid-send: raised as the send completes
-                ATOMIC.pending = Interrupted(name)
+            wire = sys.modules.get("coupler.wire.endpoint")  # not loaded: no send can be under way
+            if wire is not None and wire.ATOMIC.depth > 0:  # mid-send: raised as the send completes
+                wire.ATOMIC.pending = Interrupted(name)
                 return
             raise Interrupted(name)
 

@@ -291,8 +291,9 @@ def _fresh_run(modules, *argv):
 def test_fluid_only_run_loads_no_coupler_transport_or_structure_code(tmp_path):
     """In a fresh interpreter: `mpsfem run dam_break` imports neither ZeroMQ, nor the coupler's
     schedule, runner or transport, nor a participant adapter (only the fluid builder of
-    adapters/fluid_setup.py), nor structure_fem."""
-    never = ["zmq", "msgpack", "coupler.runs.coupled", "coupler.schemes.coupling", "coupler.wire.endpoint",
+    adapters/fluid_setup.py), nor structure_fem. (msgpack is loaded: it is the format of the
+    checkpoint a fluid-only run writes after its first step, coupler/io/checkpoint.py.)"""
+    never = ["zmq", "coupler.runs.coupled", "coupler.schemes.coupling", "coupler.wire.endpoint",
              "adapters.mps", "adapters.beam", "adapters.skfem", "adapters.structure_setup",
              "structure_fem", "coupler.runs.structure"]
     got = _fresh_run(never + ["fluid_mps"], "run", "dam_break", "--out", str(tmp_path), "--quiet",
