@@ -21,6 +21,8 @@ import time
 import numpy as np
 from scipy.spatial import cKDTree
 
+from fluid_mps.timestep import COURANT_LIMIT, courant_number
+
 from .base import Adapter, AdapterError, ErrorCode, SceneError
 from .fluid_setup import build_particles, fluid_parameters
 from .spec import scene_of
@@ -156,6 +158,7 @@ class MPSAdapter(Adapter):
         states = start
         probe_t, probe_v, frames = [], [], []
         ppe_iters = 0
+        u_max = 0.0  # the largest fluid speed after any step of the window (the Courant check of the run)
         eps = 1e-9 * max(dt, 1e-30)
         try:
             log = self._switches(n_steps)
@@ -167,6 +170,7 @@ class MPSAdapter(Adapter):
                 self._place(states)
                 st = self.solver.step(h, log[i - 1] if log else None)
                 ppe_iters += st.ppe_iterations
+                u_max = max(u_max, self.solver.u_max)
                 loads, forces = self._loads(states)
                 for name, F in loads.items():
                     total[name] += F
@@ -198,7 +202,11 @@ class MPSAdapter(Adapter):
                       "removed": self.solver.removed_total, "time": self.solver.time,
                       # PPE solves of the run so far that missed ppe_tolerance / failed (fluid_mps.solver)
                       "ppe_missed": self.solver.ppe_missed, "ppe_failed": self.solver.ppe_failed,
-                      "ppe_worst": float(self.solver.ppe_worst)}}
+                      "ppe_worst": float(self.solver.ppe_worst),
+                      # the flow's Courant number u_max h / l0 at the fluid step h, and the limit past
+                      # which the coupled run stops (fluid_mps/timestep.py; coupler/runs/coupled.py)
+                      "u_max": u_max, "courant": courant_number(u_max, h, self.solver.p.spacing),
+                      "courant_limit": COURANT_LIMIT}}
         return {"loads": loads}
 
     def _switches(self, n_steps):

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 import logging
-import math
 import time
 
 import numpy as np
@@ -33,6 +32,7 @@ from numba import njit
 from . import operators as ops
 from .integrate import correct, outside, predict, state_health
 from .switches import StepSwitches
+from .timestep import auto_dt, domain_height, reference_speed
 from .kernel import lattice_reference, weight
 from .neighbors import CellGrid, cell_order, neighbour_table
 from .ppe import PPESolver, build_system
@@ -176,9 +176,9 @@ class MPSSolver:
         self.steps = 0
         self.removed_total = 0
         self._width = 32
-        height = float(self.domain[1][-1] - self.domain[0][-1])
-        gnorm = float(np.linalg.norm(self.g))
-        self.u_ref = math.sqrt(2.0 * gnorm * height) if gnorm > 0 else 1.0
+        # sqrt(2 g H) over the domain height: the speed of the auto time step (fluid_mps/timestep.py)
+        self.u_ref = reference_speed(self.g, domain_height(self.domain))
+        self.u_max = 0.0  # the largest fluid speed after the last step (set by _check)
         self.velocity_limit = params.velocity_limit or 10.0 * self.u_ref + 10.0
         # moving structure-surface particles (kind 3), in the order of the input arrays
         self._struct_ids = np.flatnonzero(self.kind == ops.STRUCTURE).astype(np.int64)
@@ -235,13 +235,11 @@ class MPSSolver:
     def stable_dt(self, courant: float) -> float:
         """Largest dt allowed by the Courant number (with u >= sqrt(2 g H)) and viscous diffusion.
 
-        dt <= courant l0 / max(|u|_max, u_ref) and dt <= 0.2 l0^2 / nu.
+        dt <= courant l0 / max(|u|_max, u_ref) and dt <= 0.2 l0^2 / nu: :func:`fluid_mps.timestep.auto_dt`,
+        the rule the scene parser fixes a coupled run's dt with, here at the current |u|_max.
         """
         _, umax = state_health(self.pos, self.vel, self.kind)
-        dt = courant * self.p.spacing / max(umax, self.u_ref)
-        if self.p.viscosity > 0:
-            dt = min(dt, 0.2 * self.p.spacing ** 2 / self.p.viscosity)
-        return dt
+        return auto_dt(self.p.spacing, courant, umax, self.u_ref, self.p.viscosity)
 
     def step(self, dt: float, switches: StepSwitches | None = None) -> StepStats:
         """Advance by dt (one prediction / PPE / correction step).
@@ -371,6 +369,7 @@ class MPSSolver:
 
     def _check(self, dt):
         finite, umax = state_health(self.pos, self.vel, self.kind)
+        self.u_max = float(umax)
         if not finite:
             raise Divergence(f"non-finite particle state at t = {self.time:.6g} s")
         if umax > self.velocity_limit:

@@ -62,6 +62,22 @@ def participant_configs(scene: Scene):
 
 
 # --------------------------------------------------------------------------- results
+def courant_problem(stats: dict, scene: Scene, t: float) -> str | None:
+    """Why a window's flow is past the Courant limit, or None: the fluid's reported Courant number
+    u_max dt_f / l0 (adapters/mps.py window stats) above its ``courant_limit`` (fluid_mps/timestep.py).
+    A coupled run's dt is fixed at t = 0 (docs/method.md, "The time step"); a flow that speeds up past
+    the limit stops the run as "diverged" rather than stepping on silently. An external fluid that
+    reports no Courant number is not checked."""
+    c, limit = stats.get("courant"), stats.get("courant_limit")
+    if c is None or limit is None or not float(c) > float(limit):
+        return None
+    fl, k = scene.fluid, scene.coupling.k if scene.coupling is not None else 1
+    return (f"the flow's Courant number u_max dt / l0 = {float(c):.3g} passed the limit {float(limit):g} at "
+            f"t = {t:.6g} s (u_max {float(stats.get('u_max', 0.0)):.3g} m/s, fluid.dt {fl.dt:.3g} s, "
+            f"fluid.spacing {fl.spacing:g} m): lower fluid.dt (structure.dt = coupling.k x fluid.dt, "
+            f"coupling.k = {k}) so that u_max dt / l0 stays below {float(limit):g}")
+
+
 class Recorder:
     """Writes a coupled run into results.h5 as the windows complete."""
 
@@ -217,6 +233,9 @@ class Recorder:
             self.commit()
         if time.perf_counter() - self.last_flush > 2.0:
             self.flush()
+        problem = courant_problem(st, self.scene, rec.t)  # the window is recorded, then the run stops
+        if problem:
+            raise CouplingError(problem, "diverged")
 
     def flush(self):
         if self.buf:
