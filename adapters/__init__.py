@@ -9,4 +9,8 @@ the Adapter base class) and :mod:`adapters.registry` (the table).
 from .base import Adapter, AdapterError, ErrorCode, Participant
 from .registry import REGISTRY, create
 
+#: this is mpsfem's ``adapters`` (an unrelated PyPI project, AdapterHub's, has the same import name):
+#: coupler/__init__.py checks for it and stops with one line when another package answers to the name
+MPSFEM_ADAPTERS = True
+
 __all__ = ["Adapter", "AdapterError", "ErrorCode", "Participant", "REGISTRY", "create"]

@@ -1,7 +1,7 @@
 """The typed scene: frozen dataclasses of a resolved scene, one per section.
 
-The application layer (coupler/app/scene.py) reads the TOML, applies ``--set`` overrides,
-checks every key against its schema (coupler/app/schema.py: types, defaults, units, choices)
+The application layer (mpsfem/scene.py) reads the TOML, applies ``--set`` overrides,
+checks every key against its schema (mpsfem/schema.py: types, defaults, units, choices)
 and fills in every default; :meth:`Scene.from_dict` then turns that resolved table into these
 objects once. Everything below the application layer (the run drivers, the schemes, the
 adapters and their builders) reads the scene only through them, so no layer but the

@@ -25,9 +25,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from coupler.app.analysis import front_history, martin_moyce  # noqa: E402
+from mpsfem.analysis import front_history, martin_moyce  # noqa: E402
 from coupler.runs.fluid import run_fluid  # noqa: E402
-from coupler.app.scene import load_scene  # noqa: E402
+from mpsfem.scene import load_scene  # noqa: E402
 
 T_GRID = np.linspace(1.5, 3.5, 21)
 

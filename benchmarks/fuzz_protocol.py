@@ -378,7 +378,7 @@ def faults(tmp):
         from adapters import create
         from adapters.base import AdapterError
         from coupler.runs.coupled import participant_configs
-        from coupler.app.scene import load_scene
+        from mpsfem.scene import load_scene
 
         marker = Path(tmp) / "pwned"
 
@@ -469,7 +469,7 @@ def faults(tmp):
 
     def killed_peer(sig):
         def run():
-            mpsfem = [sys.executable, "-m", "coupler.app.cli"]
+            mpsfem = [sys.executable, "-m", "mpsfem.cli"]
             ep = f"ipc://{tmp}/k{sig}.ipc"
             out = Path(tmp) / f"k{sig}"
             sets = ["--set", "scene.t_end=60.0", "--set", "coupling.heartbeat_timeout=2.0"]

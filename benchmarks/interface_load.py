@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from coupler.app.verify_coupled import ONE_SIDED_CASES, ONE_SIDED_PLATE, one_sided_plate, one_sided_summary
+from mpsfem.verify_coupled import ONE_SIDED_CASES, ONE_SIDED_PLATE, one_sided_plate, one_sided_summary
 
 
 def flap_gate(t_end=1.5):
@@ -32,7 +32,7 @@ def flap_gate(t_end=1.5):
     from coupler.runs.coupled import participant_configs, settings
     from coupler.schemes.coupling import Coupling
     from coupler.schemes.handles import LocalHandle
-    from coupler.app.scene import apply_override, parse_toml, resolve
+    from mpsfem.scene import apply_override, parse_toml, resolve
 
     text = (ONE_SIDED_PLATE.replace("[0.0, 0.0], [1.0, 0.8]", "[0.0, 0.0], [1.5, 0.8]")
             .replace("root = [0.51, 0.0]\ndirection = [0.0, 1.0]\nlength = 0.7",

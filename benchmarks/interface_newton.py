@@ -21,7 +21,7 @@ import numpy as np
 
 import coupler.schemes.coupling as S
 from coupler.runs.coupled import run_coupled
-from coupler.app.scene import load_scene
+from mpsfem.scene import load_scene
 
 DEFAULT = ["scene.t_end=0.3", "structures.0.density=50.0", 'coupling.scheme="implicit"',
            'coupling.on_nonconvergence="warn"']

@@ -4,7 +4,7 @@
     python benchmarks/kleefsman_box_3d.py runs/kleefsman_box_3d/results.h5 --figure docs/figures/kleefsman_box_3d.png
 
 Prints, for each 2 s window of the run (0-2, 2-4, 4-6 s, as far as it reaches), the mean absolute
-difference of the water heights H1-H4 (coupler.app.analysis.gauge_height) from the record, over the
+difference of the water heights H1-H4 (mpsfem.analysis.gauge_height) from the record, over the
 initial depth 0.55 m, and the mean pressures of P1-P8 against the record's (the first window from 0.6 s,
 after the impact); then the arrival times of
 the front at H3, H2, H1 (h first >= 0.05 m) and of the impact at P1 (p first >= 1000 Pa). With
@@ -17,8 +17,8 @@ import argparse
 
 import numpy as np
 
-from coupler.app import analysis as A
-from coupler.app.verify import KLEEFSMAN_DEPTH, KLEEFSMAN_FRONT_LEVEL, KLEEFSMAN_IMPACT_LEVEL
+from mpsfem import analysis as A
+from mpsfem.verify import KLEEFSMAN_DEPTH, KLEEFSMAN_FRONT_LEVEL, KLEEFSMAN_IMPACT_LEVEL
 
 
 def binned(t, p, width):

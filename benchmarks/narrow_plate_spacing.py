@@ -76,7 +76,7 @@ def main(argv=None):
     for l0 in spacings:
         folder = Path(a.out) / f"narrow_{l0!r}"
         if not a.reuse:
-            from coupler.app.scene import load_scene
+            from mpsfem.scene import load_scene
             from coupler.runs.coupled import run_coupled
 
             sc = load_scene("dam_break_plate_3d", NARROW + [f"fluid.spacing={l0!r}", f"fluid.dt={l0 / 20.0!r}"])

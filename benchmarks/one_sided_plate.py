@@ -17,7 +17,7 @@ import h5py
 import numpy as np
 
 from coupler.runs.coupled import run_coupled
-from coupler.app.scene import load_scene
+from mpsfem.scene import load_scene
 
 ONE_SIDED = ["fluid.regions.0.box=[[0.0, 0.0], [0.48, 0.2]]", "output.frames=false", "coupling.checkpoint_interval=0"]
 CASES = [("serial-explicit", []), ("beta = 0.7", ["coupling.acceleration_relaxation=0.7"]),

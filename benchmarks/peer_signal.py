@@ -36,7 +36,7 @@ def _windows(h5):
 
 
 def one(out: Path, heartbeat: float):
-    cmd = [sys.executable, "-m", "coupler.app.cli", "run", "dam_break_plate", "--out", str(out), "--quiet",
+    cmd = [sys.executable, "-m", "mpsfem.cli", "run", "dam_break_plate", "--out", str(out), "--quiet",
            "--set", "scene.t_end=20", "--set", f"coupling.heartbeat_timeout={heartbeat}",
            "--set", "coupling.checkpoint_interval=0"]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -16,7 +16,7 @@ import numpy as np
 import fluid_mps.ppe as ppe
 from coupler.runs.coupled import run_coupled
 from coupler.runs.fluid import run_fluid
-from coupler.app.scene import load_scene
+from mpsfem.scene import load_scene
 
 
 def main(argv=None):

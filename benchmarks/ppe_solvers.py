@@ -24,7 +24,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
 from coupler.runs.fluid import build_solver  # noqa: E402
-from coupler.app.scene import load_scene  # noqa: E402
+from mpsfem.scene import load_scene  # noqa: E402
 from fluid_mps import ppe  # noqa: E402
 
 

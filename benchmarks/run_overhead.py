@@ -40,7 +40,7 @@ import numpy as np  # noqa: E402
 
 from coupler.runs.fluid import FluidRun, build_solver, landing_dt, run_fluid  # noqa: E402
 from coupler.io.output import ResultsWriter  # noqa: E402
-from coupler.app.scene import load_scene, to_toml  # noqa: E402
+from mpsfem.scene import load_scene, to_toml  # noqa: E402
 
 
 def bare_loop(sc: dict) -> int:

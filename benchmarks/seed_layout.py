@@ -64,7 +64,7 @@ def landmarks(path, spacing):
 
 def main(argv=None):
     from coupler.runs.coupled import run_coupled
-    from coupler.app.scene import load_scene
+    from mpsfem.scene import load_scene
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--spacing", type=float, default=0.075)

@@ -16,7 +16,7 @@ import statistics
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from coupler.runs.fluid import build_solver  # noqa: E402
-from coupler.app.scene import load_scene  # noqa: E402
+from mpsfem.scene import load_scene  # noqa: E402
 from fluid_mps import PHASES  # noqa: E402
 
 from _timing import time_steps  # noqa: E402  (benchmarks/_timing.py)

@@ -1,6 +1,6 @@
 """The Walhorn obstacle extruded across tanks of several widths against the 2D scene (docs/validation.md).
 
-For each (l0, particles across, t_end) runs ``walhorn_3d_histories`` of coupler/app/verify_coupled.py (the
+For each (l0, particles across, t_end) runs ``walhorn_3d_histories`` of mpsfem/verify_coupled.py (the
 2D scene and walhorn_obstacle_3d at the same spacing, dt, viscosity 0 and span) and prints a row: the 2D and
 3D first peaks of the top-left corner's dx and their times, the 3D peak's difference, the delay tau (the
 shift in [0, 10] ms that brings the histories closest), and the worst difference of the histories, shifted
@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import argparse
 
-from coupler.app.verify_coupled import corner_difference, walhorn_3d_histories
+from mpsfem.verify_coupled import corner_difference, walhorn_3d_histories
 
 DEFAULT = "0.006:4:0.26,0.006:8:0.26,0.006:16:0.26,0.006:32:0.26,0.004:4:0.3"
 

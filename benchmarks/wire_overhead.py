@@ -62,7 +62,7 @@ def _mpsfem():
     import shutil
 
     exe = shutil.which("mpsfem")
-    return [exe] if exe else [sys.executable, "-m", "coupler.app.cli"]
+    return [exe] if exe else [sys.executable, "-m", "mpsfem.cli"]
 
 
 def _cpu_stat():

@@ -64,7 +64,7 @@ class DiskFull(WriteError):
 
 
 #: writers whose file broke on a failed write: HDF5 would crash flushing them at exit, so the
-#: command line leaves with os._exit (coupler/app/cli.py) when this is not empty
+#: command line leaves with os._exit (mpsfem/cli.py) when this is not empty
 BROKEN: list = []
 
 RESERVE_BYTES = 128 * 1024  # kept free for the final status and the XDMF index

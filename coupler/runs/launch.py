@@ -29,7 +29,7 @@ from coupler.runtime import signals
 
 def _mpsfem():
     exe = shutil.which("mpsfem")
-    return [exe] if exe else [sys.executable, "-m", "coupler.app.cli"]
+    return [exe] if exe else [sys.executable, "-m", "mpsfem.cli"]
 
 
 def _free_port():
@@ -76,7 +76,7 @@ def launch(scene: str, overrides, sc: Scene, out, quiet: bool = False, stream=sy
     sets = [a for kv in overrides for a in ("--set", kv)]
     base = _mpsfem()
     head = ["coupler", "--restart", str(out)] if restart else ["coupler", scene]
-    status_file = Path(tmp) / "coupler.status.json"  # the coupler's own last word (coupler/app/cli.py)
+    status_file = Path(tmp) / "coupler.status.json"  # the coupler's own last word (mpsfem/cli.py)
     cmds = {"coupler": base + head + ["--bind", endpoint, "--out", str(out), "--status-file", str(status_file)]
             + sets + (["--quiet"] if quiet else [])}
     timeout = ["--timeout", str(cp.heartbeat_timeout)]

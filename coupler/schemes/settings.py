@@ -2,7 +2,7 @@
 
 :class:`Settings` holds the ``[coupling]`` table as the schemes use it; :meth:`Settings.from_spec` builds
 it from the typed ``[coupling]`` section (adapters.spec.CouplingSpec), copying every field by name, so a
-coupling key is declared once, in the schema (coupler/app/schema.py) and the spec, and reaches the schemes
+coupling key is declared once, in the schema (mpsfem/schema.py) and the spec, and reaches the schemes
 without a third list. The keys of ``[coupling]`` that the schemes do not use are in :data:`USED_ELSEWHERE`
 with the modules that read them. tests/coupling/test_settings_from_spec.py holds every schema key to one
 of the two and the defaults below equal to the schema's (they serve tests that build a Settings in code).
@@ -23,7 +23,7 @@ USED_ELSEWHERE = {
     "transport": ("coupler.runs.launch",),
     "heartbeat_timeout": ("coupler.runs.coupled", "coupler.runs.launch"),
     "start_timeout": ("coupler.runs.coupled", "coupler.runs.launch"),
-    "curve_keys": ("coupler.app.cli", "coupler.runs.launch"),
+    "curve_keys": ("mpsfem.cli", "coupler.runs.launch"),
     "checkpoint_interval": ("coupler.runs.coupled",),
     "checkpoint_windows": ("coupler.runs.coupled",),
     "checkpoint_keep": ("coupler.runs.coupled",),

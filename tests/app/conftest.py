@@ -5,7 +5,7 @@ import pytest
 @pytest.fixture
 def mpsfem(capsys):
     """``mpsfem(*argv) -> (exit code, stdout, stderr)``: the command line, run in this process."""
-    from coupler.app import cli
+    from mpsfem import cli
 
     def run(*argv):
         rc = cli.main([str(a) for a in argv])

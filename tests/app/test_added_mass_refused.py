@@ -9,8 +9,8 @@ build it in Python (tests/coupling/test_coupling_schedule.py), which still works
 import pytest
 
 from adapters.registry import create
-from coupler.app import cli
-from coupler.app.schema import SCHEMA
+from mpsfem import cli
+from mpsfem.schema import SCHEMA
 
 FAST = ["--set", "scene.t_end=0.01", "--set", "output.frames=false", "--set", "coupling.checkpoint_interval=0"]
 

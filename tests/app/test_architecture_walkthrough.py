@@ -54,7 +54,7 @@ def _tip(out):
 
 
 def test_the_pages_adapter_runs_a_coupled_scene_like_the_builtin_linear_beam(tmp_path, monkeypatch):
-    from coupler.app.scene import load_scene
+    from mpsfem.scene import load_scene
     from coupler.runs.coupled import run_coupled
 
     name = _install(tmp_path / "site", monkeypatch)
@@ -74,7 +74,7 @@ def test_the_pages_adapter_runs_a_coupled_scene_like_the_builtin_linear_beam(tmp
 
 
 def test_the_pages_adapter_saves_and_restores_a_step_exactly(tmp_path, monkeypatch):
-    from coupler.app.scene import load_scene
+    from mpsfem.scene import load_scene
     from coupler.runs.coupled import participant_configs
 
     name = _install(tmp_path / "site", monkeypatch)
@@ -119,7 +119,7 @@ def _documented_modules() -> set[str]:
 
 
 def test_the_module_table_names_every_module_and_only_existing_ones():
-    present = {str(p.relative_to(ROOT)) for pkg in ("fluid_mps", "structure_fem", "adapters", "coupler")
+    present = {str(p.relative_to(ROOT)) for pkg in ("fluid_mps", "structure_fem", "adapters", "coupler", "mpsfem")
                for p in (ROOT / pkg).rglob("*.py") if p.name != "__init__.py"}
     named = _documented_modules()
     assert not present - named, f"docs/architecture.md has no row for {sorted(present - named)}"

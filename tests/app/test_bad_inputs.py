@@ -9,7 +9,7 @@ import subprocess
 
 import pytest
 
-from coupler.app import cli
+from mpsfem import cli
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -68,7 +68,7 @@ def test_bad_input_is_one_line_naming_the_key(name, argv, key, capsys):
 
 
 def _scene_with(tmp_path, extra: str) -> str:
-    from coupler.app.scene import builtin_scenes
+    from mpsfem.scene import builtin_scenes
 
     p = tmp_path / "scene.toml"
     p.write_text(builtin_scenes()["dam_break_plate"].read_text() + "\n" + extra)

@@ -15,8 +15,8 @@ import msgpack
 import pytest
 
 from adapters import statecodec
-from coupler.app import cli
-from coupler.app.scene import builtin_scenes
+from mpsfem import cli
+from mpsfem.scene import builtin_scenes
 
 ROOT = Path(__file__).resolve().parents[2]
 DEEP = "[" * 5000 + "]" * 5000

@@ -1,7 +1,7 @@
 """Every built-in scene, coarsened to a run of a second or so, against numbers stored from the
 pre-refactor code (as scikit-fem and SPHinXsys keep their examples as regression tests).
 
-Each scene runs in this process through ``coupler.app.cli.main(["run", NAME, "--set", ...,
+Each scene runs in this process through ``mpsfem.cli.main(["run", NAME, "--set", ...,
 "--single-process"])`` with the overrides of ``COARSE`` (coarser spacing, shorter t_end; the
 elastic window's water column starts against the window, so that the window is loaded from the
 first coupling window instead of after 0.5 s of flow). ``measure`` reads back from results.h5:
@@ -135,14 +135,14 @@ def measure(main, name, out) -> dict:
 
 
 def test_every_builtin_scene_has_stored_numbers():
-    from coupler.app.scene import builtin_scenes
+    from mpsfem.scene import builtin_scenes
 
     assert sorted(builtin_scenes()) == sorted(STORED) == sorted(COARSE)
 
 
 @pytest.mark.parametrize("name", sorted(COARSE))
 def test_builtin_scene_matches_stored_numbers(name, tmp_path):
-    from coupler.app.cli import main
+    from mpsfem.cli import main
 
     got = measure(main, name, tmp_path / name)
     want = STORED[name]
@@ -153,7 +153,7 @@ def test_builtin_scene_matches_stored_numbers(name, tmp_path):
 
 
 if __name__ == "__main__":
-    cli = importlib.import_module(sys.argv[1] if len(sys.argv) > 1 else "coupler.app.cli")
+    cli = importlib.import_module(sys.argv[1] if len(sys.argv) > 1 else "mpsfem.cli")
     with tempfile.TemporaryDirectory() as tmp:
         table = {n: measure(cli.main, n, Path(tmp) / n) for n in COARSE}
     print("STORED = {")

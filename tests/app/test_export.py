@@ -7,7 +7,7 @@ import h5py
 import numpy as np
 import pytest
 
-from coupler.app import cli
+from mpsfem import cli
 
 vtk_xml = pytest.importorskip("vtkmodules.vtkIOXML", reason="the vtk wheel (test extra) reads the VTP files")
 from vtkmodules.util.numpy_support import vtk_to_numpy  # noqa: E402

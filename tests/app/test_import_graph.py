@@ -9,7 +9,7 @@ functions alike, since a lazy import is still a dependency). The layers, bottom 
 3. ``coupler.schemes``: coupling schemes, accelerators, participant handles
 4. ``coupler.runtime``, ``coupler.io``: the peer loop and signals; output and checkpoints
 5. ``coupler.runs``: the run drivers (fluid-only, structure-only, coupled, the launcher)
-6. ``coupler.app``: scene parsing, command line, plots, studies, analysis, verification
+6. ``mpsfem``: scene parsing, command line, plots, studies, analysis, verification
 
 A module may import its own layer or the ones below. A package's ``__init__`` (``coupler``
 holds the version only) belongs to no layer. Imports that still run upward are listed in
@@ -20,9 +20,9 @@ import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-PACKAGES = ("fluid_mps", "structure_fem", "adapters", "coupler")
+PACKAGES = ("fluid_mps", "structure_fem", "adapters", "coupler", "mpsfem")
 LAYER = {"fluid_mps": 0, "structure_fem": 0, "adapters": 1, "coupler.wire": 2, "coupler.schemes": 3,
-         "coupler.runtime": 4, "coupler.io": 4, "coupler.runs": 5, "coupler.app": 6}
+         "coupler.runtime": 4, "coupler.io": 4, "coupler.runs": 5, "mpsfem": 6}
 
 KNOWN_UPWARD: set = set()
 
@@ -86,7 +86,7 @@ def _layer(mod: str) -> int | None:
 
 def test_every_module_has_a_layer():
     """A new sub-package of coupler must be given its place above (or this test fails)."""
-    loose = [m for m in _modules() if _layer(m) is None and m not in ("coupler", "coupler.__main__")]
+    loose = [m for m in _modules() if _layer(m) is None and m != "coupler"]
     assert loose == []
 
 

@@ -4,7 +4,7 @@ shipped MARIN record and its column mapping, the water-height gauge read from pa
 import numpy as np
 import pytest
 
-from coupler.app import analysis, verify
+from mpsfem import analysis, verify
 
 
 def test_reference_record_is_the_subsampled_marin_series_with_h1_h3_by_position():

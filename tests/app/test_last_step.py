@@ -3,7 +3,7 @@ import h5py
 import numpy as np
 import pytest
 
-from coupler.app import cli
+from mpsfem import cli
 from coupler.runs.fluid import landing_dt
 from coupler.schemes.coupling import Coupling
 from coupler.schemes.settings import Settings

@@ -11,9 +11,9 @@ import pytest
 
 pytest.importorskip("matplotlib")
 
-from coupler.app import cli  # noqa: E402
+from mpsfem import cli  # noqa: E402
 
-from coupler.app import plots  # noqa: E402
+from mpsfem import plots  # noqa: E402
 
 PNG = b"\x89PNG\r\n\x1a\n"
 

@@ -106,7 +106,7 @@ def test_kernels_compiled_false_with_an_empty_numba_cache(tmp_path):
 
 
 def test_first_run_announces_the_compile(monkeypatch, tmp_path, capsys):
-    from coupler.app import cli
+    from mpsfem import cli
 
     from coupler.runtime import kernels
 
@@ -124,7 +124,7 @@ def test_version(capsys):
 
     from coupler import __version__
 
-    from coupler.app import cli
+    from mpsfem import cli
 
     with pytest.raises(SystemExit) as exc:
         cli.main(["--version"])

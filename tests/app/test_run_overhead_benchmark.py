@@ -9,7 +9,7 @@ failed on that code.
 import importlib.util
 from pathlib import Path
 
-from coupler.app.scene import load_scene
+from mpsfem.scene import load_scene
 
 
 def _script():

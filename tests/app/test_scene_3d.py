@@ -11,8 +11,8 @@ import h5py
 import numpy as np
 import pytest
 
-from coupler.app import scene_checks, verify
-from coupler.app.scene import SceneError, load_scene, resolve
+from mpsfem import scene_checks, verify
+from mpsfem.scene import SceneError, load_scene, resolve
 
 
 def _raw_3d(**fluid):
@@ -123,7 +123,7 @@ def test_a_scene_too_large_for_the_memory_is_refused_naming_fluid_spacing(monkey
 
 _MEASURE = textwrap.dedent("""
     import json, sys
-    from coupler.app.scene import load
+    from mpsfem.scene import load
     from coupler.runs.fluid import build_solver
     def peak():  # VmHWM of this process image (ru_maxrss would start at the forking parent's peak)
         with open("/proc/self/status") as f:
@@ -154,7 +154,7 @@ def test_memory_per_particle_of_the_estimate_is_measured_in_3d():
 
 @pytest.fixture(scope="module")
 def run_3d(tmp_path_factory):
-    from coupler.app import cli
+    from mpsfem import cli
 
     out = tmp_path_factory.mktemp("r3") / "hs"
     assert cli.main(["run", "hydrostatic_3d", "--set", "fluid.spacing=0.05", "--set", "scene.t_end=0.05",
@@ -221,7 +221,7 @@ def test_plot_of_a_3d_run_writes_side_and_plan_views(run_3d, mpsfem):
     assert "snapshots.png" in files and "probes.png" in files
     snaps = [run_3d / "plots" / n for n in files if n.startswith("snapshot_0")]
     assert len(snaps) == 3 and all(p.stat().st_size > 10000 for p in snaps)
-    from coupler.app import plots
+    from mpsfem import plots
 
     assert [v[3] for v in plots.VIEWS[3]] == ["side view x-z", "plan view x-y, from below"]
 
@@ -255,7 +255,7 @@ def test_verify_dam_break_3d_fine():
 
 def test_study_analysis_of_a_3d_run_takes_the_vertical_gravity(run_3d):
     """mpsfem study's hydrostatic measure on a 3D run: rho g h from the 3-component gravity."""
-    from coupler.app import analysis
+    from mpsfem import analysis
 
     m = analysis.hydrostatic_errors(run_3d / "results.h5", None)
     assert m["bottom_reference"] == pytest.approx(1000.0 * 9.81 * 0.3, rel=1e-12)

@@ -3,8 +3,8 @@ from pathlib import Path
 
 import pytest
 
-from coupler.app import cli
-from coupler.app.scene import SceneError, builtin_scenes, load_scene, markdown, parse_toml, to_toml
+from mpsfem import cli
+from mpsfem.scene import SceneError, builtin_scenes, load_scene, markdown, parse_toml, to_toml
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -98,7 +98,7 @@ def test_missing_required_key_is_named(tmp_path):
 
 
 def test_docs_scenes_md_is_generated_from_the_schema():
-    """docs/scenes.md must be the output of `python -m coupler.app.scene` (regenerate it after a schema change)."""
+    """docs/scenes.md must be the output of `python -m mpsfem.scene` (regenerate it after a schema change)."""
     assert (ROOT / "docs" / "scenes.md").read_text() == markdown()
 
 

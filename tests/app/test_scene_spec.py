@@ -1,4 +1,4 @@
-"""The typed scene (adapters/spec.py) and the one source of the settings (coupler/app/schema.py)."""
+"""The typed scene (adapters/spec.py) and the one source of the settings (mpsfem/schema.py)."""
 import dataclasses
 
 import pytest
@@ -7,8 +7,8 @@ import structure_fem as sf
 from adapters.base import SceneError
 from adapters.spec import (CouplingSpec, FluidSpec, LoadSpec, OutputSpec, ProbeSpec, RegionSpec, Scene, SceneInfo,
                            StructureSettings, StructureSpec, TankSpec, WallSpec, scene_of)
-from coupler.app import schema
-from coupler.app.scene import builtin_scenes, load, load_scene, to_toml
+from mpsfem import schema
+from mpsfem.scene import builtin_scenes, load, load_scene, to_toml
 from fluid_mps import MPSParameters
 from fluid_mps.ppe import PPESolver
 

@@ -3,7 +3,7 @@ import tomllib
 
 import pytest
 
-from coupler.app.scene import builtin_scenes, load_scene, parse_toml, resolve, to_toml
+from mpsfem.scene import builtin_scenes, load_scene, parse_toml, resolve, to_toml
 
 ODD = [
     "two\nlines",

@@ -4,8 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from coupler.app.study import finest, parse_vary, plan, split_values, StudyError
-from coupler.app.study_report import pareto_front
+from mpsfem.study import finest, parse_vary, plan, split_values, StudyError
+from mpsfem.study_report import pareto_front
 
 PNG = b"\x89PNG\r\n\x1a\n"
 

@@ -11,7 +11,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from adapters.fluid_setup import build_particles
-from coupler.app.scene import load
+from mpsfem.scene import load
 from fluid_mps.geometry import WALL
 
 L0 = 0.025
@@ -60,7 +60,7 @@ def test_a_closed_3d_tank_of_fractional_sides_is_one_lattice():
 
 
 def test_validate_names_a_moved_side(capsys):
-    from coupler.app import cli
+    from mpsfem import cli
 
     assert cli.main(["validate", "dam_break", "--set", f"fluid.spacing={L0}",
                      "--set", "tank.interior=[[0.0, 0.0], [1.22, 0.6]]"]) == 0

@@ -14,7 +14,7 @@ import h5py
 import numpy as np
 import pytest
 
-from coupler.app import cli
+from mpsfem import cli
 from coupler.io.output import ResultsWriter, bending_moment
 
 vtk_xdmf = pytest.importorskip("vtkmodules.vtkIOXdmf2", reason="the vtk wheel (test extra) carries vtkXdmfReader")

@@ -10,7 +10,7 @@ import h5py
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-MPSFEM = [sys.executable, "-m", "coupler.app.cli"]
+MPSFEM = [sys.executable, "-m", "mpsfem.cli"]
 BUSY = "import time\nend = time.time() + 1200\nwhile time.time() < end: pass\n"
 
 

@@ -10,7 +10,7 @@ from coupler.schemes.coupling import Coupling
 from coupler.schemes.handles import LocalHandle
 from coupler.schemes.records import WindowRecord
 from coupler.schemes.settings import Settings
-from coupler.app.scene import resolve  # the schema fills in every default
+from mpsfem.scene import resolve  # the schema fills in every default
 
 BEAM = {"name": "plate", "root": [0.0, 0.0], "direction": [0.0, 1.0], "length": 1.0, "thickness": 0.05,
         "elements": 6, "density": 1000.0, "youngs_modulus": 1e7, "rayleigh": [0.0, 0.0], "geometry": "linear"}

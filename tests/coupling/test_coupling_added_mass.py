@@ -2,9 +2,9 @@
 import h5py
 import numpy as np
 
-from coupler.app import cli
+from mpsfem import cli
 from coupler.runs.coupled import run_coupled
-from coupler.app.scene import load_scene
+from mpsfem.scene import load_scene
 
 
 def test_light_plate_explicit_is_stopped_with_the_cause(tmp_path, capsys):

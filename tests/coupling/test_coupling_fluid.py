@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from adapters.mps import MPSAdapter
-from coupler.app.scene import load_scene
+from mpsfem.scene import load_scene
 
 
 def _still_water_with_plate(thickness=0.03):

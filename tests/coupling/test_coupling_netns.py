@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 from coupler.runs.coupled import run_coupled
-from coupler.app.scene import load_scene
+from mpsfem.scene import load_scene
 
 ROOT = Path(__file__).resolve().parents[2]
-PY = [sys.executable, "-m", "coupler.app.cli"]
+PY = [sys.executable, "-m", "mpsfem.cli"]
 
 
 def _ip(*args):

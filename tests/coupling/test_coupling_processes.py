@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from coupler.runs.coupled import run_coupled
-from coupler.app.scene import load_scene
+from mpsfem.scene import load_scene
 
 ROOT = Path(__file__).resolve().parents[2]
-MPSFEM = [sys.executable, "-m", "coupler.app.cli"]
+MPSFEM = [sys.executable, "-m", "mpsfem.cli"]
 EXTERNAL = ['structure.adapter=external',
             f'structure.command=["{sys.executable}","{ROOT / "examples" / "external_beam.py"}"]']
 

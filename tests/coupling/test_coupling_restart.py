@@ -11,10 +11,10 @@ import h5py
 import numpy as np
 
 from coupler.runs.coupled import run_coupled
-from coupler.app.scene import load_scene
+from mpsfem.scene import load_scene
 
 ROOT = Path(__file__).resolve().parents[2]
-MPSFEM = [sys.executable, "-m", "coupler.app.cli"]
+MPSFEM = [sys.executable, "-m", "mpsfem.cli"]
 SETS = ["scene.t_end=0.5", "coupling.checkpoint_windows=10", "coupling.checkpoint_keep=10",
         "coupling.heartbeat_timeout=2.0"]
 

@@ -7,13 +7,13 @@ import pytest
 from adapters import create
 from adapters.mps import MPSAdapter
 from coupler.runs.coupled import participant_configs, run_coupled
-from coupler.app.scene import SceneError, load_scene
+from mpsfem.scene import SceneError, load_scene
 from coupler.schemes.accelerators import Aitken
 from coupler.schemes.coupling import Coupling, _pack, _unpack, predict
 from coupler.schemes.handles import LocalHandle
 from coupler.schemes.records import WindowRecord
 from coupler.schemes.settings import AddedMassInstability, CouplingError, Settings
-from coupler.app.scene import resolve  # the schema fills in every default
+from mpsfem.scene import resolve  # the schema fills in every default
 
 import h5py
 

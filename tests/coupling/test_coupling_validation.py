@@ -3,12 +3,12 @@ import h5py
 import pytest
 
 from coupler.runs.coupled import run_coupled
-from coupler.app.scene import load_scene
+from mpsfem.scene import load_scene
 
 
 @pytest.fixture(scope="module")
 def walhorn_beam_rows():
-    from coupler.app.verify_coupled import case_walhorn_obstacle
+    from mpsfem.verify_coupled import case_walhorn_obstacle
 
     return case_walhorn_obstacle()
 
@@ -25,7 +25,7 @@ def test_walhorn_obstacle_corner_peak_inside_the_reference_band(walhorn_beam_row
 def test_walhorn_obstacle_skfem_continuum_agrees_with_the_beam(walhorn_beam_rows, tmp_path):
     """Swapping the structure solver (structure.adapter = skfem, plane-strain continuum) runs the
     Walhorn case to 0.4 s (it diverged at 0.13-0.16 s) and its corner peak is within 10 % of the beam's."""
-    from coupler.app.verify_coupled import top_left_corner
+    from mpsfem.verify_coupled import top_left_corner
 
     sc = load_scene("walhorn_obstacle", ["structure.adapter=skfem"])
     res = run_coupled(sc, tmp_path, quiet=True)

@@ -15,7 +15,7 @@ import sys
 import h5py
 
 ROOT = Path(__file__).resolve().parents[2]
-MPSFEM = [sys.executable, "-m", "coupler.app.cli"]
+MPSFEM = [sys.executable, "-m", "mpsfem.cli"]
 BUSY = "import time\nend = time.time() + 900\nwhile time.time() < end: pass\n"
 
 

@@ -11,7 +11,7 @@ import h5py
 import numpy as np
 import pytest
 
-from coupler.app.scene import load_scene
+from mpsfem.scene import load_scene
 from coupler.runs.coupled import run_coupled
 
 QUIET = ["output.xdmf=false", "output.frames=false", 'coupling.scheme="implicit"']

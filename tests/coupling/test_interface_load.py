@@ -11,8 +11,8 @@ fix of the PPE rows of dry structure particles the plate received about 0.68 of 
 import numpy as np
 import pytest
 
-from coupler.app.scene import load_scene
-from coupler.app.verify_coupled import (ONE_SIDED_CASES, ONE_SIDED_PLATE, euler_bernoulli_triangle_tip,
+from mpsfem.scene import load_scene
+from mpsfem.verify_coupled import (ONE_SIDED_CASES, ONE_SIDED_PLATE, euler_bernoulli_triangle_tip,
                                     one_sided_plate)
 
 L0, H, L, RHO, G = 0.02, 0.5, 0.7, 1000.0, 9.81

@@ -11,7 +11,7 @@ from adapters.base import (CALLS, OUTPUT_KEYS, Adapter, AdapterError, ErrorCode,
                            merge_result, split_result)
 from coupler.runtime.external import ExternalAdapter
 from coupler.schemes.handles import LocalHandle, RemoteHandle
-from coupler.app.scene import resolve  # the schema fills in every default
+from mpsfem.scene import resolve  # the schema fills in every default
 
 ROOT = Path(__file__).resolve().parents[2]
 BEAM = {"name": "plate", "root": [0.0, 0.0], "direction": [0.0, 1.0], "length": 1.0, "thickness": 0.05,

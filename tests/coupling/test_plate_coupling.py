@@ -476,7 +476,7 @@ def test_a_plate_in_the_3d_mps_fluid_buoyancy_and_force_balance():
     is the static one of the mean load within 2 % (measured 0.07 %: the stiff plate follows quasi-statically)."""
     from adapters.mps import MPSAdapter
     from adapters.spec import Scene
-    from coupler.app.scene import load_scene
+    from mpsfem.scene import load_scene
     from coupler.schemes.coupling import Coupling
     from coupler.schemes.handles import LocalHandle
     from coupler.schemes.settings import Settings
@@ -522,7 +522,7 @@ def test_run_coupled_writes_a_3d_plate_run(tmp_path, membrane):
 
     from adapters.plate import PlateSpec
     from adapters.spec import Scene
-    from coupler.app.scene import load_scene
+    from mpsfem.scene import load_scene
     from coupler.runs.coupled import run_coupled
 
     sc = Scene.coerce(load_scene("hydrostatic_3d", ["output.frames=false", "scene.t_end=0.03"]))
@@ -561,7 +561,7 @@ def _one_sided_3d(l0, dt, periods):
     run, and the static tip of the same plate under the hydrostatic pressure of a depth ``H`` (a function)."""
     from adapters.mps import MPSAdapter
     from adapters.spec import Scene
-    from coupler.app.scene import load_scene
+    from mpsfem.scene import load_scene
     from coupler.schemes.coupling import Coupling
     from coupler.schemes.handles import LocalHandle
     from coupler.schemes.settings import Settings

@@ -20,7 +20,7 @@ import h5py
 import numpy as np
 import pytest
 
-from coupler.app.scene import load_scene
+from mpsfem.scene import load_scene
 from coupler.runs.coupled import run_coupled
 
 NARROW = ["tank.interior=[[0.0, 0.0, 0.0], [0.8, 0.2, 0.6]]", "fluid.regions.0.box=[[0.0, 0.0, 0.0], [0.2, 0.2, 0.4]]",

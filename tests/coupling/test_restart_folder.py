@@ -12,12 +12,12 @@ import numpy as np
 
 from adapters.mps import MPSAdapter
 from adapters.statecodec import dumps, loads
-from coupler.app.scene import load_scene
+from mpsfem.scene import load_scene
 from coupler.io import checkpoint
 from coupler.runs.coupled import run_coupled
 
 ROOT = Path(__file__).resolve().parents[2]
-MPSFEM = [sys.executable, "-m", "coupler.app.cli"]
+MPSFEM = [sys.executable, "-m", "mpsfem.cli"]
 BASE = ["scene.t_end=0.2", "coupling.checkpoint_windows=10", "coupling.checkpoint_interval=0"]
 
 
@@ -117,7 +117,7 @@ def test_restart_refuses_a_change_it_cannot_apply(tmp_path):
     assert r.returncode == 2 and "fluid.spacing: cannot change on --restart" in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
     scene = tmp_path / "other.toml"
-    text = (ROOT / "coupler/app/scenes/dam_break_plate.toml").read_text()
+    text = (ROOT / "mpsfem/scenes/dam_break_plate.toml").read_text()
     scene.write_text(text.replace("youngs_modulus = 1.0e7", "youngs_modulus = 3.0e7"))
     r = _restart(out, str(scene))
     assert r.returncode == 2 and "structures.0.youngs_modulus: cannot change" in r.stderr, r.stderr

@@ -12,7 +12,7 @@ import time
 import h5py
 
 ROOT = Path(__file__).resolve().parents[2]
-MPSFEM = [sys.executable, "-m", "coupler.app.cli"]
+MPSFEM = [sys.executable, "-m", "mpsfem.cli"]
 
 
 def _sets(pairs):
@@ -86,7 +86,7 @@ def test_a_coupler_that_stops_answering_is_killed_and_named(tmp_path):
 
 
 def test_an_interrupt_after_the_coupler_completed_leaves_the_run_completed(tmp_path):
-    from coupler.app.scene import load
+    from mpsfem.scene import load
     from coupler.runs import coupled, launch
 
     out = tmp_path / "run"

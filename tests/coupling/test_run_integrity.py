@@ -16,14 +16,14 @@ import h5py
 import numpy as np
 import pytest
 
-from coupler.app import cli
+from mpsfem import cli
 from coupler.runs.coupled import run_coupled
 from coupler.runs.fluid import run_fluid
 from coupler.io.output import read_frames
-from coupler.app.scene import load_scene
+from mpsfem.scene import load_scene
 
 ROOT = Path(__file__).resolve().parents[2]
-MPSFEM = [sys.executable, "-m", "coupler.app.cli"]
+MPSFEM = [sys.executable, "-m", "mpsfem.cli"]
 FLUID = ["fluid.spacing=0.01", "scene.t_end=0.3", "scene.output_interval=0.01"]
 COUPLED = ["scene.t_end=0.5", "coupling.checkpoint_windows=10", "coupling.checkpoint_keep=10"]
 
@@ -223,7 +223,7 @@ def test_a_coupled_run_that_crashes_is_recorded_as_failed(tmp_path, monkeypatch)
 def test_study_reuse_skips_runs_that_did_not_reach_t_end(tmp_path):
     """A results.h5 that says "completed" but stopped short (as earlier versions wrote after a
     crash), or does not say how far it got, is run again; a true one is reused."""
-    from coupler.app.study import reusable
+    from mpsfem.study import reusable
 
     sc = load_scene("hydrostatic", ["scene.t_end=0.02"])
     out = tmp_path / "run"
@@ -242,7 +242,7 @@ CRASH = textwrap.dedent("""
     import os, sys
     import coupler.io.checkpoint as ck
     from coupler.runs.coupled import run_coupled
-    from coupler.app.scene import load_scene
+    from mpsfem.scene import load_scene
 
     real = ck.Checkpointer.write
     def write(self, coupling):

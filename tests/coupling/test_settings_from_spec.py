@@ -15,8 +15,8 @@ from types import SimpleNamespace
 import pytest
 
 from adapters.spec import CouplingSpec
-from coupler.app.scene import load
-from coupler.app.schema import SCHEMA
+from mpsfem.scene import load
+from mpsfem.schema import SCHEMA
 from coupler.runs.coupled import settings
 from coupler.schemes.settings import FROM_RUN, USED_ELSEWHERE, Settings
 

@@ -13,7 +13,7 @@ import pytest
 from coupler.io.output import read_frames
 
 ROOT = Path(__file__).resolve().parents[2]
-MPSFEM = [sys.executable, "-m", "coupler.app.cli"]
+MPSFEM = [sys.executable, "-m", "mpsfem.cli"]
 LONG_FLUID = ["--set", "fluid.spacing=0.01", "--set", "scene.t_end=5", "--set", "scene.output_interval=0.01"]
 LONG_COUPLED = ["--set", "scene.t_end=20", "--set", "coupling.heartbeat_timeout=2.0",
                 "--set", "coupling.checkpoint_interval=0"]

@@ -45,7 +45,7 @@ def test_a_dropped_first_signal_leaves_the_later_ones_working():
 def test_a_coupled_run_stops_at_the_next_window_after_a_dropped_signal(tmp_path, monkeypatch):
     """The signal arrives during window 3 and its exception is dropped: the run ends "interrupted"
     (before, it went on to t_end and said "completed")."""
-    from coupler.app.scene import load
+    from mpsfem.scene import load
     from coupler.runs import coupled
 
     sc = load("dam_break_plate", ["scene.t_end=0.2", "fluid.spacing=0.02", "coupling.checkpoint_interval=0"])

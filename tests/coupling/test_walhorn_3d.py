@@ -1,4 +1,4 @@
-"""The Walhorn obstacle in 3D (coupler/app/verify_coupled.py): the column and the obstacle extruded across a
+"""The Walhorn obstacle in 3D (mpsfem/verify_coupled.py): the column and the obstacle extruded across a
 narrow tank (frictionless side walls, the obstacle a clamped plate across the width) against the 2D scene at
 the same spacing, dt and span, both structures geometrically linear. The coarse case (l0 = 0.006 m, 4
 particles across, to 0.26 s) runs in about a minute; the wide one (32 particles across, 0.192 m, at
@@ -8,7 +8,7 @@ histories agree within 5 %. (At l0 = 0.004 m, 4 across, to 0.3 s the shifted his
 measured: in so narrow a tank the side walls do more than delay; docs/validation.md.)"""
 import pytest
 
-from coupler.app.verify_coupled import case_walhorn_obstacle_3d, case_walhorn_obstacle_3d_wide
+from mpsfem.verify_coupled import case_walhorn_obstacle_3d, case_walhorn_obstacle_3d_wide
 
 
 def _check(rows, peak_2d):

@@ -45,7 +45,7 @@ def test_3d_columns_are_written(tmp_path):
     """A 3D coupled run writes the z columns (and a 2D one does not: tests/app/test_builtin_scenes.py)."""
     import h5py
 
-    from coupler.app.scene import load_scene
+    from mpsfem.scene import load_scene
     from coupler.runs.coupled import run_coupled
 
     res = run_coupled(load_scene("dam_break_plate_3d", ["scene.t_end=0.3"]), tmp_path, quiet=True)

@@ -1,7 +1,7 @@
 """The MPS fluid in 3D at the numerics layer (fluid_mps): the reference values of the cubic lattice,
 the operators (eqs. 3-7) on it, the tank geometry's solid layers, the free surface (eqs. 9-10),
 the PPE (eq. 8), collisions and a still tank stepped with MPSSolver (bottom pressure against rho g h).
-The 2D counterparts are in test_fluid_numerics.py and coupler/app/verify.py (case_operators)."""
+The 2D counterparts are in test_fluid_numerics.py and mpsfem/verify.py (case_operators)."""
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -286,7 +286,7 @@ def still_tank(width, depth, spacing=L0, dim=3):
 
 def settle(solver, t_end, probe, courant=0.2, fraction=0.25):
     """Step to t_end at dt = "auto" (the hydrostatic scene's courant 0.2); the probe's mean pressure
-    over the last ``fraction`` of the run, sampled every step (as coupler/app/analysis.py
+    over the last ``fraction`` of the run, sampled every step (as mpsfem/analysis.py
     hydrostatic_errors reads a run), and the rms fluid speed at the end."""
     samples = []
     while solver.time < t_end - 1e-12:

@@ -58,7 +58,7 @@ def test_neighbour_table_matches_brute_force():
 
 
 def test_operators_are_exact_on_the_lattice():
-    from coupler.app.verify import case_operators
+    from mpsfem.verify import case_operators
 
     rows = case_operators()
     failed = [r for r in rows if not r["pass"]]

@@ -7,12 +7,12 @@ import h5py
 import numpy as np
 import pytest
 
-from coupler.app import cli
+from mpsfem import cli
 
-from coupler.app import verify
-from coupler.app.analysis import front_history, martin_moyce
+from mpsfem import verify
+from mpsfem.analysis import front_history, martin_moyce
 from coupler.runs.fluid import build_solver, run_fluid
-from coupler.app.scene import load_scene
+from mpsfem.scene import load_scene
 from fluid_mps import FLUID
 
 COARSE = ["fluid.spacing=0.01", "scene.t_end=0.3", "scene.output_interval=0.01"]

@@ -4,7 +4,7 @@ import h5py
 import pytest
 
 from coupler.runs.fluid import run_fluid
-from coupler.app.scene import SceneError, load_scene
+from mpsfem.scene import SceneError, load_scene
 
 BASE = ["fluid.spacing=0.02", "scene.t_end=0.02", "output.frames=false", "fluid.ppe_method=\"jacobi\""]
 

@@ -29,11 +29,11 @@ import h5py
 import numpy as np
 import pytest
 
-from coupler.app import cli
-from coupler.app.analysis import dam_break_errors
+from mpsfem import cli
+from mpsfem.analysis import dam_break_errors
 from coupler.runs.coupled import run_coupled
 from coupler.runs.fluid import build_solver, run_fluid
-from coupler.app.scene import load_scene
+from mpsfem.scene import load_scene
 from coupler.runs.structure import run_structure
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -274,7 +274,7 @@ def test_validate_refuses_beyond_the_limits(capsys, scene, overrides, key, reaso
 # =============================================================================== item 4
 _PROBE_MODULES = textwrap.dedent("""
     import json, sys
-    from coupler.app import cli
+    from mpsfem import cli
     rc = cli.main(sys.argv[2:])
     print(json.dumps({"rc": rc, "modules": [m for m in sys.argv[1].split(",") if m in sys.modules]}))
 """)

@@ -13,7 +13,7 @@ import pytest
 
 from fluid_mps import FLUID, StepSwitches
 from fluid_mps import operators as ops
-from coupler.app.scene import load_scene
+from mpsfem.scene import load_scene
 from coupler.runs.fluid import build_solver
 
 

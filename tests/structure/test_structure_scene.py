@@ -6,11 +6,11 @@ import h5py
 import numpy as np
 import pytest
 
-from coupler.app import cli
+from mpsfem import cli
 
-from coupler.app import verify
-from coupler.app.analysis import crossing_frequency
-from coupler.app.scene import SceneError, builtin_scenes, load_scene, markdown, parse_toml, resolve, to_toml
+from mpsfem import verify
+from mpsfem.analysis import crossing_frequency
+from mpsfem.scene import SceneError, builtin_scenes, load_scene, markdown, parse_toml, resolve, to_toml
 
 STRIP = """
 [scene]

@@ -28,7 +28,7 @@ from coupler.wire.link import PeerLink
 from coupler.wire.protocol import Message, encode
 
 ROOT = Path(__file__).resolve().parents[2]
-MPSFEM = [sys.executable, "-m", "coupler.app.cli"]
+MPSFEM = [sys.executable, "-m", "mpsfem.cli"]
 FAST = dict(heartbeat_interval=0.2)
 
 
@@ -123,7 +123,7 @@ def test_costly_stranger_messages_do_not_stop_a_live_run(closing):
 
 def test_a_tipc_bind_without_curve_needs_insecure(tmp_path, capsys):
     """tipc:// reaches beyond this machine as tcp does: the same rule (before: not checked)."""
-    from coupler.app import cli
+    from mpsfem import cli
 
     rc = cli.main(["coupler", "dam_break_plate", "--bind", "tipc://{5560,0,0}", "--out", str(tmp_path / "r"),
                    "--quiet"])
@@ -259,7 +259,7 @@ def _peer_thread(ep, role, **kw):
 
 
 def _structure_config():
-    from coupler.app.scene import load_scene
+    from mpsfem.scene import load_scene
     from coupler.runs.coupled import participant_configs
 
     return participant_configs(load_scene("dam_break_plate"))[1]
@@ -311,7 +311,7 @@ def test_a_squatted_port_stops_the_run_with_the_reason(tmp_path, closing, monkey
     peers are stopped at once, the run is "failed" with the reason, the squatter's command never
     runs and it never sees the token. Before: a traceback of the coupler, the structure ran the
     squatter's command, the peers waited 15 s more."""
-    from coupler.app.scene import load_scene
+    from mpsfem.scene import load_scene
     from coupler.runs import launch
 
     router, ep = _squatter(closing)
@@ -398,8 +398,8 @@ def test_a_hand_started_peer_waits_start_timeout_for_the_welcome(tmp_path):
 
 
 def test_the_peers_default_start_timeout_is_the_scenes():
-    from coupler.app import cli
-    from coupler.app.schema import SCHEMA
+    from mpsfem import cli
+    from mpsfem.schema import SCHEMA
 
     args = cli._parser().parse_args(["fluid", "--connect", "ipc:///nowhere"])
     assert args.start_timeout == SCHEMA["coupling"]["start_timeout"].default
@@ -408,7 +408,7 @@ def test_the_peers_default_start_timeout_is_the_scenes():
 
 def test_the_launcher_passes_the_adapter_and_the_start_timeout(tmp_path, monkeypatch):
     """mpsfem run starts each peer for the scene's adapter and with the scene's start_timeout."""
-    from coupler.app.scene import load_scene
+    from mpsfem.scene import load_scene
     from coupler.runs import launch
 
     seen = []

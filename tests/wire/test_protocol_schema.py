@@ -126,7 +126,7 @@ class Capture:
 def _run(tmp_path, name, sets, restart=None, external=False):
     from coupler.runtime.peer import serve
     from coupler.runs.coupled import run_coupler
-    from coupler.app.scene import load_scene
+    from mpsfem.scene import load_scene
 
     sc = load_scene("dam_break_plate", sets)
     ep = f"ipc://{tmp_path}/{name}.ipc"

@@ -21,14 +21,14 @@ from adapters import create
 from adapters.base import AdapterError
 from adapters.statecodec import StateError, check_like, dumps, loads
 from coupler.runs.coupled import participant_configs
-from coupler.app.scene import load_scene
+from mpsfem.scene import load_scene
 from coupler.wire.errors import PeerLost, RemoteError, ReplyMismatch
 from coupler.wire.hub import Hub
 from coupler.wire.keys import CurveClient, CurveServer, generate_keypair
 from coupler.wire.link import PeerLink
 
 ROOT = Path(__file__).resolve().parents[2]
-MPSFEM = [sys.executable, "-m", "coupler.app.cli"]
+MPSFEM = [sys.executable, "-m", "mpsfem.cli"]
 FAST = dict(heartbeat_interval=0.1)
 
 

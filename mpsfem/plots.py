@@ -29,7 +29,7 @@ fluid pressure over the snapshot frames and up to 12 frames evenly spaced over t
 The file is opened read-only without HDF5 file locking, so a run still in progress can be
 plotted: everything is drawn from what has been flushed so far (frames whose datasets are not
 all there yet are skipped; time series of unequal lengths are cut to the shortest; the reading
-is :mod:`coupler.app.results`).
+is :mod:`mpsfem.results`).
 """
 from __future__ import annotations
 
@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coupler.app.results import (ResultsError, frame_index, open_results, probe_data, read_frame, results_path,
+from mpsfem.results import (ResultsError, frame_index, open_results, probe_data, read_frame, results_path,
                                  scene_from, structure_series)
 
 PAPER_TIMES = (0.5, 0.75, 1.0, 1.5, 2.5, 3.75, 6.25, 10.0)
@@ -261,7 +261,7 @@ def plot_probes(probes, outdir, files):
 def plot_surge_front(f, sc, index, outdir, files):
     import matplotlib.pyplot as plt
 
-    from coupler.app.analysis import martin_moyce, surge_front
+    from mpsfem.analysis import martin_moyce, surge_front
 
     fl = sc["fluid"]
     lo = sc["tank"]["interior"][0]

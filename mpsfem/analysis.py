@@ -59,7 +59,7 @@ def probe_series(path, name):
 
 def reference_csv(name):
     """Rows of a reference data file shipped in coupler/reference (comment lines skipped)."""
-    text = (resources.files("coupler.app") / "reference" / name).read_text()
+    text = (resources.files("mpsfem") / "reference" / name).read_text()
     lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
     delim = "\t" if name.endswith(".tsv") else ","
     return list(csv.reader(io.StringIO("\n".join(lines)), delimiter=delim))
@@ -81,7 +81,7 @@ def koshizuka_oka():
 
 
 # --------------------------------------------------------------------------- accuracy metrics
-# Used by `mpsfem study` (coupler/app/study.py) and docs/accuracy.md. Each returns a dict of named
+# Used by `mpsfem study` (mpsfem/study.py) and docs/accuracy.md. Each returns a dict of named
 # figures; "error" is the headline (relative) error of the run.
 FRONT_WINDOW = (1.5, 3.5)  # T range of the dam-break front comparison (as in `mpsfem verify`)
 
@@ -351,7 +351,7 @@ KLEEFSMAN_GAUGES = {"H1": (0.496, 0.5), "H2": (0.992, 0.5), "H3": (1.488, 0.5), 
 
 def kleefsman_reference() -> dict:
     """{"t", "P1".."P8", "H1".."H4": array} of the measured MARIN record shipped in
-    coupler/app/reference/kleefsman2005_marin.csv (every 5th sample, t <= 6 s; heights named by
+    mpsfem/reference/kleefsman2005_marin.csv (every 5th sample, t <= 6 s; heights named by
     the gauge positions of SPHERIC Fig. 6, with the file's H1/H3 label swap undone: see its header)."""
     rows = reference_csv("kleefsman2005_marin.csv")
     head, data = rows[0], np.array(rows[1:], float)

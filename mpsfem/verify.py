@@ -13,15 +13,15 @@ from pathlib import Path
 
 import numpy as np
 
-from coupler.app.analysis import crossing_frequency
-from coupler.app.verify_row import row
+from mpsfem.analysis import crossing_frequency
+from mpsfem.verify_row import row
 
 
 
 
 def _run_scene(name, overrides=()):
     from coupler.runs.fluid import run_fluid
-    from coupler.app.scene import load_scene
+    from mpsfem.scene import load_scene
 
     sc = load_scene(name, overrides)
     out = Path(tempfile.mkdtemp(prefix=f"mpsfem-verify-{name}-"))
@@ -78,7 +78,7 @@ def case_hydrostatic_3d():
 
 def _hydrostatic_rows(case, scene):
     sc, path, res = _run_scene(scene, ["scene.t_end=1.1", "output.frames=false"])
-    from coupler.app.analysis import probe_series
+    from mpsfem.analysis import probe_series
 
     t, p = probe_series(path, "bottom")
     sel = (t >= 1.0) & (t <= 1.1)
@@ -98,7 +98,7 @@ def _hydrostatic_rows(case, scene):
 
 def _front(scene, overrides=()):
     """(scene, T, Z, T at which the front reaches the far wall) of a dam-break run."""
-    from coupler.app.analysis import front_history
+    from mpsfem.analysis import front_history
 
     sc, path, res = _run_scene(scene, overrides)
     a = sc["fluid"]["regions"][0]["box"][1][0] - sc["tank"]["interior"][0][0]
@@ -130,7 +130,7 @@ def _front_rows(case, scene, ref_sets, overrides=(), front=None):
 
 def case_dam_break():
     """Martin & Moyce (1952) surge front, position and speed for T in [1.5, 3.5]."""
-    from coupler.app.analysis import martin_moyce
+    from mpsfem.analysis import martin_moyce
 
     return _front_rows("dam_break", "dam_break", martin_moyce())
 
@@ -144,7 +144,7 @@ def case_dam_break_ko():
     Martin & Moyce sets (1.37), so it cannot serve as a pass/fail reference
     together with them; docs/validation.md lists the comparison with it.
     """
-    from coupler.app.analysis import martin_moyce
+    from mpsfem.analysis import martin_moyce
 
     return _front_rows("dam_break_ko", "dam_break_ko", martin_moyce())
 
@@ -157,7 +157,7 @@ def case_dam_break_3d(spacing=DAM_BREAK_3D_SPACING, case="dam_break_3d"):
     (fluid.viscosity = 0: the walls act on the fluid through the pressure only), against the 2D
     scene at the same spacing and viscosity (front Z(T) within 3 % for T in [1.5, 3.5]) and, as
     ``dam_break``, against Martin & Moyce (1952)."""
-    from coupler.app.analysis import martin_moyce
+    from mpsfem.analysis import martin_moyce
 
     over = [f"fluid.spacing={spacing}", "fluid.viscosity=0.0"]
     sc3, T3, Z3, hit3 = front3 = _front("dam_break_3d", over)
@@ -216,7 +216,7 @@ def case_operators_3d():
 
 
 # --------------------------------------------------------------------------- Kleefsman et al. (2005)
-# Measured MARIN series (coupler/app/reference/kleefsman2005_marin.csv). Arrival levels: a front counts as
+# Measured MARIN series (mpsfem/reference/kleefsman2005_marin.csv). Arrival levels: a front counts as
 # arrived at a height gauge when it reads KLEEFSMAN_FRONT_LEVEL (one particle at the coarse 0.05 m spacing,
 # two at 0.025 m), at P1 when it reads KLEEFSMAN_IMPACT_LEVEL (the record's noise is about 20 Pa rms).
 KLEEFSMAN_FRONT_LEVEL = 0.05   # m
@@ -227,7 +227,7 @@ KLEEFSMAN_DEPTH = 0.55  # m, the initial water depth: the scale of the height er
 def kleefsman_rows(case, path, t_end, plateau, tol):
     """Rows of a kleefsman_box_3d run (results.h5 at ``path``, run to ``t_end``) against the MARIN record.
 
-    Heights are read from the particle frames (coupler.app.analysis.gauge_height: the top of the water
+    Heights are read from the particle frames (mpsfem.analysis.gauge_height: the top of the water
     column standing on the floor within one spacing of the gauge line). Compared, each with its own
     tolerance in ``tol``:
 
@@ -244,7 +244,7 @@ def kleefsman_rows(case, path, t_end, plateau, tol):
     The record's time zero is the start of the record, about the gate release; the gate's opening
     time is not modelled (the column is released at once).
     """
-    from coupler.app import analysis as A
+    from mpsfem import analysis as A
 
     ref = A.kleefsman_reference()
     t, h = A.height_history(path)
@@ -320,7 +320,7 @@ CASES = {
 
 # --------------------------------------------------------------------------- structure cases
 def _run_structure_scene(name, overrides=()):
-    from coupler.app.scene import load_scene
+    from mpsfem.scene import load_scene
     from coupler.runs.structure import run_structure
 
     sc = load_scene(name, overrides)
@@ -422,7 +422,7 @@ STRUCTURE_CASES = {
 }
 CASES.update(STRUCTURE_CASES)
 
-from coupler.app.verify_coupled import COUPLED_CASES  # noqa: E402
+from mpsfem.verify_coupled import COUPLED_CASES  # noqa: E402
 
 CASES.update(COUPLED_CASES)
 

@@ -34,7 +34,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from coupler.app.results import (ResultsError, frame_index, open_results, probe_data, results_path, scene_from,
+from mpsfem.results import (ResultsError, frame_index, open_results, probe_data, results_path, scene_from,
                                  structure_series)
 from coupler.io.xdmf import bending_moment, reference_line, xyz
 

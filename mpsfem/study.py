@@ -5,7 +5,7 @@ overrides); each is ``mpsfem run SCENE --out DIR/run_XX --set ... --quiet`` in i
 process, up to ``--jobs`` at a time. For each run the study records its status, its wall
 time (``wall_time`` of its results.h5: the run itself; ``process_s``: the whole process,
 start-up and imports included) and accuracy figures chosen by the kind of scene
-(:func:`coupler.app.analysis.scene_kind`):
+(:func:`mpsfem.analysis.scene_kind`):
 
 * dam break: worst front-position error and front-speed error for T in [1.5, 3.5], against
   Martin & Moyce (1952) (``--reference data``) or the finest run;
@@ -26,7 +26,7 @@ scene (to measure a sweep again, e.g. against another reference, without running
 
 Writes ``DIR/study.csv``, ``DIR/study.md`` (the Markdown table, also printed) and
 ``DIR/pareto.png`` (error against wall time, the Pareto front highlighted; needs matplotlib),
-through :mod:`coupler.app.study_report`.
+through :mod:`mpsfem.study_report`.
 """
 from __future__ import annotations
 
@@ -41,9 +41,9 @@ import time
 
 import numpy as np
 
-from coupler.app import analysis
-from coupler.app.scene import SceneError, load_scene
-from coupler.app.study_report import HEADLINE, convergence_orders, data_description, markdown, write_csv, write_pareto
+from mpsfem import analysis
+from mpsfem.scene import SceneError, load_scene
+from mpsfem.study_report import HEADLINE, convergence_orders, data_description, markdown, write_csv, write_pareto
 
 REFERENCES = ("finest", "data")
 
@@ -186,7 +186,7 @@ def reusable(folder: Path, sc: dict) -> bool:
 
     import h5py
 
-    from coupler.app.scene import to_toml
+    from mpsfem.scene import to_toml
 
     try:
         with h5py.File(folder / "results.h5", "r", locking=False) as f:
@@ -221,7 +221,7 @@ def read_run(run: Run, h5: Path) -> str | None:
 
 
 def execute(scene: str, run: Run, out: Path, timeout=None, reuse: bool = False, jobs: int = 1) -> Run:
-    """Run one point of the sweep as ``python -m coupler.app.cli run ...`` and read its results
+    """Run one point of the sweep as ``python -m mpsfem.cli run ...`` and read its results
     (``reuse``: keep a completed run of the same scene already in its folder)."""
     folder = out / run.name
     run.folder = folder
@@ -229,7 +229,7 @@ def execute(scene: str, run: Run, out: Path, timeout=None, reuse: bool = False, 
         read_run(run, folder / "results.h5")
         run.status, run.reused = "completed", True
         return run
-    cmd = [sys.executable, "-m", "coupler.app.cli", "run", scene, "--out", str(folder), "--quiet"]
+    cmd = [sys.executable, "-m", "mpsfem.cli", "run", scene, "--out", str(folder), "--quiet"]
     for ov in run.overrides:
         cmd += ["--set", ov]
     t0 = time.perf_counter()

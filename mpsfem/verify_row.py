@@ -1,7 +1,7 @@
 """One row of a ``mpsfem verify`` table: a reference against a computed value, with its tolerance.
 
-Shared by the fluid and structure cases (coupler/app/verify.py) and the coupled ones
-(coupler/app/verify_coupled.py), which verify.py gathers: neither imports the other's cases back.
+Shared by the fluid and structure cases (mpsfem/verify.py) and the coupled ones
+(mpsfem/verify_coupled.py), which verify.py gathers: neither imports the other's cases back.
 """
 from __future__ import annotations
 

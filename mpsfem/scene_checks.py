@@ -1,6 +1,6 @@
 """Scene checks that span keys: geometry, placement, sizes and time-step limits of a resolved scene.
 
-Called by :func:`coupler.app.scene.resolve` once every key has its type and default; each
+Called by :func:`mpsfem.scene.resolve` once every key has its type and default; each
 raises :class:`~adapters.base.SceneError` naming the dotted key to change.
 """
 from __future__ import annotations
@@ -320,6 +320,19 @@ def _check_adapters(sc: dict) -> None:
             raise SceneError(f"{role}.adapter", f"\"{name}\" {reason}")
 
 
+def particle_domain(sc: dict) -> tuple[list, list]:
+    """The box the fluid solver keeps its particles in (``fluid.domain``): the tank interior and
+    ceil(re_ratio) wall layers around it, with half the tank's height above an open top. Its height
+    is the H of the auto time step (fluid_mps/timestep.py)."""
+    fl, (tlo, thi) = sc["fluid"], sc["tank"]["interior"]
+    pad = math.ceil(fl["re_ratio"]) * fl["spacing"]
+    dlo = [tlo[d] - pad for d in range(len(tlo))]
+    dhi = [thi[d] + pad for d in range(len(thi))]
+    if sc["tank"]["open_top"]:
+        dhi[-1] = thi[-1] + 0.5 * (thi[-1] - tlo[-1])
+    return dlo, dhi
+
+
 def _check_consistency(sc: dict) -> None:
     _check_adapters(sc)
     dim = sc["scene"]["dim"]
@@ -373,17 +386,13 @@ def _check_consistency(sc: dict) -> None:
                              f"{r['box']} is not inside the tank interior {sc['tank']['interior']}")
         if min(hi[d] - lo[d] for d in range(dim)) < l0 - tol:
             raise SceneError(f"fluid.regions.{i}.box", f"is thinner than one particle spacing ({l0} m)")
-    layers = math.ceil(fl["re_ratio"])
     for i, w in enumerate(sc["walls"]):
         lo, hi = w["box"]
         if min(hi[d] - lo[d] for d in range(dim)) < l0 - tol:
             raise SceneError(f"walls.{i}.box", f"is thinner than one particle spacing ({l0} m)")
     _check_fluid_left(sc)
     _check_structures_dry(sc)
-    dlo = [tlo[d] - layers * l0 for d in range(dim)]
-    dhi = [thi[d] + layers * l0 for d in range(dim)]
-    if sc["tank"]["open_top"]:
-        dhi[-1] = thi[-1] + 0.5 * (thi[-1] - tlo[-1])
+    dlo, dhi = particle_domain(sc)
     for i, pr in enumerate(sc["probes"]):
         x = pr["position"]
         if not all(dlo[d] - tol <= x[d] <= dhi[d] + tol for d in range(dim)):

@@ -2,14 +2,14 @@
 
 :data:`SCHEMA` holds the tables (``[scene]``, ``[fluid]``, ...), :data:`ARRAYS` the arrays of
 tables (``[[fluid.regions]]``, ``[[walls]]``, ...). ``docs/scenes.md`` is generated from them
-(:func:`markdown`; ``python -m coupler.app.scene > docs/scenes.md``), so the documentation cannot
+(:func:`markdown`; ``python -m mpsfem.scene > docs/scenes.md``), so the documentation cannot
 drift from the code. Choices and defaults come from the code that implements them where the
 schema may import it: the PPE solvers of fluid_mps, the coupling schemes and accelerators, the
 adapters of adapters.registry (with those of third-party entry points, looked up when a scene is
 checked), the defaults of :class:`fluid_mps.MPSParameters`. structure_fem's are written out in
 :data:`BEAM`, :data:`SOLVER`, :data:`GEOMETRIES` and :data:`RAYLEIGH_STIFFNESS` (a fluid-only run
 never imports structure_fem) and tests/app/test_scene_spec.py holds them equal to the code's.
-coupler/app/scene.py checks a scene against the schema; adapters/spec.py holds the typed sections
+mpsfem/scene.py checks a scene against the schema; adapters/spec.py holds the typed sections
 it resolves into.
 """
 from __future__ import annotations
@@ -20,7 +20,7 @@ from dataclasses import MISSING, dataclass, fields
 from typing import Any
 
 from adapters.registry import adapters as _registered
-from coupler.app.scene_checks import MAX_STEPS, MIN_DT, NOT_IN_SCENES
+from mpsfem.scene_checks import MAX_STEPS, MIN_DT, NOT_IN_SCENES
 from coupler.schemes.settings import ACCELERATORS, SCHEMES
 from fluid_mps import MPSParameters
 from fluid_mps.ppe import PPESolver
@@ -502,8 +502,8 @@ def markdown() -> str:
     """The reference of every scene key (docs/scenes.md is this text)."""
     out = ["# Scene files", "",
            "A scene is a TOML file (or the name of a built-in scene, see `mpsfem scenes`).",
-           "Every key, its unit, default and meaning, generated from `coupler/app/schema.py`",
-           "(`python -m coupler.app.scene > docs/scenes.md`). Keys marked *required* have no default.",
+           "Every key, its unit, default and meaning, generated from `mpsfem/schema.py`",
+           "(`python -m mpsfem.scene > docs/scenes.md`). Keys marked *required* have no default.",
            "Override any key on the command line by its dotted path:",
            "`mpsfem run dam_break --set fluid.spacing=0.004 --set scene.t_end=0.5`;",
            "a number indexes an array of tables (`--set probes.0.position=[0.5,0.0]`).", ""]

@@ -34,7 +34,7 @@ from pathlib import Path
 import sys
 
 from coupler.io.output import OutputError, check_out_folder
-from coupler.app.scene import SceneError, builtin_scenes, load, parse_toml, read_scene_text, restart_scene
+from mpsfem.scene import SceneError, builtin_scenes, load, parse_toml, read_scene_text, restart_scene
 
 EXIT_SCENE = 2
 EXIT_DIVERGED = 3
@@ -488,7 +488,7 @@ def _validate(args) -> int:
     n_fluid = int((kind == 0).sum())
     print(f"{info.name}: valid; {len(pos)} particles ({n_fluid} fluid), "
           f"t_end {info.t_end} s, spacing {fl.spacing} m")
-    from coupler.app.scene_checks import MEMORY_FRACTION, available_memory, memory_estimate
+    from mpsfem.scene_checks import MEMORY_FRACTION, available_memory, memory_estimate
 
     from fluid_mps.geometry import lattice_interior
 
@@ -526,7 +526,7 @@ def _validate(args) -> int:
 
 
 def _verify(args) -> int:
-    from coupler.app import verify
+    from mpsfem import verify
 
     if args.list:
         for name, (_, doc) in verify.CASES.items():
@@ -546,8 +546,8 @@ def _verify(args) -> int:
 
 
 def _plot(args) -> int:
-    from coupler.app.plots import have_matplotlib, parse_times, plot_run
-    from coupler.app.results import ResultsError
+    from mpsfem.plots import have_matplotlib, parse_times, plot_run
+    from mpsfem.results import ResultsError
 
     if not have_matplotlib():
         print("mpsfem plot: matplotlib is not installed (pip install 'mpsfem[plot]' or pip install matplotlib)",
@@ -563,7 +563,7 @@ def _plot(args) -> int:
 
 
 def _export(args) -> int:
-    from coupler.app.export import ExportError, export_run
+    from mpsfem.export import ExportError, export_run
 
     vtk, csv_ = (args.vtk, args.csv) if (args.vtk or args.csv) else (True, True)
     try:
@@ -586,7 +586,7 @@ def _report_files(command: str, files, notes) -> int:
 def _study(args) -> int:
     import shlex
 
-    from coupler.app.study import StudyError, parse_vary, run_study
+    from mpsfem.study import StudyError, parse_vary, run_study
 
     try:
         varies = [parse_vary(v) for v in args.vary]

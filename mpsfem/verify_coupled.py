@@ -17,7 +17,7 @@ import numpy as np
 
 
 def walhorn_reference():
-    path = resources.files("coupler.app") / "reference" / "walhorn2005_meduri_ryzhakov.tsv"
+    path = resources.files("mpsfem") / "reference" / "walhorn2005_meduri_ryzhakov.tsv"
     data = np.loadtxt(str(path), comments="#", skiprows=4)
     return data[:, 0], data[:, 1], data[:, 2]
 
@@ -41,8 +41,8 @@ def case_walhorn_obstacle(overrides=()):
     import h5py
 
     from coupler.runs.coupled import run_coupled
-    from coupler.app.scene import load_scene
-    from coupler.app.verify_row import row
+    from mpsfem.scene import load_scene
+    from mpsfem.verify_row import row
 
     sc = load_scene("walhorn_obstacle", overrides)
     out = Path(tempfile.mkdtemp(prefix="mpsfem-verify-walhorn-"))
@@ -92,7 +92,7 @@ def walhorn_3d_histories(spacing=0.004, across=4, t_end=0.3):
     import h5py
 
     from coupler.runs.coupled import run_coupled
-    from coupler.app.scene import load_scene
+    from mpsfem.scene import load_scene
 
     w = across * spacing
     common = [f"fluid.spacing={spacing}", "fluid.viscosity=0.0", f"scene.t_end={t_end}", "output.frames=false"]
@@ -137,7 +137,7 @@ def walhorn_3d_rows(case, spacing, across, t_end=0.3, shift=True):
     the worst difference sits on the steep rise (about 1 mm/ms) and is about 10 % with 4 particles across; it
     shrinks as the tank widens (the delay is the side walls', docs/validation.md): ``shift=False`` holds the
     unshifted histories within 5 % of the 2D peak instead."""
-    from coupler.app.verify_row import row
+    from mpsfem.verify_row import row
 
     t2, d2, t3, d3 = walhorn_3d_histories(spacing, across, t_end)
     peak2, peak3 = float(d2.max()), float(d3.max())
@@ -209,7 +209,7 @@ ONE_SIDED_CASES = {
 
 def one_sided_plate_scene(layers=3, scheme="implicit", overrides=()):
     """A cantilever plate clamped on the floor, 0.5 m of still water on its left, dry on its right."""
-    from coupler.app.scene import apply_override, parse_toml, resolve
+    from mpsfem.scene import apply_override, parse_toml, resolve
 
     h = layers * 0.02
     raw = parse_toml(ONE_SIDED_PLATE, "one_sided_plate")
@@ -279,7 +279,7 @@ def one_sided_summary(r) -> dict:
 
 def case_one_sided_plate(overrides=()):
     """Plate wet on one side, 3 layers, implicit: settled load, tip and wet-face pressure vs hydrostatics."""
-    from coupler.app.verify_row import row
+    from mpsfem.verify_row import row
 
     r = one_sided_summary(one_sided_plate(3, "implicit", tuple(overrides)))
     case = "one_sided_plate"

@@ -1,7 +1,7 @@
 """Scene files: TOML in, a validated and fully defaulted scene out.
 
-Every key is declared once in :data:`coupler.app.schema.SCHEMA` with its type, default, unit and
-meaning; ``docs/scenes.md`` is generated from it (``python -m coupler.app.scene``) so the
+Every key is declared once in :data:`mpsfem.schema.SCHEMA` with its type, default, unit and
+meaning; ``docs/scenes.md`` is generated from it (``python -m mpsfem.scene``) so the
 documentation cannot drift from the code. :func:`resolve` checks a raw TOML table against the
 schema and fills in every default (the resolved table: plain data, what ``--set`` edits by dotted
 path and what results.h5 stores as TOML); :func:`load` turns it into the typed
@@ -22,7 +22,9 @@ from typing import Any
 from adapters.base import SceneError  # noqa: F401 (the scene errors are the adapters' own)
 from adapters.spec import Scene, scene_toml
 
-from .scene_checks import _check_consistency, _check_plain_name, _check_plate, _check_structure, shown
+from fluid_mps.timestep import auto_dt, domain_height, reference_speed
+
+from .scene_checks import _check_consistency, _check_plain_name, _check_plate, _check_structure, particle_domain, shown
 from .schema import (ARRAYS, BOX_DOC, LOAD_KEYS, OPTIONAL, PLATE_LOAD_KEYS, REQUIRED, REQUIRED_SECTIONS,  # noqa: F401
                      SCHEMA, Key, dim_default, markdown)
 
@@ -30,7 +32,7 @@ from .schema import (ARRAYS, BOX_DOC, LOAD_KEYS, OPTIONAL, PLATE_LOAD_KEYS, REQU
 # --------------------------------------------------------------------------- loading
 def builtin_scenes() -> dict[str, Path]:
     """Built-in scene name -> path of its TOML file inside the package."""
-    folder = resources.files("coupler.app") / "scenes"
+    folder = resources.files("mpsfem") / "scenes"
     out = {}
     for entry in folder.iterdir():
         if entry.name.endswith(".toml"):
@@ -325,13 +327,22 @@ def _resolve_structures(raw: dict, sc: dict, dim: int) -> None:
         raise SceneError("structure.adapter", "\"plate\" is the 3D plate: it needs scene.dim = 3")
 
 
+def initial_auto_dt(sc: dict) -> float:
+    """The fluid's ``dt = "auto"`` at t = 0 (fluid at rest): :func:`fluid_mps.timestep.auto_dt` with
+    H the height of the particle domain, the step MPSSolver.stable_dt takes first (docs/method.md,
+    "The time step"). A coupled scene fixes its fluid.dt to it, since its window k dt_f is fixed."""
+    fl = sc["fluid"]
+    u_ref = reference_speed(fl["gravity"], domain_height(particle_domain(sc)))
+    return auto_dt(fl["spacing"], fl["courant"], 0.0, u_ref, fl["viscosity"])
+
+
 def _resolve_coupling(raw: dict, sc: dict, dim: int) -> None:
     """Fill ``[coupling]`` of a scene with fluid and structures; tie the two time steps.
 
     structure.dt = k fluid.dt (docs/method.md, eqs. 15-16): when both are given they must
     agree; when one is omitted (fluid.dt = "auto" counts as omitted) it is derived
-    from the other; when both are, fluid.dt is the Courant step of the initial state
-    (courant l0 / sqrt(2 g H)) and structure.dt = k times it.
+    from the other; when both are, fluid.dt is :func:`initial_auto_dt` (the solver's auto step at
+    t = 0) and structure.dt = k times it.
     """
     coupled = "fluid" in sc and bool(sc.get("structures"))
     if "coupling" in raw and not coupled:
@@ -356,14 +367,7 @@ def _resolve_coupling(raw: dict, sc: dict, dim: int) -> None:
     elif have_f:
         st["dt"] = k * fl["dt"]
     else:
-        g = math.sqrt(sum(v * v for v in fl["gravity"]))
-        tlo = sc["tank"]["interior"][0]
-        height = max(r["box"][1][-1] for r in fl["regions"]) - tlo[-1]
-        u_ref = math.sqrt(2 * g * height) if g > 0 else 1.0
-        dt_f = fl["courant"] * fl["spacing"] / u_ref
-        if fl["viscosity"] > 0:
-            dt_f = min(dt_f, 0.2 * fl["spacing"] ** 2 / fl["viscosity"])
-        fl["dt"] = float(f"{dt_f:.3g}")
+        fl["dt"] = initial_auto_dt(sc)
         st["dt"] = k * fl["dt"]
     if st["static"]:
         raise SceneError("structure.static", "a coupled run is dynamic (static = true is for structure-only scenes)")

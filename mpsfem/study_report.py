@@ -1,7 +1,7 @@
-"""The report of ``mpsfem study`` (:mod:`coupler.app.study`): ``study.csv``, the Markdown table
+"""The report of ``mpsfem study`` (:mod:`mpsfem.study`): ``study.csv``, the Markdown table
 ``study.md``, the observed convergence order between consecutive resolutions and ``pareto.png``
 (error against wall time, the Pareto front highlighted; needs matplotlib). Reads the measured
-:class:`coupler.app.study.Run` rows; runs nothing.
+:class:`mpsfem.study.Run` rows; runs nothing.
 """
 from __future__ import annotations
 
