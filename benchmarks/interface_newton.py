@@ -20,6 +20,7 @@ import tempfile
 import numpy as np
 
 import coupler.schemes.coupling as S
+from coupler.schemes.implicit import Implicit
 from coupler.runs.coupled import run_coupled
 from mpsfem.scene import load_scene
 
@@ -38,15 +39,17 @@ def main(argv=None):
     ap.add_argument("--set", action="append", default=[])
     ap.add_argument("--newton", type=int, default=6)
     a = ap.parse_args(argv)
-    orig = S.Coupling._implicit_window
+    orig = Implicit.window
     done = []
 
-    def at_window(self, w, t, dt):
+    def at_window(scheme, w, t, dt):
+        self = scheme.c  # the Coupling the implicit scheme steps
         start = self.kin
-        out = orig(self, w, t, dt)
+        out = orig(scheme, w, t, dt)
         if w != a.window:
             return out
-        print(f"window {w} (t = {t + dt:.4g} s): the coupling took {out[2]} iterations to residual {out[3]:.3g}")
+        print(f"window {w} (t = {t + dt:.4g} s): the coupling took {out.iterations} iterations to residual "
+              f"{out.residual:.3g}")
 
         def fs(d):  # restore_state: the fluid replays the decisions of the window's first iteration
             self.fluid.restore_state()
@@ -73,7 +76,7 @@ def main(argv=None):
         done.append(w)
         raise _Done
 
-    S.Coupling._implicit_window = at_window
+    Implicit.window = at_window
     with tempfile.TemporaryDirectory() as out:
         try:
             res = run_coupled(load_scene(a.scene, DEFAULT + a.set + ["output.frames=false",
