@@ -106,6 +106,74 @@ def _enc(obj, classes: dict, depth: int):
     return {_T: "obj", "class": name, "attrs": {k: _enc(v, classes, depth + 1) for k, v in attrs.items()}}
 
 
+def _dec_array(obj, classes: dict, depth: int):
+    """An ndarray from its tagged form, after checking its shape and byte count agree."""
+    dt = _parse_dtype(obj["dtype"])
+    shape, data = obj["shape"], obj["data"]
+    if not isinstance(shape, list) or len(shape) > 32 or not all(
+            isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in shape):
+        raise StateError(f"bad array shape {shape!r:.60}")
+    if not isinstance(data, bytes) or len(data) != math.prod(shape) * dt.itemsize:
+        raise StateError(f"array data does not match shape {shape} of {dt.str}")
+    if dt.kind == "b" and data.strip(b"\x00\x01"):
+        raise StateError("bool array data must contain only bytes 0 and 1")
+    return np.frombuffer(data, dtype=dt).reshape(shape).copy()
+
+
+def _dec_scalar(obj, classes: dict, depth: int):
+    """A numpy scalar from its tagged form."""
+    dt = _parse_dtype(obj["dtype"])
+    if not isinstance(obj["data"], bytes) or len(obj["data"]) != dt.itemsize:
+        raise StateError(f"numpy scalar data does not match {dt.str}")
+    return np.frombuffer(obj["data"], dtype=dt)[0]
+
+
+def _dec_tuple(obj, classes: dict, depth: int):
+    return tuple(_dec(v, classes, depth + 1) for v in obj["items"])
+
+
+def _dec_map(obj, classes: dict, depth: int):
+    """A dict with non-string keys from its list of [key, value] entries; unhashable keys refused."""
+    out = {}
+    for i, item in enumerate(obj["items"]):
+        if not isinstance(item, list) or len(item) != 2:
+            raise StateError("bad map entry in a state")
+        k = _dec(item[0], classes, depth + 1)
+        try:  # a list, map or array key, also one inside a tuple ([[1]] as a tuple: a TypeError before)
+            hash(k)
+        except TypeError:
+            held = " holding a list, map or array" if isinstance(k, tuple) else ""
+            raise StateError(f"unhashable map key (a {type(k).__name__}{held}) in entry {i} of a map "
+                             "in a state") from None
+        out[k] = _dec(item[1], classes, depth + 1)
+    return out
+
+
+def _dec_object(obj, classes: dict, depth: int):
+    """An instance of an allowed class, built without calling its __init__, its attributes decoded."""
+    name = obj["class"]
+    cls = classes.get(name) if isinstance(name, str) else None
+    if cls is None:
+        raise StateError(f"class {name!r:.80} is not one this state may contain "
+                         f"(allowed: {', '.join(sorted(classes)) or 'none'})")
+    inst = object.__new__(cls)
+    for k, v in obj["attrs"].items():
+        if not k.isidentifier() or k.startswith("__"):
+            raise StateError(f"bad attribute name {k!r:.40} for {name}")
+        inst.__dict__[k] = _dec(v, classes, depth + 1)
+    return inst
+
+
+# tag -> (the exact keys of its dict, the type one of them must have or None, the decoder)
+_TAGGED = {
+    "nd": ({_T, "dtype", "shape", "data"}, None, _dec_array),
+    "np": ({_T, "dtype", "data"}, None, _dec_scalar),
+    "tuple": ({_T, "items"}, ("items", list), _dec_tuple),
+    "map": ({_T, "items"}, ("items", list), _dec_map),
+    "obj": ({_T, "class", "attrs"}, ("attrs", dict), _dec_object),
+}
+
+
 def _dec(obj, classes: dict, depth: int):
     if depth > MAX_DEPTH:
         raise StateError(f"state nested deeper than {MAX_DEPTH} levels")
@@ -118,51 +186,11 @@ def _dec(obj, classes: dict, depth: int):
     tag = obj.get(_T)
     if tag is None:
         return {k: _dec(v, classes, depth + 1) for k, v in obj.items()}
-    keys = set(obj)
-    if tag == "nd" and keys == {_T, "dtype", "shape", "data"}:
-        dt = _parse_dtype(obj["dtype"])
-        shape, data = obj["shape"], obj["data"]
-        if not isinstance(shape, list) or len(shape) > 32 or not all(
-                isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in shape):
-            raise StateError(f"bad array shape {shape!r:.60}")
-        if not isinstance(data, bytes) or len(data) != math.prod(shape) * dt.itemsize:
-            raise StateError(f"array data does not match shape {shape} of {dt.str}")
-        if dt.kind == "b" and data.strip(b"\x00\x01"):
-            raise StateError("bool array data must contain only bytes 0 and 1")
-        return np.frombuffer(data, dtype=dt).reshape(shape).copy()
-    if tag == "np" and keys == {_T, "dtype", "data"}:
-        dt = _parse_dtype(obj["dtype"])
-        if not isinstance(obj["data"], bytes) or len(obj["data"]) != dt.itemsize:
-            raise StateError(f"numpy scalar data does not match {dt.str}")
-        return np.frombuffer(obj["data"], dtype=dt)[0]
-    if tag == "tuple" and keys == {_T, "items"} and isinstance(obj["items"], list):
-        return tuple(_dec(v, classes, depth + 1) for v in obj["items"])
-    if tag == "map" and keys == {_T, "items"} and isinstance(obj["items"], list):
-        out = {}
-        for i, item in enumerate(obj["items"]):
-            if not isinstance(item, list) or len(item) != 2:
-                raise StateError("bad map entry in a state")
-            k = _dec(item[0], classes, depth + 1)
-            try:  # a list, map or array key, also one inside a tuple ([[1]] as a tuple: a TypeError before)
-                hash(k)
-            except TypeError:
-                held = " holding a list, map or array" if isinstance(k, tuple) else ""
-                raise StateError(f"unhashable map key (a {type(k).__name__}{held}) in entry {i} of a map "
-                                 "in a state") from None
-            out[k] = _dec(item[1], classes, depth + 1)
-        return out
-    if tag == "obj" and keys == {_T, "class", "attrs"} and isinstance(obj["attrs"], dict):
-        name = obj["class"]
-        cls = classes.get(name) if isinstance(name, str) else None
-        if cls is None:
-            raise StateError(f"class {name!r:.80} is not one this state may contain "
-                             f"(allowed: {', '.join(sorted(classes)) or 'none'})")
-        inst = object.__new__(cls)
-        for k, v in obj["attrs"].items():
-            if not k.isidentifier() or k.startswith("__"):
-                raise StateError(f"bad attribute name {k!r:.40} for {name}")
-            inst.__dict__[k] = _dec(v, classes, depth + 1)
-        return inst
+    entry = _TAGGED.get(tag) if isinstance(tag, str) else None
+    if entry is not None:
+        keys, typed, decode = entry
+        if set(obj) == keys and (typed is None or isinstance(obj[typed[0]], typed[1])):
+            return decode(obj, classes, depth)
     raise StateError(f"unknown or malformed tagged value {str(tag)[:40]!r} in a state")
 
 
@@ -235,42 +263,42 @@ def loads(data, classes=(), what: str = "state"):
         raise StateError(f"{what}: nested too deeply") from None
 
 
-def check_like(template, value, path: str = "state") -> None:
-    """Refuse ``value`` unless it has the structure of ``template``: the same class for objects
-    (and every attribute the template has), the same keys for str-keyed dicts, the
-    same dtype and number of dimensions for arrays, the same type for scalars. Where the template
-    holds None (e.g. a cache not built yet) any value is accepted."""
-    if template is None:
-        return
-    if isinstance(template, np.ndarray):
-        if not isinstance(value, np.ndarray) or value.dtype != template.dtype or value.ndim != template.ndim:
-            got = f"array {value.dtype} {value.ndim}-d" if isinstance(value, np.ndarray) else type(value).__name__
-            raise StateError(f"{path}: expected a {template.ndim}-d {template.dtype} array, got {got}")
-        return
-    if isinstance(template, (bool, int, float, str, bytes, np.generic)):
-        ok = type(value) is type(template) or (isinstance(template, float) and type(value) is int)
-        if not ok:
-            raise StateError(f"{path}: expected {type(template).__name__}, got {type(value).__name__}")
-        return
-    if isinstance(template, (list, tuple)):
-        if type(value) is not type(template):
-            raise StateError(f"{path}: expected {type(template).__name__}, got {type(value).__name__}")
-        if isinstance(template, tuple) and len(template) == len(value):
-            for i, (a, b) in enumerate(zip(template, value)):
-                check_like(a, b, f"{path}[{i}]")
-        elif template and all(type(t) is type(template[0]) for t in template):
-            for i, b in enumerate(value):
-                check_like(template[0], b, f"{path}[{i}]")
-        return
-    if isinstance(template, dict):
-        if not isinstance(value, dict):
-            raise StateError(f"{path}: expected a map, got {type(value).__name__}")
-        if all(isinstance(k, str) for k in template) and set(value) != set(template):
-            raise StateError(f"{path}: keys {sorted(map(str, value))[:8]} differ from {sorted(template)[:8]}")
-        for k, t in template.items():
-            if k in value:
-                check_like(t, value[k], f"{path}.{k}")
-        return
+def _like_array(template, value, path: str) -> None:
+    if not isinstance(value, np.ndarray) or value.dtype != template.dtype or value.ndim != template.ndim:
+        got = f"array {value.dtype} {value.ndim}-d" if isinstance(value, np.ndarray) else type(value).__name__
+        raise StateError(f"{path}: expected a {template.ndim}-d {template.dtype} array, got {got}")
+
+
+def _like_scalar(template, value, path: str) -> None:
+    ok = type(value) is type(template) or (isinstance(template, float) and type(value) is int)
+    if not ok:
+        raise StateError(f"{path}: expected {type(template).__name__}, got {type(value).__name__}")
+
+
+def _like_sequence(template, value, path: str) -> None:
+    """A tuple of the template's length item by item; a list (or other tuple) of one item type against
+    the template's first item."""
+    if type(value) is not type(template):
+        raise StateError(f"{path}: expected {type(template).__name__}, got {type(value).__name__}")
+    if isinstance(template, tuple) and len(template) == len(value):
+        for i, (a, b) in enumerate(zip(template, value)):
+            check_like(a, b, f"{path}[{i}]")
+    elif template and all(type(t) is type(template[0]) for t in template):
+        for i, b in enumerate(value):
+            check_like(template[0], b, f"{path}[{i}]")
+
+
+def _like_dict(template, value, path: str) -> None:
+    if not isinstance(value, dict):
+        raise StateError(f"{path}: expected a map, got {type(value).__name__}")
+    if all(isinstance(k, str) for k in template) and set(value) != set(template):
+        raise StateError(f"{path}: keys {sorted(map(str, value))[:8]} differ from {sorted(template)[:8]}")
+    for k, t in template.items():
+        if k in value:
+            check_like(t, value[k], f"{path}.{k}")
+
+
+def _like_object(template, value, path: str) -> None:
     if type(value) is not type(template):
         raise StateError(f"{path}: expected a {_class_name(type(template))}, got {type(value).__name__}")
     ta, va = vars(template), vars(value)
@@ -279,3 +307,22 @@ def check_like(template, value, path: str = "state") -> None:
         raise StateError(f"{path}: attributes {sorted(missing)[:6]} of a {type(template).__name__} missing")
     for k, t in ta.items():
         check_like(t, va[k], f"{path}.{k}")
+
+
+def check_like(template, value, path: str = "state") -> None:
+    """Refuse ``value`` unless it has the structure of ``template``: the same class for objects
+    (and every attribute the template has), the same keys for str-keyed dicts, the
+    same dtype and number of dimensions for arrays, the same type for scalars. Where the template
+    holds None (e.g. a cache not built yet) any value is accepted."""
+    if template is None:
+        return
+    if isinstance(template, np.ndarray):
+        _like_array(template, value, path)
+    elif isinstance(template, (bool, int, float, str, bytes, np.generic)):
+        _like_scalar(template, value, path)
+    elif isinstance(template, (list, tuple)):
+        _like_sequence(template, value, path)
+    elif isinstance(template, dict):
+        _like_dict(template, value, path)
+    else:
+        _like_object(template, value, path)

@@ -82,55 +82,120 @@ def _header(**over):
     return msgpack.packb(m, use_bin_type=True)
 
 
+def _m_random(rng, base, seq):
+    return os.urandom(rng.randint(0, 300))
+
+
+def _m_truncated(rng, base, seq):
+    return base[:rng.randint(0, len(base) - 1)]
+
+
+def _m_flipped(rng, base, seq):
+    b = bytearray(base)
+    for _ in range(rng.randint(1, 8)):
+        i = rng.randrange(len(b))
+        b[i] ^= 1 << rng.randrange(8)
+    return bytes(b)
+
+
+def _m_inserted(rng, base, seq):
+    i = rng.randrange(len(base))
+    return base[:i] + os.urandom(rng.randint(1, 6)) + base[i:]
+
+
+def _m_bad_field(rng, base, seq):
+    field = rng.choice(["version", "sender", "kind", "window", "time", "seq", "body"])
+    value = rng.choice([None, True, -1, 2**64 - 1, -(2**63), "x" * 70, 1.5, float("nan"), [], {}, b"\x00", 7])
+    return _header(**{field: value})
+
+
+def _m_bad_kind(rng, base, seq):
+    return _header(kind=rng.choice(["explode", "", "HELLO", "advance\x00"]), version=rng.choice([1, 2, 0]))
+
+
+def _m_bad_array(rng, base, seq):
+    arr = {"__nd__": rng.choice([True, False, 1]), "dtype": rng.choice(["<f8", ">f8", "<c16", "O", "|b1"]),
+           "shape": rng.choice([[2], [-1], [2**40, 2**40], ["2"], [3, 3]]), "data": os.urandom(rng.randint(0, 40))}
+    return _header(kind="result", body={"x": arr})
+
+
+def _m_deep(rng, base, seq):
+    body = cur = {}
+    for _ in range(rng.randint(30, 200)):
+        cur["n"] = {}
+        cur = cur["n"]
+    try:
+        return _header(kind="result", body=body)
+    except Exception:
+        return b"\x81\xa1n" * 300
+
+
+def _m_ext(rng, base, seq):  # extension type, timestamp
+    ext = msgpack.ExtType(rng.randint(0, 10), b"xx") if rng.random() < 0.8 else msgpack.Timestamp(1, 2)
+    return _header(kind="result", body={"t": ext})
+
+
+def _m_huge_length(rng, base, seq):  # map32 / array32 / bin32 / str32 headers with no data
+    return rng.choice([b"\xdf\xff\xff\xff\xff", b"\xdd\xff\xff\xff\xff", b"\xc6\xff\xff\xff\xff",
+                       b"\xdb\x7f\xff\xff\xff"]) + os.urandom(rng.randint(0, 20))
+
+
+def _m_bad_seq(rng, base, seq):
+    return _header(seq=rng.choice([0, 10**6]), kind="heartbeat")
+
+
+def _m_int_keys(rng, base, seq):
+    return msgpack.packb({1: 2, "version": 1}, use_bin_type=True)
+
+
+def _m_trailing(rng, base, seq):
+    return msgpack.packb([1, 2, 3]) + b"trailing"
+
+
+def _m_valid_result(rng, base, seq):
+    return _header(kind="result", body={"data": {"x": list(range(rng.randint(0, 50)))}}, seq=seq)
+
+
+#: the payload makers of :func:`mutate`, drawn with equal chance (the last one is a valid result)
+MUTATIONS = [_m_random, _m_truncated, _m_flipped, _m_inserted, _m_bad_field, _m_bad_kind, _m_bad_array, _m_deep,
+             _m_ext, _m_huge_length, _m_bad_seq, _m_int_keys, _m_trailing, _m_valid_result]
+
+
 def mutate(rng, seq):
     """One malformed (or borderline) payload."""
-    r = rng.randrange(14)
+    r = rng.randrange(len(MUTATIONS))
     base = _valid(rng, seq=seq)
-    if r == 0:
-        return os.urandom(rng.randint(0, 300))
-    if r == 1:
-        return base[:rng.randint(0, len(base) - 1)]
-    if r == 2:
-        b = bytearray(base)
-        for _ in range(rng.randint(1, 8)):
-            i = rng.randrange(len(b))
-            b[i] ^= 1 << rng.randrange(8)
-        return bytes(b)
-    if r == 3:
-        i = rng.randrange(len(base))
-        return base[:i] + os.urandom(rng.randint(1, 6)) + base[i:]
-    if r == 4:
-        field = rng.choice(["version", "sender", "kind", "window", "time", "seq", "body"])
-        value = rng.choice([None, True, -1, 2**64 - 1, -(2**63), "x" * 70, 1.5, float("nan"), [], {}, b"\x00", 7])
-        return _header(**{field: value})
-    if r == 5:
-        return _header(kind=rng.choice(["explode", "", "HELLO", "advance\x00"]), version=rng.choice([1, 2, 0]))
-    if r == 6:  # bad arrays
-        arr = {"__nd__": rng.choice([True, False, 1]), "dtype": rng.choice(["<f8", ">f8", "<c16", "O", "|b1"]),
-               "shape": rng.choice([[2], [-1], [2**40, 2**40], ["2"], [3, 3]]), "data": os.urandom(rng.randint(0, 40))}
-        return _header(kind="result", body={"x": arr})
-    if r == 7:  # deep nesting
-        body = cur = {}
-        for _ in range(rng.randint(30, 200)):
-            cur["n"] = {}
-            cur = cur["n"]
+    return MUTATIONS[r](rng, base, seq)
+
+
+def _echo(link, stop):
+    """A peer that answers every request with its own "x" until ``stop`` is set."""
+    while not stop.is_set():
         try:
-            return _header(kind="result", body=body)
+            m = link.recv(timeout=0.2)
         except Exception:
-            return b"\x81\xa1n" * 300
-    if r == 8:  # extension type, timestamp
-        ext = msgpack.ExtType(rng.randint(0, 10), b"xx") if rng.random() < 0.8 else msgpack.Timestamp(1, 2)
-        return _header(kind="result", body={"t": ext})
-    if r == 9:  # huge declared lengths (map32 / array32 / bin32 / str32 headers with no data)
-        return rng.choice([b"\xdf\xff\xff\xff\xff", b"\xdd\xff\xff\xff\xff", b"\xc6\xff\xff\xff\xff",
-                           b"\xdb\x7f\xff\xff\xff"]) + os.urandom(rng.randint(0, 20))
-    if r == 10:
-        return _header(seq=rng.choice([0, 10**6]), kind="heartbeat")
-    if r == 11:  # non-str keys
-        return msgpack.packb({1: 2, "version": 1}, use_bin_type=True)
-    if r == 12:
-        return msgpack.packb([1, 2, 3]) + b"trailing"
-    return _header(kind="result", body={"data": {"x": list(range(rng.randint(0, 50)))}}, seq=seq)
+            continue
+        try:
+            link.reply(m, "result", {"x": m.body.get("x")})
+        except Exception:
+            pass
+
+
+def _check_round(hub, w, tally):
+    """Both echo peers still answer window ``w`` with its data (a crash, a loss or a hang counted in
+    ``tally`` otherwise); the next window."""
+    tally["checks"] += 1
+    try:
+        for name in ("fluid", "structure"):
+            r = hub.request(name, "advance", {"x": np.full(2, float(w))}, window=w, timeout=2.0)
+            if not np.array_equal(r.body["x"], np.full(2, float(w))):
+                tally["crashes"] += 1
+        w += 1
+    except PeerLost:
+        tally["lost"] += 1
+    except Exception:
+        tally["hangs"] += 1
+    return w
 
 
 def fuzz(n_messages, seconds, seed, tmp):
@@ -145,21 +210,9 @@ def fuzz(n_messages, seconds, seed, tmp):
     with Hub(ep, ["fluid", "structure", "fuzz"], peer_timeout=2.0, **FAST) as hub:
         links = [PeerLink(ep, n, hub_timeout=2.0, **FAST) for n in ("fluid", "structure")]
         stop = threading.Event()
-
-        def echo(link):
-            while not stop.is_set():
-                try:
-                    m = link.recv(timeout=0.2)
-                except Exception:
-                    continue
-                try:
-                    link.reply(m, "result", {"x": m.body.get("x")})
-                except Exception:
-                    pass
-
         for lk in links:
             lk.hello(timeout=5)
-        ths = [threading.Thread(target=echo, args=(lk,), daemon=True) for lk in links]
+        ths = [threading.Thread(target=_echo, args=(lk, stop), daemon=True) for lk in links]
         for t in ths:
             t.start()
         ctx = zmq.Context()
@@ -184,17 +237,7 @@ def fuzz(n_messages, seconds, seed, tmp):
                 time.sleep(0.01)
             tally["messages"] += 1
             if tally["messages"] % 100 == 0:
-                tally["checks"] += 1
-                try:
-                    for name in ("fluid", "structure"):
-                        r = hub.request(name, "advance", {"x": np.full(2, float(w))}, window=w, timeout=2.0)
-                        if not np.array_equal(r.body["x"], np.full(2, float(w))):
-                            tally["crashes"] += 1
-                    w += 1
-                except PeerLost:
-                    tally["lost"] += 1
-                except Exception:
-                    tally["hangs"] += 1
+                w = _check_round(hub, w, tally)
                 for s in (stranger, member):  # drain the error replies
                     while s.poll(0):
                         s.recv_multipart()
@@ -316,210 +359,190 @@ def _remote(tmp, answer, **kw):
     return RemoteHandle("structure", hub, **kw), close
 
 
-def faults(tmp):
-    results = {}
+def _fault_twice(tmp):  # three requests, so not _refused_first_reply below
+    r, close = _remote(tmp, lambda lk, m: [lk.reply(m, "result", {"data": {}}) for _ in range(1 + (m.window == 1))])
+    try:
+        r.advance(0, 0.0, 0.01, {})
+        r.advance(1, 0.01, 0.01, {})
+        r.advance(2, 0.02, 0.01, {})
+        return False, "accepted"
+    except ReplyMismatch as exc:
+        return True, str(exc)
+    finally:
+        close()
 
-    def fault(name, fn):
+
+def _refused_first_reply(tmp, answer):
+    """The coupler must refuse the peer's first (mismatched) reply with ReplyMismatch."""
+    r, close = _remote(tmp, answer)
+    try:
+        r.advance(0, 0.0, 0.01, {})
+        return False, "accepted"
+    except ReplyMismatch as exc:
+        return True, str(exc)
+    finally:
+        close()
+
+
+def _fault_other_window(tmp):
+    return _refused_first_reply(tmp, lambda lk, m: lk.send("result", {"data": {}, "ref_seq": m.seq}, window=999))
+
+
+def _fault_no_ref(tmp):
+    return _refused_first_reply(tmp, lambda lk, m: lk.send("result", {"data": {}}, window=m.window))
+
+
+def _fault_stuck(tmp):
+    def answer(lk, m):
+        if m.window == 3:
+            time.sleep(10)
+        lk.reply(m, "result", {"data": {}})
+
+    r, close = _remote(tmp, answer, floor=0.5, factor=5.0, first=5.0)
+    try:
+        for w in range(3):
+            r.advance(w, 0.0, 0.01, {})
         t0 = time.monotonic()
-        try:
-            ok, note = fn()
-        except Exception as exc:
-            ok, note = False, f"{type(exc).__name__}: {exc}"
-        results[name] = {"survived": bool(ok), "seconds": round(time.monotonic() - t0, 2), "note": note}
+        r.advance(3, 0.0, 0.01, {})
+        return False, "returned"
+    except PeerLost as exc:
+        return exc.name == "structure", f"named after {time.monotonic() - t0:.2f} s: {exc}"
+    finally:
+        close()
 
-    def twice():  # three requests, so not refused_first_reply below
-        r, close = _remote(tmp, lambda lk, m: [lk.reply(m, "result", {"data": {}}) for _ in range(1 + (m.window == 1))])
+
+def _fault_pickle_state(tmp):
+    from adapters import create
+    from adapters.base import AdapterError
+    from coupler.runs.coupled import participant_configs
+    from mpsfem.scene import load_scene
+
+    marker = Path(tmp) / "pwned"
+
+    class Boom:
+        def __reduce__(self):
+            return (open, (str(marker), "w"))
+
+    a = create("structure", "beam")
+    a.initialize(participant_configs(load_scene("dam_break_plate"))[1])
+    try:
+        a.import_state(pickle.dumps({"plate": Boom()}))
+        return False, "loaded"
+    except AdapterError as exc:
+        return not marker.exists(), str(exc)
+
+
+def _fault_hijack(tmp):
+    ep = f"ipc://{tmp}/hj.ipc"
+    with Hub(ep, ["fluid"], peer_timeout=2.0, token="t0k", **FAST) as hub:
+        thief = PeerLink(ep, "fluid", hub_timeout=2.0, **FAST)
         try:
-            r.advance(0, 0.0, 0.01, {})
-            r.advance(1, 0.01, 0.01, {})
-            r.advance(2, 0.02, 0.01, {})
-            return False, "accepted"
-        except ReplyMismatch as exc:
-            return True, str(exc)
+            thief.hello({}, timeout=3)
+            return False, "admitted"
+        except RemoteError as exc:
+            real = PeerLink(ep, "fluid", hub_timeout=2.0, **FAST)
+            real.hello({"token": "t0k"}, timeout=3)
+            ok = "fluid" in hub.connected
+            real.close()
+            return ok, exc.code
         finally:
-            close()
+            thief.close()
 
-    def refused_first_reply(answer):
-        """The coupler must refuse the peer's first (mismatched) reply with ReplyMismatch."""
-        r, close = _remote(tmp, answer)
-        try:
-            r.advance(0, 0.0, 0.01, {})
-            return False, "accepted"
-        except ReplyMismatch as exc:
-            return True, str(exc)
-        finally:
-            close()
 
-    def other_window():
-        return refused_first_reply(lambda lk, m: lk.send("result", {"data": {}, "ref_seq": m.seq}, window=999))
-
-    def no_ref():
-        return refused_first_reply(lambda lk, m: lk.send("result", {"data": {}}, window=m.window))
-
-    def stuck():
-        def answer(lk, m):
-            if m.window == 3:
-                time.sleep(10)
-            lk.reply(m, "result", {"data": {}})
-
-        r, close = _remote(tmp, answer, floor=0.5, factor=5.0, first=5.0)
-        try:
-            for w in range(3):
-                r.advance(w, 0.0, 0.01, {})
-            t0 = time.monotonic()
-            r.advance(3, 0.0, 0.01, {})
-            return False, "returned"
-        except PeerLost as exc:
-            return exc.name == "structure", f"named after {time.monotonic() - t0:.2f} s: {exc}"
-        finally:
-            close()
-
-    def pickle_state():
-        from adapters import create
-        from adapters.base import AdapterError
-        from coupler.runs.coupled import participant_configs
-        from mpsfem.scene import load_scene
-
-        marker = Path(tmp) / "pwned"
-
-        class Boom:
-            def __reduce__(self):
-                return (open, (str(marker), "w"))
-
-        a = create("structure", "beam")
-        a.initialize(participant_configs(load_scene("dam_break_plate"))[1])
-        try:
-            a.import_state(pickle.dumps({"plate": Boom()}))
-            return False, "loaded"
-        except AdapterError as exc:
-            return not marker.exists(), str(exc)
-
-    def hijack():
-        ep = f"ipc://{tmp}/hj.ipc"
-        with Hub(ep, ["fluid"], peer_timeout=2.0, token="t0k", **FAST) as hub:
-            thief = PeerLink(ep, "fluid", hub_timeout=2.0, **FAST)
-            try:
-                thief.hello({}, timeout=3)
-                return False, "admitted"
-            except RemoteError as exc:
-                real = PeerLink(ep, "fluid", hub_timeout=2.0, **FAST)
-                real.hello({"token": "t0k"}, timeout=3)
-                ok = "fluid" in hub.connected
-                real.close()
-                return ok, exc.code
-            finally:
-                thief.close()
-
-    def big_stranger():
-        n = 2_000_000  # built before the hub starts: numpy's string ops hold the GIL for a while
-        keys = np.char.zfill(np.arange(n).astype("U7"), 7).astype("S7")
-        ent = np.empty((n, 9), "u1")
-        ent[:, 0] = 0xA7
-        ent[:, 1:8] = np.frombuffer(keys.tobytes(), "u1").reshape(n, 7)
-        ent[:, 8] = 0
-        head = msgpack.packb({"version": 1, "sender": "fluid", "kind": "hello", "window": 0, "time": 0.0, "seq": 0})
-        big = b"\x87" + head[1:] + msgpack.packb("body") + b"\xdf" + n.to_bytes(4, "big") + ent.tobytes()
-        ep = f"ipc://{tmp}/big.ipc"
-        with Hub(ep, ["fluid"], peer_timeout=1.5, **FAST) as hub:
-            link = PeerLink(ep, "fluid", hub_timeout=1.5, **FAST)
-            link.hello(timeout=3)
-            ctx = zmq.Context()
-            s = ctx.socket(zmq.DEALER)
-            s.connect(ep)
-            s.send(big)
-            worst, t_end = 0.0, time.monotonic() + 3.0
-            while time.monotonic() < t_end:  # the hub keeps answering the live peer
-                t0 = time.perf_counter()
-                hub.send("fluid", "config", {})
-                link.recv(timeout=5)
-                worst = max(worst, time.perf_counter() - t0)
-            ok = hub.lost == {} and link.lost is None and s.poll(2000) and worst < 1.0
-            ctx.destroy(linger=0)
-            link.close()
-            return ok, (f"{len(big) / 1e6:.0f} MB refused; nobody lost; "
-                        f"slowest round trip meanwhile {worst * 1e3:.0f} ms")
-
-    def big_member():
-        n, nmaps = 60000, 60  # a result of 3.6 million entries within the caps, from an introduced peer
-        digits = np.char.zfill(np.arange(n).astype("U7"), 7).astype("S7")
-        e = np.empty((n, 9), "u1")
-        e[:, 0], e[:, 8] = 0xA7, 0
-        e[:, 1:8] = np.frombuffer(digits.tobytes(), "u1").reshape(n, 7)
-        inner = b"\xdf" + n.to_bytes(4, "big") + e.tobytes()
-        body = b"\xde" + nmaps.to_bytes(2, "big") + b"".join(msgpack.packb(f"k{i}") + inner for i in range(nmaps))
-        ep = f"ipc://{tmp}/bigm.ipc"
-        with Hub(ep, ["fluid", "structure"], peer_timeout=1.5, **FAST) as hub:
-            links = {r: PeerLink(ep, r, hub_timeout=1.5, **FAST) for r in ("fluid", "structure")}
-            for lk in links.values():
-                lk.hello(timeout=3)
-            s = links["structure"]
-            with s._lock:
-                head = msgpack.packb({"version": 1, "sender": "structure", "kind": "result", "window": 0,
-                                      "time": 0.0, "seq": s._seq})
-                s._sock.send(b"\x87" + head[1:] + msgpack.packb("body") + body)
-                s._seq += 1
+def _fault_big_stranger(tmp):
+    n = 2_000_000  # built before the hub starts: numpy's string ops hold the GIL for a while
+    keys = np.char.zfill(np.arange(n).astype("U7"), 7).astype("S7")
+    ent = np.empty((n, 9), "u1")
+    ent[:, 0] = 0xA7
+    ent[:, 1:8] = np.frombuffer(keys.tobytes(), "u1").reshape(n, 7)
+    ent[:, 8] = 0
+    head = msgpack.packb({"version": 1, "sender": "fluid", "kind": "hello", "window": 0, "time": 0.0, "seq": 0})
+    big = b"\x87" + head[1:] + msgpack.packb("body") + b"\xdf" + n.to_bytes(4, "big") + ent.tobytes()
+    ep = f"ipc://{tmp}/big.ipc"
+    with Hub(ep, ["fluid"], peer_timeout=1.5, **FAST) as hub:
+        link = PeerLink(ep, "fluid", hub_timeout=1.5, **FAST)
+        link.hello(timeout=3)
+        ctx = zmq.Context()
+        s = ctx.socket(zmq.DEALER)
+        s.connect(ep)
+        s.send(big)
+        worst, t_end = 0.0, time.monotonic() + 3.0
+        while time.monotonic() < t_end:  # the hub keeps answering the live peer
             t0 = time.perf_counter()
-            m = hub.recv("structure", timeout=60)
-            took = time.perf_counter() - t0
-            time.sleep(0.5)
-            ok = len(m.body) == nmaps and hub.lost == {} and all(lk.lost is None for lk in links.values())
-            for lk in links.values():
-                lk.close()
-            return ok, f"decoded in {took:.1f} s (timeout 1.5 s); nobody lost: {ok}"
+            hub.send("fluid", "config", {})
+            link.recv(timeout=5)
+            worst = max(worst, time.perf_counter() - t0)
+        ok = hub.lost == {} and link.lost is None and s.poll(2000) and worst < 1.0
+        ctx.destroy(linger=0)
+        link.close()
+        return ok, (f"{len(big) / 1e6:.0f} MB refused; nobody lost; "
+                    f"slowest round trip meanwhile {worst * 1e3:.0f} ms")
 
-    def killed_peer(sig):
-        def run():
-            mpsfem = [sys.executable, "-m", "mpsfem.cli"]
-            ep = f"ipc://{tmp}/k{sig}.ipc"
-            out = Path(tmp) / f"k{sig}"
-            sets = ["--set", "scene.t_end=60.0", "--set", "coupling.heartbeat_timeout=2.0"]
-            c = subprocess.Popen(mpsfem + ["coupler", "dam_break_plate", "--bind", ep, "--out", str(out), "--quiet"]
-                                 + sets, stderr=subprocess.PIPE, text=True, cwd=ROOT)
-            ps = {r: subprocess.Popen(mpsfem + [r, "--connect", ep, "--timeout", "2"], cwd=ROOT,
-                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-                  for r in ("fluid", "structure")}
-            victim = "fluid" if sig == signal.SIGKILL else "structure"
+
+def _fault_big_member(tmp):
+    n, nmaps = 60000, 60  # a result of 3.6 million entries within the caps, from an introduced peer
+    digits = np.char.zfill(np.arange(n).astype("U7"), 7).astype("S7")
+    e = np.empty((n, 9), "u1")
+    e[:, 0], e[:, 8] = 0xA7, 0
+    e[:, 1:8] = np.frombuffer(digits.tobytes(), "u1").reshape(n, 7)
+    inner = b"\xdf" + n.to_bytes(4, "big") + e.tobytes()
+    body = b"\xde" + nmaps.to_bytes(2, "big") + b"".join(msgpack.packb(f"k{i}") + inner for i in range(nmaps))
+    ep = f"ipc://{tmp}/bigm.ipc"
+    with Hub(ep, ["fluid", "structure"], peer_timeout=1.5, **FAST) as hub:
+        links = {r: PeerLink(ep, r, hub_timeout=1.5, **FAST) for r in ("fluid", "structure")}
+        for lk in links.values():
+            lk.hello(timeout=3)
+        s = links["structure"]
+        with s._lock:
+            head = msgpack.packb({"version": 1, "sender": "structure", "kind": "result", "window": 0,
+                                  "time": 0.0, "seq": s._seq})
+            s._sock.send(b"\x87" + head[1:] + msgpack.packb("body") + body)
+            s._seq += 1
+        t0 = time.perf_counter()
+        m = hub.recv("structure", timeout=60)
+        took = time.perf_counter() - t0
+        time.sleep(0.5)
+        ok = len(m.body) == nmaps and hub.lost == {} and all(lk.lost is None for lk in links.values())
+        for lk in links.values():
+            lk.close()
+        return ok, f"decoded in {took:.1f} s (timeout 1.5 s); nobody lost: {ok}"
+
+
+def _fault_killed_peer(tmp, sig):
+    mpsfem = [sys.executable, "-m", "mpsfem.cli"]
+    ep = f"ipc://{tmp}/k{sig}.ipc"
+    out = Path(tmp) / f"k{sig}"
+    sets = ["--set", "scene.t_end=60.0", "--set", "coupling.heartbeat_timeout=2.0"]
+    c = subprocess.Popen(mpsfem + ["coupler", "dam_break_plate", "--bind", ep, "--out", str(out), "--quiet"]
+                         + sets, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    ps = {r: subprocess.Popen(mpsfem + [r, "--connect", ep, "--timeout", "2"], cwd=ROOT,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+          for r in ("fluid", "structure")}
+    victim = "fluid" if sig == signal.SIGKILL else "structure"
+    try:
+        import h5py
+
+        # waits for windows as tests/coupling/test_coupling_processes.py does (standalone script)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:  # until windows are being computed
             try:
-                import h5py
-
-                # waits for windows as tests/coupling/test_coupling_processes.py does (standalone script)
-                deadline = time.monotonic() + 60
-                while time.monotonic() < deadline:  # until windows are being computed
-                    try:
-                        with h5py.File(out / "results.h5", "r", locking=False) as f:
-                            if f["structure/plate/time"].shape[0] > 5:
-                                break
-                    except (OSError, KeyError):
-                        pass
-                    time.sleep(0.2)
-                t0 = time.monotonic()
-                ps[victim].send_signal(sig)
-                _, err = c.communicate(timeout=30)
-                dt = time.monotonic() - t0
-                ok = f"the {victim} process was lost" in err and c.returncode == 130
-                return ok, f"{victim} named after {dt:.1f} s" + ("" if ok else f" (exit {c.returncode}: {err[-200:]})")
-            finally:
-                for p in [c] + list(ps.values()):
-                    if p.poll() is None:
-                        p.kill()
-                    p.wait()
-        return run
-
-    fault("result sent twice", twice)
-    fault("result of window 999", other_window)
-    fault("reply without ref_seq", no_ref)
-    fault("stuck solver loop (heartbeats alive)", stuck)
-    fault("pickle state in restore", pickle_state)
-    fault("hello hijack without the run token", hijack)
-    fault("18 MB stranger message", big_stranger)
-    fault("32 MB message of 3.6 million entries from an introduced peer", big_member)
-    fault("costly decode: 200 stranger messages of 65,000 empty lists", lambda: costly_strangers(tmp))
-    fault("port squat: another program bound the coupler's tcp port", lambda: port_squat(tmp))
-    fault("18 MB message of 2 million entries to a peer (timeout 1 s)", lambda: big_to_peer(tmp))
-    fault("300 MB stranger message (hub memory)", lambda: huge_stranger(tmp))
-    fault("peer killed (SIGKILL)", killed_peer(signal.SIGKILL))
-    fault("peer stopped (SIGSTOP)", killed_peer(signal.SIGSTOP))
-    return results
+                with h5py.File(out / "results.h5", "r", locking=False) as f:
+                    if f["structure/plate/time"].shape[0] > 5:
+                        break
+            except (OSError, KeyError):
+                pass
+            time.sleep(0.2)
+        t0 = time.monotonic()
+        ps[victim].send_signal(sig)
+        _, err = c.communicate(timeout=30)
+        dt = time.monotonic() - t0
+        ok = f"the {victim} process was lost" in err and c.returncode == 130
+        return ok, f"{victim} named after {dt:.1f} s" + ("" if ok else f" (exit {c.returncode}: {err[-200:]})")
+    finally:
+        for p in [c] + list(ps.values()):
+            if p.poll() is None:
+                p.kill()
+            p.wait()
 
 
 def _empty_lists_hello(n=65000):
@@ -684,6 +707,38 @@ def huge_stranger(tmp, size=300_000_000):
     ok = after[-1] == "1" and bool(got)
     return ok, (f"{size / 1e6:.0f} MB refused ({'error reply' if got else 'no reply'}); hub peak memory "
                 f"{before[1]} MB before, {after[1]} MB after; nobody lost: {ok}")
+
+
+#: (what is done to the wire, fault(tmp) -> (survived, note)), run in this order by :func:`faults`
+FAULTS = [
+    ("result sent twice", _fault_twice),
+    ("result of window 999", _fault_other_window),
+    ("reply without ref_seq", _fault_no_ref),
+    ("stuck solver loop (heartbeats alive)", _fault_stuck),
+    ("pickle state in restore", _fault_pickle_state),
+    ("hello hijack without the run token", _fault_hijack),
+    ("18 MB stranger message", _fault_big_stranger),
+    ("32 MB message of 3.6 million entries from an introduced peer", _fault_big_member),
+    ("costly decode: 200 stranger messages of 65,000 empty lists", costly_strangers),
+    ("port squat: another program bound the coupler's tcp port", port_squat),
+    ("18 MB message of 2 million entries to a peer (timeout 1 s)", big_to_peer),
+    ("300 MB stranger message (hub memory)", huge_stranger),
+    ("peer killed (SIGKILL)", lambda tmp: _fault_killed_peer(tmp, signal.SIGKILL)),
+    ("peer stopped (SIGSTOP)", lambda tmp: _fault_killed_peer(tmp, signal.SIGSTOP)),
+]
+
+
+def faults(tmp):
+    """Each of :data:`FAULTS`: whether the coupler survived it, how long it took and what it said."""
+    results = {}
+    for name, fn in FAULTS:
+        t0 = time.monotonic()
+        try:
+            ok, note = fn(tmp)
+        except Exception as exc:
+            ok, note = False, f"{type(exc).__name__}: {exc}"
+        results[name] = {"survived": bool(ok), "seconds": round(time.monotonic() - t0, 2), "note": note}
+    return results
 
 
 def main(argv=None):

@@ -298,16 +298,106 @@ def run_mac(token, label, nonce):
     return hmac.new(token.encode(), msg, hashlib.sha256).hexdigest()
 
 
+# ----------------------------------------------------------------------------- requests
+class Peer:
+    """What the requests share: the link, the beams a config built, their states saved under tags,
+    the structure's own dt and the steps taken so far."""
+
+    def __init__(self, link):
+        self.link, self.beams, self.saved, self.dt_s, self.steps = link, {}, {}, None, 0
+
+
+def on_error(peer, msg):
+    print(f"external_beam: coupler says: {msg['body'].get('reason')}", file=sys.stderr)
+
+
+def on_config(peer, msg):
+    """Build one linear beam per structure of the scene and answer with their interface."""
+    cfg = msg["body"]["config"]
+    sc = cfg["scene"]
+    ss = sc.get("structure", {})
+    peer.dt_s = float(cfg.get("dt") or ss.get("dt", 0.002))
+    peer.beams = {st["name"]: LinearBeam(st, ss.get("beta", 0.25), ss.get("gamma", 0.5)) for st in sc["structures"]}
+    beams = peer.beams
+    peer.link.reply(msg, "config", {"interface": {
+        "structures": [b.interface() for b in beams.values()],
+        "kinematics": {n: b.kinematics() for n, b in beams.items()},
+        "output": {n: b.output() for n, b in beams.items()}}})
+
+
+def on_advance(peer, msg):
+    """One window: the window's loads held over the structure's own sub-steps."""
+    body, beams = msg["body"], peer.beams
+    t0 = time.perf_counter()
+    T = float(body["dt"])
+    n_sub = max(1, int(round(T / peer.dt_s)))
+    loads = body["data"].get("loads", {})
+    for name, b in beams.items():
+        F = np.asarray(loads.get(name, np.zeros((b.nn, 3))), float).reshape(-1)
+        for _ in range(n_sub):
+            b.step(T / n_sub, F)
+    peer.steps += n_sub
+    peer.link.reply(msg, "result", {"data": {
+        "kinematics": {n: b.kinematics() for n, b in beams.items()},
+        "output": {n: b.output() for n, b in beams.items()},
+        "stats": {"steps": n_sub, "iterations": 1, "wall": time.perf_counter() - t0}}})
+
+
+def on_save(peer, msg):
+    body = msg["body"]
+    tag = body.get("tag", "window")
+    if body.get("export"):  # a checkpoint: send the state itself
+        state = {n: dict(zip(("t", "u", "v", "a"), b.state())) for n, b in peer.beams.items()}
+        peer.link.reply(msg, "save", {"tag": tag, "state": state})
+    else:
+        peer.saved[tag] = {n: b.state() for n, b in peer.beams.items()}
+        peer.link.reply(msg, "save", {"tag": tag})
+
+
+def on_restore(peer, msg):
+    body = msg["body"]
+    tag = body.get("tag", "window")
+    for n, b in peer.beams.items():
+        if "state" in body:
+            st = body["state"][n]
+            b.set_state((float(st["t"]), st["u"], st["v"], st["a"]))
+        else:
+            b.set_state(peer.saved[tag][n])
+    peer.link.reply(msg, "restore", {"tag": tag})
+
+
+def on_finalize(peer, msg):
+    peer.link.reply(msg, "bye", {"stats": {"steps": peer.steps}})
+    time.sleep(0.05)
+    peer.link.close()
+    return 0
+
+
+#: request kind -> handler(peer, msg): None to go on, or the exit status
+HANDLERS = {"error": on_error, "config": on_config, "advance": on_advance, "save": on_save,
+            "restore": on_restore, "finalize": on_finalize}
+
+
 # ----------------------------------------------------------------------------- main loop
+def welcome(link, body, token, nonce):
+    """Accept the coupler's welcome (it must prove the run's token when there is one)."""
+    proof = body.get("proof")
+    if token and not (isinstance(proof, str) and hmac.compare_digest(
+            proof.encode(), run_mac(token, b"mpsfem-welcome", nonce).encode())):
+        sys.exit("external_beam: the coupler did not prove that it knows the run's token; stopping")
+    link.timeout = float(body.get("peer_timeout", 5.0))
+
+
 def main(endpoint):
     link = Link(endpoint)
     hello = {"pid": os.getpid(), "program": "examples/external_beam.py"}
     token = os.environ.get("MPSFEM_RUN_TOKEN")
+    nonce = None
     if token:  # prove the token without sending it
         nonce = os.urandom(16).hex()
         hello.update(nonce=nonce, auth=run_mac(token, b"mpsfem-hello", nonce))
     link.send("hello", hello)
-    beams, saved, dt_s, steps = {}, {}, None, 0
+    peer = Peer(link)
     welcomed = False
     while True:
         msg = link.recv(timeout=3600.0) if welcomed else link.recv(timeout=60.0)
@@ -318,61 +408,13 @@ def main(endpoint):
             continue  # nothing but the welcome counts before it
         try:
             if kind == "hello":
-                proof = body.get("proof")
-                if token and not (isinstance(proof, str) and hmac.compare_digest(
-                        proof.encode(), run_mac(token, b"mpsfem-welcome", nonce).encode())):
-                    sys.exit("external_beam: the coupler did not prove that it knows the run's token; stopping")
+                welcome(link, body, token, nonce)
                 welcomed = True
-                link.timeout = float(body.get("peer_timeout", 5.0))
-            elif kind == "error":
-                print(f"external_beam: coupler says: {body.get('reason')}", file=sys.stderr)
-            elif kind == "config":
-                cfg = body["config"]
-                sc = cfg["scene"]
-                ss = sc.get("structure", {})
-                dt_s = float(cfg.get("dt") or ss.get("dt", 0.002))
-                beams = {st["name"]: LinearBeam(st, ss.get("beta", 0.25), ss.get("gamma", 0.5))
-                         for st in sc["structures"]}
-                link.reply(msg, "config", {"interface": {
-                    "structures": [b.interface() for b in beams.values()],
-                    "kinematics": {n: b.kinematics() for n, b in beams.items()},
-                    "output": {n: b.output() for n, b in beams.items()}}})
-            elif kind == "advance":
-                t0 = time.perf_counter()
-                T = float(body["dt"])
-                n_sub = max(1, int(round(T / dt_s)))
-                loads = body["data"].get("loads", {})
-                for name, b in beams.items():
-                    F = np.asarray(loads.get(name, np.zeros((b.nn, 3))), float).reshape(-1)
-                    for _ in range(n_sub):
-                        b.step(T / n_sub, F)
-                steps += n_sub
-                link.reply(msg, "result", {"data": {
-                    "kinematics": {n: b.kinematics() for n, b in beams.items()},
-                    "output": {n: b.output() for n, b in beams.items()},
-                    "stats": {"steps": n_sub, "iterations": 1, "wall": time.perf_counter() - t0}}})
-            elif kind == "save":
-                tag = body.get("tag", "window")
-                if body.get("export"):  # a checkpoint: send the state itself
-                    state = {n: dict(zip(("t", "u", "v", "a"), b.state())) for n, b in beams.items()}
-                    link.reply(msg, "save", {"tag": tag, "state": state})
-                else:
-                    saved[tag] = {n: b.state() for n, b in beams.items()}
-                    link.reply(msg, "save", {"tag": tag})
-            elif kind == "restore":
-                tag = body.get("tag", "window")
-                for n, b in beams.items():
-                    if "state" in body:
-                        st = body["state"][n]
-                        b.set_state((float(st["t"]), st["u"], st["v"], st["a"]))
-                    else:
-                        b.set_state(saved[tag][n])
-                link.reply(msg, "restore", {"tag": tag})
-            elif kind == "finalize":
-                link.reply(msg, "bye", {"stats": {"steps": steps}})
-                time.sleep(0.05)
-                link.close()
-                return 0
+                continue
+            handler = HANDLERS.get(kind)
+            code = handler(peer, msg) if handler is not None else None
+            if code is not None:
+                return code
         except Exception as exc:  # answer the request with an error, as docs/protocol.md asks
             link.reply(msg, "error", {"code": "solver_error", "reason": f"external_beam: {exc}",
                                       "ref_kind": kind})

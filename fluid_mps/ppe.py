@@ -202,7 +202,7 @@ def _pcg(indptr, indices, data, b, x, tol, maxiter, dinv, lp, li, lv):
 
     The preconditioner is that of :func:`_precondition`: IC(0) with the factor (lp, li, lv),
     or Jacobi with ``dinv`` when the factor is empty. Stops when |r| <= tol |b|; returns
-    (iterations, relative residual). (The AMG method has its own CG, :func:`fluid_mps.amg._pcg`,
+    (iterations, relative residual). (The AMG method has its own CG, :func:`fluid_mps.amg_cycle._pcg`,
     with a sequential dot product and the V-cycle's stacked level arrays.)
     """
     m = b.size

@@ -75,11 +75,6 @@ def martin_moyce():
     return {k: (np.array(t), np.array(z)) for k, (t, z) in out.items()}
 
 
-def koshizuka_oka():
-    rows = reference_csv("koshizuka_oka_1996.csv")[1:]
-    return np.array([[float(a), float(b)] for a, b in rows]).T
-
-
 # --------------------------------------------------------------------------- accuracy metrics
 # Used by `mpsfem study` (mpsfem/study.py) and docs/accuracy.md. Each returns a dict of named
 # figures; "error" is the headline (relative) error of the run.

@@ -18,15 +18,13 @@ from pathlib import Path
 
 from adapters.spec import Scene
 from mpsfem.scene import load as _load
-from mpsfem.scene import resolve
+from mpsfem.scene import apply_override, resolve
 
 
 def load(scene, overrides=()) -> Scene:
     """A scene file, a built-in scene name or a scene dict, with ``--set``-style overrides, checked
     and defaulted (raises ``mpsfem.SceneError`` naming the key)."""
     if isinstance(scene, dict):
-        from mpsfem.scene import apply_override
-
         raw = {k: v for k, v in scene.items()}
         for kv in overrides:
             apply_override(raw, kv)

@@ -42,7 +42,7 @@ import time
 import numpy as np
 
 from mpsfem import analysis
-from mpsfem.scene import SceneError, load_scene
+from mpsfem.scene import SceneError, load_scene, to_toml
 from mpsfem.study_report import HEADLINE, convergence_orders, data_description, markdown, write_csv, write_pareto
 
 REFERENCES = ("finest", "data")
@@ -185,8 +185,6 @@ def reusable(folder: Path, sc: dict) -> bool:
     import tomllib
 
     import h5py
-
-    from mpsfem.scene import to_toml
 
     try:
         with h5py.File(folder / "results.h5", "r", locking=False) as f:

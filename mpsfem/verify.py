@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mpsfem.analysis import crossing_frequency
+from mpsfem.analysis import crossing_frequency, front_history, martin_moyce, probe_series
 from mpsfem.verify_row import row
 
 
@@ -78,8 +78,6 @@ def case_hydrostatic_3d():
 
 def _hydrostatic_rows(case, scene):
     sc, path, res = _run_scene(scene, ["scene.t_end=1.1", "output.frames=false"])
-    from mpsfem.analysis import probe_series
-
     t, p = probe_series(path, "bottom")
     sel = (t >= 1.0) & (t <= 1.1)
     fl = sc["fluid"]
@@ -98,8 +96,6 @@ def _hydrostatic_rows(case, scene):
 
 def _front(scene, overrides=()):
     """(scene, T, Z, T at which the front reaches the far wall) of a dam-break run."""
-    from mpsfem.analysis import front_history
-
     sc, path, res = _run_scene(scene, overrides)
     a = sc["fluid"]["regions"][0]["box"][1][0] - sc["tank"]["interior"][0][0]
     g = abs(sc["fluid"]["gravity"][-1])
@@ -130,8 +126,6 @@ def _front_rows(case, scene, ref_sets, overrides=(), front=None):
 
 def case_dam_break():
     """Martin & Moyce (1952) surge front, position and speed for T in [1.5, 3.5]."""
-    from mpsfem.analysis import martin_moyce
-
     return _front_rows("dam_break", "dam_break", martin_moyce())
 
 
@@ -144,8 +138,6 @@ def case_dam_break_ko():
     Martin & Moyce sets (1.37), so it cannot serve as a pass/fail reference
     together with them; docs/validation.md lists the comparison with it.
     """
-    from mpsfem.analysis import martin_moyce
-
     return _front_rows("dam_break_ko", "dam_break_ko", martin_moyce())
 
 
@@ -157,8 +149,6 @@ def case_dam_break_3d(spacing=DAM_BREAK_3D_SPACING, case="dam_break_3d"):
     (fluid.viscosity = 0: the walls act on the fluid through the pressure only), against the 2D
     scene at the same spacing and viscosity (front Z(T) within 3 % for T in [1.5, 3.5]) and, as
     ``dam_break``, against Martin & Moyce (1952)."""
-    from mpsfem.analysis import martin_moyce
-
     over = [f"fluid.spacing={spacing}", "fluid.viscosity=0.0"]
     sc3, T3, Z3, hit3 = front3 = _front("dam_break_3d", over)
     _, T2, Z2, hit2 = _front("dam_break", over)

@@ -1,4 +1,5 @@
-"""structure_fem: 2D beam finite elements for the structure side of the MPS-FEM coupling.
+"""structure_fem: finite elements for the structure side of the MPS-FEM coupling: 2D beams and, in 3D,
+Mindlin-Reissner plates.
 
 A plain numerical library (arrays in, arrays out).  Main entry points:
 

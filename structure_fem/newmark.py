@@ -399,12 +399,6 @@ class BeamSolver(SolverState):
         """Global tip displacement ``(u_x, u_y)``."""
         return self._s.u[-3:-1].copy()
 
-    def tip_displacement_local(self) -> np.ndarray:
-        """Tip displacement in the undeformed beam frame: ``(shortening u, deflection w)``
-        with ``u`` positive towards the root and ``w`` positive towards the left face."""
-        along, across = self.beam.to_local(self.tip_displacement())
-        return np.array([-along, across])
-
     def root_to_tip(self):
         """``(R, theta)``: distance root -> tip [m] and angle of the root-to-tip line from
         +x [degrees]."""

@@ -401,23 +401,9 @@ class ResultsWriter:
             problem = f"the last buffered samples were not written: {exc.strerror or exc}"
             if self.broken is not None:
                 return problem
-            for _, buf in self._struct.values():
-                for v in buf.values():
-                    v.clear()
-            for ts, ps in self._probe_buf.values():
-                ts.clear()
-                ps.clear()
+            self._drop_buffers()
         try:
-            self.f.attrs["status"] = status
-            for k, v in attrs.items():
-                self.f.attrs[k] = v
-            if problem and status != "failed":  # a failed run's message already says why
-                self.f.attrs["message"] = f"{attrs['message']}; {problem}" if attrs.get("message") else problem
-            if self.structure_xdmf and problem is None:  # the last sample is always listed
-                for name, (ds, _) in self._struct.items():
-                    nt, listed = ds["time"].shape[0], self._struct_view[name]["listed"]
-                    if nt and (not listed or listed[-1][0] != nt - 1):
-                        self._structure_view(name, nt - 1, {k: d[nt - 1] for k, d in ds.items()})
+            self._write_final_attrs(status, attrs, problem)
             self.f.flush()
             self.f.close()
         except (OSError, RuntimeError, ValueError) as exc:
@@ -430,13 +416,40 @@ class ResultsWriter:
             self.tmp_path.unlink(missing_ok=True)
             return problem
         try:
-            if self.write_xdmf:
-                self._write_xdmf()
-            if self.structure_xdmf and any(v["listed"] for v in self._struct_view.values()):
-                self._write_structure_xdmf()
+            self._write_final_xdmf()
         except OSError as exc:
             problem = problem or f"cannot write the XDMF index: {exc}"
         return problem
+
+    def _drop_buffers(self):
+        """Forget the structure and probe samples not yet written (after a failed last flush)."""
+        for _, buf in self._struct.values():
+            for v in buf.values():
+                v.clear()
+        for ts, ps in self._probe_buf.values():
+            ts.clear()
+            ps.clear()
+
+    def _write_final_attrs(self, status: str, attrs: dict, problem):
+        """The final status and attributes; ``problem`` (a failed last flush) joins the message; the
+        structure view lists the last sample when all samples were written."""
+        self.f.attrs["status"] = status
+        for k, v in attrs.items():
+            self.f.attrs[k] = v
+        if problem and status != "failed":  # a failed run's message already says why
+            self.f.attrs["message"] = f"{attrs['message']}; {problem}" if attrs.get("message") else problem
+        if self.structure_xdmf and problem is None:  # the last sample is always listed
+            for name, (ds, _) in self._struct.items():
+                nt, listed = ds["time"].shape[0], self._struct_view[name]["listed"]
+                if nt and (not listed or listed[-1][0] != nt - 1):
+                    self._structure_view(name, nt - 1, {k: d[nt - 1] for k, d in ds.items()})
+
+    def _write_final_xdmf(self):
+        """The XDMF indexes of the committed file (raises OSError)."""
+        if self.write_xdmf:
+            self._write_xdmf()
+        if self.structure_xdmf and any(v["listed"] for v in self._struct_view.values()):
+            self._write_structure_xdmf()
 
     # ------------------------------------------------------------------- xdmf
     def _maybe_write_structure_xdmf(self):

@@ -19,7 +19,7 @@ from fluid_mps import Divergence, MPSSolver, PHASES
 from adapters.fluid_setup import PARAM_KEYS, build_particles, fluid_parameters  # noqa: F401 (re-exported)
 from adapters.spec import Scene
 
-from coupler.io.output import ResultsWriter, WriteError, check_out_folder
+from coupler.io.output import OutputError, ResultsWriter, WriteError, check_out_folder
 from coupler.io.progress import Progress
 from coupler.runtime import signals
 
@@ -325,7 +325,6 @@ def fluid_state_classes() -> tuple:
 def _set_aside_checkpoints(out: Path, quiet: bool) -> None:
     """A new run owns OUT/checkpoints: an earlier run's are moved aside (said in run.log and on stderr)."""
     from coupler.io import checkpoint
-    from coupler.io.output import OutputError
 
     try:
         note = checkpoint.set_aside(out)

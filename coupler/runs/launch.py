@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+import secrets
 import shutil
 import signal
 import socket
@@ -73,43 +74,11 @@ def launch(scene: str, overrides, sc: Scene, out, quiet: bool = False, stream=sy
         endpoint = f"ipc://{tmp}/coupler.ipc"
     else:
         endpoint = f"tcp://127.0.0.1:{_free_port()}"
-    sets = [a for kv in overrides for a in ("--set", kv)]
-    base = _mpsfem()
-    head = ["coupler", "--restart", str(out)] if restart else ["coupler", scene]
     status_file = Path(tmp) / "coupler.status.json"  # the coupler's own last word (mpsfem/cli.py)
-    cmds = {"coupler": base + head + ["--bind", endpoint, "--out", str(out), "--status-file", str(status_file)]
-            + sets + (["--quiet"] if quiet else [])}
-    timeout = ["--timeout", str(cp.heartbeat_timeout)]
-    for role in ("fluid", "structure"):
-        part = _participant(sc, role)
-        if part.adapter == "external":  # its keys and the run token come in the environment
-            cmds[role] = list(part.command) + [endpoint]
-        else:
-            # the peer builds only the adapter it is started for (a config naming another, or
-            # "external", is refused) and waits for the welcome as long as the coupler for it
-            cmds[role] = base + [role, "--connect", endpoint, "--adapter", part.adapter,
-                                 "--start-timeout", str(cp.start_timeout)] + timeout
-            if cp.curve_keys:
-                keys = Path(cp.curve_keys)
-                cmds[role] += ["--curve-secret", str(keys / f"{role}.key_secret"),
-                               "--curve-server", str(keys / "coupler.key")]
+    cmds = _commands(sc, endpoint, _coupler_command(scene, overrides, out, quiet, restart, endpoint, status_file))
     procs = {}
     pumps = []
-    env = dict(os.environ)
-    env.setdefault("OPENBLAS_NUM_THREADS", "1")
-    # a fresh per-run token: a hello without it is refused (nobody else can join as fluid or
-    # structure, CURVE or not); external programs also get their CURVE key files here
-    import secrets
-
-    from coupler.wire.endpoint import TOKEN_ENV
-    env[TOKEN_ENV] = secrets.token_hex(16)
-    envs = {}
-    for role in ("fluid", "structure"):
-        envs[role] = dict(env)
-        if cp.curve_keys and _participant(sc, role).adapter == "external":
-            keys = Path(cp.curve_keys)
-            envs[role].update(MPSFEM_CURVE_SECRET=str(keys / f"{role}.key_secret"),
-                              MPSFEM_CURVE_SERVER=str(keys / "coupler.key"))
+    env, envs = _environments(sc)
     status = None
     last_lines = {}
     log_failed = {}
@@ -130,22 +99,7 @@ def launch(scene: str, overrides, sc: Scene, out, quiet: bool = False, stream=sy
                 th = threading.Thread(target=_pump, args=(name, pr.stdout, stream, last_lines), daemon=True)
                 th.start()
                 pumps.append(th)
-        deadline = None
-        while True:
-            catcher.check()  # a signal whose exception was dropped
-            rc = procs["coupler"].poll()
-            if rc is not None:
-                break
-            for name in ("fluid", "structure"):
-                r = procs[name].poll()
-                if r not in (None, 0) and name not in log_failed:
-                    log_failed[name] = r
-                    stream.write(f"mpsfem: the {name} process exited with status {r}\n")
-                    # the coupler notices within its heartbeat timeout and writes its status
-                    deadline = time.monotonic() + cp.heartbeat_timeout + 5.0
-            if deadline is not None and time.monotonic() > deadline:
-                _escalate(procs["coupler"], stopped, "it did not stop after a peer exited")
-            time.sleep(0.1)
+        rc = _watch(procs, catcher, cp.heartbeat_timeout, stream, log_failed, stopped)
         if rc != 0:  # the coupler failed (e.g. it could not bind): nobody is left to finalize the peers
             _wait_all({n: p for n, p in procs.items() if n != "coupler"}, PEER_GRACE)
     except KeyboardInterrupt as exc:
@@ -168,6 +122,77 @@ def launch(scene: str, overrides, sc: Scene, out, quiet: bool = False, stream=sy
     codes = {n: p.returncode for n, p in procs.items()}
     res = _result_from_file(out, status, time.perf_counter() - t0, codes, own)
     return _peer_failure(res, log_failed, last_lines, stopped)
+
+
+def _coupler_command(scene, overrides, out, quiet: bool, restart: bool, endpoint: str, status_file) -> list:
+    """The ``mpsfem coupler`` command line: the scene (or the folder it restarts from) and its overrides."""
+    sets = [a for kv in overrides for a in ("--set", kv)]
+    head = ["coupler", "--restart", str(out)] if restart else ["coupler", scene]
+    return (_mpsfem() + head + ["--bind", endpoint, "--out", str(out), "--status-file", str(status_file)]
+            + sets + (["--quiet"] if quiet else []))
+
+
+def _commands(sc: Scene, endpoint: str, coupler: list) -> dict:
+    """{process name: command line}: the coupler's, then each participant's (``mpsfem fluid/structure
+    --connect`` or the external program, which gets the endpoint as its last argument)."""
+    cp = sc.coupling
+    cmds = {"coupler": coupler}
+    timeout = ["--timeout", str(cp.heartbeat_timeout)]
+    for role in ("fluid", "structure"):
+        part = _participant(sc, role)
+        if part.adapter == "external":  # its keys and the run token come in the environment
+            cmds[role] = list(part.command) + [endpoint]
+            continue
+        # the peer builds only the adapter it is started for (a config naming another, or
+        # "external", is refused) and waits for the welcome as long as the coupler for it
+        cmds[role] = _mpsfem() + [role, "--connect", endpoint, "--adapter", part.adapter,
+                                  "--start-timeout", str(cp.start_timeout)] + timeout
+        if cp.curve_keys:
+            keys = Path(cp.curve_keys)
+            cmds[role] += ["--curve-secret", str(keys / f"{role}.key_secret"),
+                           "--curve-server", str(keys / "coupler.key")]
+    return cmds
+
+
+def _environments(sc: Scene):
+    """(the coupler's environment, {role: a participant's environment}) with a fresh per-run token: a
+    hello without it is refused (nobody else can join as fluid or structure, CURVE or not); external
+    programs also get their CURVE key files here."""
+    from coupler.wire.endpoint import TOKEN_ENV
+
+    cp = sc.coupling
+    env = dict(os.environ)
+    env.setdefault("OPENBLAS_NUM_THREADS", "1")
+    env[TOKEN_ENV] = secrets.token_hex(16)
+    envs = {}
+    for role in ("fluid", "structure"):
+        envs[role] = dict(env)
+        if cp.curve_keys and _participant(sc, role).adapter == "external":
+            keys = Path(cp.curve_keys)
+            envs[role].update(MPSFEM_CURVE_SECRET=str(keys / f"{role}.key_secret"),
+                              MPSFEM_CURVE_SERVER=str(keys / "coupler.key"))
+    return env, envs
+
+
+def _watch(procs: dict, catcher, heartbeat_timeout: float, stream, log_failed: dict, stopped: dict) -> int:
+    """Wait for the coupler to exit (its exit status); a peer that fails is reported once, and the
+    coupler, which notices within its heartbeat timeout, is stopped when it outlasts that by 5 s."""
+    deadline = None
+    while True:
+        catcher.check()  # a signal whose exception was dropped
+        rc = procs["coupler"].poll()
+        if rc is not None:
+            return rc
+        for name in ("fluid", "structure"):
+            r = procs[name].poll()
+            if r not in (None, 0) and name not in log_failed:
+                log_failed[name] = r
+                stream.write(f"mpsfem: the {name} process exited with status {r}\n")
+                # the coupler notices within its heartbeat timeout and writes its status
+                deadline = time.monotonic() + heartbeat_timeout + 5.0
+        if deadline is not None and time.monotonic() > deadline:
+            _escalate(procs["coupler"], stopped, "it did not stop after a peer exited")
+        time.sleep(0.1)
 
 
 def _escalate(proc, stopped, why):

@@ -39,7 +39,7 @@ from adapters.spec import Scene
 from adapters.structure_setup import Scaled, build_beam, build_load, build_solver, build_structures  # noqa: F401
 from coupler.io.output import ResultsWriter, WriteError
 from coupler.io.progress import Progress
-from coupler.runs.fluid import RunResult, setup_logging
+from coupler.runs.fluid import RunResult, setup_logging, stop_status
 from coupler.runtime import signals
 
 log = logging.getLogger("mpsfem")
@@ -215,8 +215,6 @@ def _integrate(scene, structs, solvers, recs, writer, progress, sig):
         status, message = "failed", f"cannot write the results at t = {t_now:.6g} s: {exc.strerror or exc}"
         log.error(message)
     except (Exception, KeyboardInterrupt) as exc:
-        from coupler.runs.fluid import stop_status
-
         status, message = stop_status(exc, sig, t_now)
         (log.warning if status == "interrupted" else log.exception)("%s: %s", status, message)
     finally:

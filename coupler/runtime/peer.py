@@ -60,8 +60,7 @@ def serve(endpoint: str, role: str, *, timeout: float = 5.0, curve=None, stream=
     adapter a config may name (None: any but "external"); ``start_timeout``: seconds to wait for
     the welcome."""
     from coupler.wire.protocol import error_body
-    from coupler.wire.endpoint import TOKEN_ENV
-    from coupler.wire.errors import HandshakeError, HubNotProven, PeerLost, RemoteError, TransportTimeout
+    from coupler.wire.errors import PeerLost, TransportTimeout
     from coupler.wire.link import PeerLink
 
     from coupler.runtime import kernels
@@ -70,27 +69,12 @@ def serve(endpoint: str, role: str, *, timeout: float = 5.0, curve=None, stream=
     # count against the coupler's start_timeout; the hello says so, the coupler waits and shows it
     compiling = not kernels.compiled(kernels.PACKAGES[role])
     link = PeerLink(endpoint, role, hub_timeout=timeout, curve=curve)
-    adapter = None
     hello = {"role": role, "program": "mpsfem", "compiling": compiling}
+    served = _Served(role, link, stream, adapter_name, error_body)
     try:
-        try:  # with a token: HMAC(token, nonce) instead of the token, and the welcome must prove it
-            link.hello(hello, timeout=start_timeout, token=os.environ.get(TOKEN_ENV) or None)
-        except TransportTimeout:
-            print(f"mpsfem {role}: no welcome from the coupler at {endpoint} within {start_timeout:g} s "
-                  "(--start-timeout); stopping", file=stream)
-            return EXIT_LOST
-        except HubNotProven as exc:
-            print(f"mpsfem {role}: {exc}; stopping without using anything it sent", file=stream)
-            return EXIT_REFUSED
-        except PeerLost as exc:
-            print(f"mpsfem {role}: {exc}", file=stream)
-            return EXIT_LOST
-        except HandshakeError as exc:
-            print(f"mpsfem {role}: {exc} (check --curve-secret and --curve-server)", file=stream)
-            return EXIT_REFUSED
-        except RemoteError as exc:
-            print(f"mpsfem {role}: the coupler refused this peer: {exc.code}: {exc.reason}", file=stream)
-            return EXIT_REFUSED
+        refused = _hello(link, role, endpoint, hello, start_timeout, stream)
+        if refused is not None:
+            return refused
         if compiling and not _compile(role, link, stream):
             print(f"mpsfem {role}: the coupler was lost while the kernels compiled ({link.lost}); stopping",
                   file=stream)
@@ -104,53 +88,13 @@ def serve(endpoint: str, role: str, *, timeout: float = 5.0, curve=None, stream=
             except PeerLost as exc:
                 print(f"mpsfem {role}: the coupler was lost ({exc}); stopping", file=stream)
                 return EXIT_LOST
-            kind, body = msg.kind, msg.body
-            if kind == "error":
-                log.warning("%s: error from the coupler: %s", role, body.get("reason"))
+            if msg.kind == "error":
+                log.warning("%s: error from the coupler: %s", role, msg.body.get("reason"))
                 continue
             try:
-                if kind == "config":
-                    cfg = body.get("config", {})
-                    name = cfg.get("adapter", "mps" if role == "fluid" else "beam")
-                    refused = _adapter_refusal(role, name, adapter_name)
-                    if refused:  # never build (or start) what this peer was not started for
-                        print(f"mpsfem {role}: {refused}", file=stream)
-                        link.reply(msg, "error", error_body(ErrorCode.BAD_CONFIG, refused, msg))
-                        continue
-                    adapter = create(role, name)
-                    desc = adapter.initialize(cfg)
-                    link.reply(msg, "config", {"interface": desc})
-                elif kind == "advance":
-                    _need(adapter, role)
-                    t0 = time.perf_counter()
-                    data = adapter.advance(msg.window, msg.time, float(body["dt"]), body.get("data", {}))
-                    out = adapter.output()
-                    out.setdefault("stats", {}).setdefault("wall", time.perf_counter() - t0)
-                    link.reply(msg, "result", {"data": merge_result(data, out)})
-                elif kind == "save":
-                    _need(adapter, role)
-                    tag = body.get("tag", "window")
-                    if body.get("export"):  # a checkpoint: the state travels to the coupler
-                        link.reply(msg, "save", {"tag": tag, "state": adapter.export_state()})
-                    else:
-                        adapter.save_state(tag)
-                        link.reply(msg, "save", {"tag": tag})
-                elif kind == "restore":
-                    _need(adapter, role)
-                    tag = body.get("tag", "window")
-                    if "state" in body:
-                        adapter.import_state(body["state"])
-                    else:
-                        adapter.restore_state(tag)
-                    link.reply(msg, "restore", {"tag": tag})
-                elif kind == "finalize":
-                    stats = adapter.finalize() if adapter is not None else {}
-                    link.reply(msg, "bye", {"stats": stats or {}})
-                    time.sleep(0.05)
-                    return 0
-                else:
-                    link.reply(msg, "error",
-                               error_body(ErrorCode.UNKNOWN_KIND, f"{role} does not handle {kind!r}", msg))
+                code = _HANDLERS.get(msg.kind, _on_unknown)(served, msg)
+                if code is not None:
+                    return code
             except AdapterError as exc:
                 log.error("%s: %s", role, exc)
                 link.reply(msg, "error", error_body(exc.code, str(exc), msg))
@@ -161,7 +105,7 @@ def serve(endpoint: str, role: str, *, timeout: float = 5.0, curve=None, stream=
                 sig = _interrupt_in_chain(exc)
                 if sig is not None:  # a signal that surfaced inside compiled code (numba's SystemError): stop
                     raise KeyboardInterrupt(str(sig)) from exc
-                log.exception("%s failed on %s", role, kind)
+                log.exception("%s failed on %s", role, msg.kind)
                 link.reply(msg, "error",
                            error_body(ErrorCode.SOLVER_ERROR, f"{role}: {type(exc).__name__}: {exc}", msg))
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM/SIGHUP (coupler/runtime/signals.py): tell the coupler
@@ -176,6 +120,111 @@ def serve(endpoint: str, role: str, *, timeout: float = 5.0, curve=None, stream=
         return 130
     finally:
         link.close()
+
+
+def _hello(link, role: str, endpoint: str, hello: dict, start_timeout: float, stream):
+    """Say hello and wait for the welcome; None when welcomed, else the exit status (with its one line)."""
+    from coupler.wire.endpoint import TOKEN_ENV
+    from coupler.wire.errors import HandshakeError, HubNotProven, PeerLost, RemoteError, TransportTimeout
+
+    try:  # with a token: HMAC(token, nonce) instead of the token, and the welcome must prove it
+        link.hello(hello, timeout=start_timeout, token=os.environ.get(TOKEN_ENV) or None)
+    except TransportTimeout:
+        print(f"mpsfem {role}: no welcome from the coupler at {endpoint} within {start_timeout:g} s "
+              "(--start-timeout); stopping", file=stream)
+        return EXIT_LOST
+    except HubNotProven as exc:
+        print(f"mpsfem {role}: {exc}; stopping without using anything it sent", file=stream)
+        return EXIT_REFUSED
+    except PeerLost as exc:
+        print(f"mpsfem {role}: {exc}", file=stream)
+        return EXIT_LOST
+    except HandshakeError as exc:
+        print(f"mpsfem {role}: {exc} (check --curve-secret and --curve-server)", file=stream)
+        return EXIT_REFUSED
+    except RemoteError as exc:
+        print(f"mpsfem {role}: the coupler refused this peer: {exc.code}: {exc.reason}", file=stream)
+        return EXIT_REFUSED
+    return None
+
+
+class _Served:
+    """What the request handlers share: the peer's role, its link, its stream, the one adapter it may
+    build (None: any but "external"), the adapter once a config built it, and the wire's error_body
+    (imported by :func:`serve`, which keeps the wire off this module's import)."""
+
+    def __init__(self, role, link, stream, adapter_name, error_body):
+        self.role, self.link, self.stream = role, link, stream
+        self.adapter_name, self.error_body = adapter_name, error_body
+        self.adapter = None
+
+
+def _on_config(s: _Served, msg):
+    """Build the adapter the config names (if this peer may) and answer with its interface."""
+    cfg = msg.body.get("config", {})
+    name = cfg.get("adapter", "mps" if s.role == "fluid" else "beam")
+    refused = _adapter_refusal(s.role, name, s.adapter_name)
+    if refused:  # never build (or start) what this peer was not started for
+        print(f"mpsfem {s.role}: {refused}", file=s.stream)
+        s.link.reply(msg, "error", s.error_body(ErrorCode.BAD_CONFIG, refused, msg))
+        return None
+    s.adapter = create(s.role, name)
+    desc = s.adapter.initialize(cfg)
+    s.link.reply(msg, "config", {"interface": desc})
+    return None
+
+
+def _on_advance(s: _Served, msg):
+    """One window: the adapter's advance and its output in one result."""
+    _need(s.adapter, s.role)
+    t0 = time.perf_counter()
+    data = s.adapter.advance(msg.window, msg.time, float(msg.body["dt"]), msg.body.get("data", {}))
+    out = s.adapter.output()
+    out.setdefault("stats", {}).setdefault("wall", time.perf_counter() - t0)
+    s.link.reply(msg, "result", {"data": merge_result(data, out)})
+    return None
+
+
+def _on_save(s: _Served, msg):
+    """Keep the state under a tag, or (export) send it to the coupler as a checkpoint."""
+    _need(s.adapter, s.role)
+    tag = msg.body.get("tag", "window")
+    if msg.body.get("export"):  # a checkpoint: the state travels to the coupler
+        s.link.reply(msg, "save", {"tag": tag, "state": s.adapter.export_state()})
+    else:
+        s.adapter.save_state(tag)
+        s.link.reply(msg, "save", {"tag": tag})
+    return None
+
+
+def _on_restore(s: _Served, msg):
+    """Go back to a tagged state, or load one the coupler sent (a restart)."""
+    _need(s.adapter, s.role)
+    tag = msg.body.get("tag", "window")
+    if "state" in msg.body:
+        s.adapter.import_state(msg.body["state"])
+    else:
+        s.adapter.restore_state(tag)
+    s.link.reply(msg, "restore", {"tag": tag})
+    return None
+
+
+def _on_finalize(s: _Served, msg):
+    """Say goodbye with the adapter's final stats; the peer then exits 0."""
+    stats = s.adapter.finalize() if s.adapter is not None else {}
+    s.link.reply(msg, "bye", {"stats": stats or {}})
+    time.sleep(0.05)
+    return 0
+
+
+def _on_unknown(s: _Served, msg):
+    s.link.reply(msg, "error", s.error_body(ErrorCode.UNKNOWN_KIND, f"{s.role} does not handle {msg.kind!r}", msg))
+    return None
+
+
+#: request kind -> handler(served, msg): None to keep serving, or the peer's exit status
+_HANDLERS = {"config": _on_config, "advance": _on_advance, "save": _on_save, "restore": _on_restore,
+             "finalize": _on_finalize}
 
 
 def _interrupt_in_chain(exc):

@@ -11,9 +11,10 @@ the thread that takes it (:meth:`Hub.recv`), outside the lock and in pieces that
 
 A hello is accepted only with the run's token when the hub has one (``token=``; ``mpsfem run``
 hands a fresh one to its processes in ``MPSFEM_RUN_TOKEN``): the hello carries HMAC(token, nonce)
-(``protocol.hello_auth``; the token itself in clear is still accepted from older programs), each
+(``token.hello_auth``; the token itself in clear is still accepted from older programs), each
 nonce is admitted once, and the welcome proves that the hub knows the token
-(``protocol.welcome_proof`` of the nonce). With CURVE (coupler/wire/keys.py) a hello is accepted
+(``token.welcome_proof`` of the nonce;
+coupler/wire/hub_hello.py). With CURVE (coupler/wire/keys.py) a hello is accepted
 only from a key authorised for that peer name. Every reply must name its request (same window,
 body key ``ref_seq`` = the request's seq); :meth:`Hub.request` and :meth:`Hub.recv_reply` raise
 :class:`~coupler.wire.errors.ReplyMismatch` on anything else. A bind that fails raises
@@ -27,7 +28,6 @@ import collections
 import itertools
 import logging
 import time as _time
-from dataclasses import dataclass
 from typing import Iterable
 
 import zmq
@@ -36,8 +36,9 @@ import zmq.auth.thread
 from coupler.wire.endpoint import DEFAULT_HEARTBEAT_INTERVAL, DEFAULT_TIMEOUT, HUB_NAME, Counters, Endpoint, RateLimit
 from coupler.wire.errors import REPLY_KIND, BindError, PeerLost, TransportError, check_reply
 from coupler.wire.keys import CurveServer, KeyList, check_z85_key
+from coupler.wire.hub_hello import HelloAdmission, _Peer
 from coupler.wire.protocol import DEFAULT_MAX_BYTES, HELLO_MAX_BYTES, Message, ProtocolError, SequenceChecker, \
-    decode, decode_hello, encode, error_body, hello_auth, same_mac, valid_name, valid_nonce, welcome_proof
+    decode, decode_hello, encode, error_body, valid_name
 
 __all__ = ["Hub", "PRE_HELLO_MAX_BYTES", "LAZY_DECODE_BYTES"]
 
@@ -60,17 +61,7 @@ class _Raw:
         self.rid, self.data = rid, data
 
 
-@dataclass
-class _Peer:
-    name: str
-    rid: bytes
-    last_heard: float
-    last_sent: float
-    info: dict
-    departed: bool = False
-
-
-class Hub(Endpoint):
+class Hub(HelloAdmission, Endpoint):
     """Coupler-side ROUTER socket serving a fixed set of named peers.
 
     ``Hub(endpoint, peer_names)`` binds ``endpoint`` (``"tcp://127.0.0.1:*"``
@@ -194,12 +185,6 @@ class Hub(Endpoint):
                                              "(connection closed or send queue full)")
                 self._raise_if_lost(name)
             return seq
-
-    def broadcast(self, kind: str, body: dict | None = None, names: Iterable[str] | None = None,
-                  *, window: int = 0, time: float = 0.0) -> None:
-        """Send the same message to several peers (default: all expected)."""
-        for n in sorted(self.peer_names if names is None else names):
-            self.send(n, kind, body, window=window, time=time)
 
     def recv(self, name: str | None = None, timeout: float = 10.0) -> Message:
         """The next message from peer ``name`` (or from any peer, oldest first).
@@ -432,69 +417,6 @@ class Hub(Endpoint):
                 self._on_hello(item.rid, msg)
                 return None
             return msg if self._accept(item.rid, name, msg) else None
-
-    def _on_hello(self, rid: bytes, msg: Message) -> None:
-        name = msg.sender
-        if name not in self.peer_names:
-            self._refuse(rid, ProtocolError(
-                f"peer name {name!r} is not expected (expected: {', '.join(sorted(self.peer_names))})",
-                "unknown_peer"), msg)
-            return
-        if self._token is not None and not self._token_shown(name, msg.body):
-            self._refuse(rid, ProtocolError(
-                f"hello as {name!r} without this run's token", "bad_token"), msg)
-            return
-        if self._roles is not None:
-            user = self._frame_user.encode("ascii", "replace") if self._frame_user else None
-            if user is None or user not in self._roles.get(name, ()):
-                self._refuse(rid, ProtocolError(
-                    f"this CURVE key is not authorised to join as {name!r}", "key_not_for_role"), msg)
-                return
-        other = self._rid_name.get(rid)
-        if other is not None and other != name:
-            self._refuse(rid, ProtocolError(
-                f"this connection already said hello as {other!r}", "duplicate_peer"), msg)
-            return
-        current = self._peers.get(name)
-        if current is not None and current.rid != rid and not current.departed:
-            self._refuse(rid, ProtocolError(
-                f"a peer named {name!r} is already connected", "duplicate_peer"), msg)
-            return
-        if current is not None and current.rid != rid:
-            self._rid_name.pop(current.rid, None)
-        self._raw_pending[name] = 0
-        now = _time.monotonic()
-        self._checker.forget(name)
-        self._checker.check(name, msg.seq)
-        nonce = msg.body.get("nonce")
-        if self._token is not None and valid_nonce(nonce):
-            self._nonces.add(nonce)
-        info = {k: v for k, v in msg.body.items() if k not in ("token", "auth")}
-        self._peers[name] = _Peer(name, rid, now, now, info)
-        self._rid_name[rid] = name
-        self._lost.pop(name, None)
-        self.peer_info[name] = dict(info)
-        log.info("hub: peer %s said hello", name)
-        welcome = {
-            "accepted": True,
-            "heartbeat_interval": self.heartbeat_interval,
-            "peer_timeout": self.timeout,
-            "max_bytes": self.max_bytes,
-            "ref_seq": msg.seq,
-        }
-        if self._token is not None and valid_nonce(nonce):  # the hub proves it knows the token
-            welcome["proof"] = welcome_proof(self._token, name, nonce)
-        self._send_to(rid, "hello", welcome, msg.window, msg.time)
-
-    def _token_shown(self, name: str, body: dict) -> bool:
-        """The hello proves the run's token: ``auth`` = HMAC(token, name, ``nonce``) with a nonce not
-        admitted before (a replay), or (older programs) the token itself as ``token``."""
-        nonce = body.get("nonce")
-        if "auth" in body:
-            return (valid_nonce(nonce) and nonce not in self._nonces
-                    and same_mac(body["auth"], hello_auth(self._token, name, nonce)))
-        given = body.get("token")
-        return isinstance(given, str) and same_mac(given, self._token)
 
     def _declare_lost(self, name: str, reason: str) -> None:
         peer = self._peers.pop(name, None)

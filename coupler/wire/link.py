@@ -28,7 +28,8 @@ from coupler.wire.endpoint import DEFAULT_HEARTBEAT_INTERVAL, DEFAULT_TIMEOUT, H
 from coupler.wire.errors import HandshakeError, HubNotProven, PeerLost, TransportTimeout, check_reply
 from coupler.wire.keys import CurveClient, check_z85_key
 from coupler.wire.protocol import DEFAULT_MAX_BYTES, Message, ProtocolError, SequenceChecker, decode, encode, \
-    error_body, hello_auth, new_nonce, same_mac, welcome_proof
+    error_body
+from coupler.wire.token import hello_auth, new_nonce, same_mac, welcome_proof
 
 __all__ = ["PeerLink"]
 
@@ -189,12 +190,6 @@ class PeerLink(Endpoint):
             msg = self._take_raw(item)  # decoded here, without the lock
             if msg is not None:
                 return msg
-
-    def request(self, kind: str, body: dict | None = None, *, window: int = 0,
-                time: float = 0.0, timeout: float = 10.0, expect: str | None = None) -> Message:
-        """Send a message and wait for the hub's answer (error -> RemoteError)."""
-        self.send(kind, body, window=window, time=time)
-        return check_reply(self.hub_name, self.recv(timeout), expect)
 
     def counters(self) -> Counters:
         """Traffic with the hub so far."""

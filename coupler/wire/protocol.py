@@ -23,16 +23,14 @@ contains it must be a valid array.
 bytes back into a :class:`Message`.  Both raise :class:`ProtocolError` on
 anything they refuse; ``decode`` never lets another exception type escape,
 whatever bytes it is given.  :class:`SequenceChecker` enforces the ``seq``
-rule per sender.  The full specification is ``docs/protocol.md``.
+rule per sender; the run token's proofs in the hello and the welcome are coupler/wire/token.py.
+The full specification is ``docs/protocol.md``.
 """
 
 from __future__ import annotations
 
-import hashlib
-import hmac
 import math
 import re
-import secrets
 from dataclasses import dataclass, field
 from typing import Any, Hashable
 
@@ -60,11 +58,6 @@ __all__ = [
     "valid_name",
     "HELLO_MAX_BYTES",
     "decode_hello",
-    "new_nonce",
-    "hello_auth",
-    "welcome_proof",
-    "valid_nonce",
-    "same_mac",
 ]
 
 #: The protocol version this module speaks.  Receivers refuse any other.
@@ -123,9 +116,6 @@ STREAM_CHUNK = 256 * 1024
 #: holds (before, 65,000 empty lists under the old 64 KiB cap took up to 438 ms each; issue 23).
 HELLO_MAX_BYTES = 4096
 HELLO_LIMITS = dict(max_map_len=16, max_array_len=16, max_str_len=256, max_bin_len=256, max_ext_len=0)
-
-#: Bytes of randomness in a hello's nonce (sent as hex).
-NONCE_BYTES = 16
 
 #: Arrays of at least this many bytes are packed from a view of their memory, not a copy.
 ZERO_COPY_BYTES = 4096
@@ -449,45 +439,6 @@ def decode_hello(data: bytes) -> Message:
         raise ProtocolError(
             f"undecodable message ({type(exc).__name__}: {str(exc)[:80]})", ErrorCode.MALFORMED
         ) from None
-
-
-# ----------------------------------------------------------------------------
-# the run token: a hello proves it, the welcome proves it back (docs/protocol.md, section 5)
-# ----------------------------------------------------------------------------
-
-
-def new_nonce() -> str:
-    """A fresh random nonce for a hello (hex)."""
-    return secrets.token_hex(NONCE_BYTES)
-
-
-def _mac(token: str, label: bytes, name: str, nonce: str) -> str:
-    return hmac.new(token.encode(), label + b"\0" + name.encode() + b"\0" + nonce.encode(),
-                    hashlib.sha256).hexdigest()
-
-
-def hello_auth(token: str, name: str, nonce: str) -> str:
-    """What a hello as ``name`` carries instead of the token: HMAC-SHA256(token, "mpsfem-hello",
-    name, nonce) in hex. Whoever receives it learns nothing that lets it say hello elsewhere
-    with another nonce."""
-    return _mac(token, b"mpsfem-hello", name, nonce)
-
-
-def welcome_proof(token: str, name: str, nonce: str) -> str:
-    """What the hub's welcome to ``name`` carries: HMAC-SHA256(token, "mpsfem-welcome", name,
-    nonce) in hex, computed from the hello's nonce; only a hub that knows the token can send it
-    (the other label keeps a peer's own ``hello_auth`` from passing as a proof)."""
-    return _mac(token, b"mpsfem-welcome", name, nonce)
-
-
-def valid_nonce(nonce: Any) -> bool:
-    """True for a hello nonce: a str of 16 to 128 hex digits."""
-    return isinstance(nonce, str) and 16 <= len(nonce) <= 128 and all(c in "0123456789abcdef" for c in nonce)
-
-
-def same_mac(given: Any, expected: str) -> bool:
-    """``given`` (anything from the wire) equals the hex MAC ``expected``, compared in constant time."""
-    return isinstance(given, str) and hmac.compare_digest(given.encode(), expected.encode())
 
 
 # ----------------------------------------------------------------------------

@@ -4,7 +4,7 @@ import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from fluid_mps import amg
+from fluid_mps import amg, amg_cycle
 
 
 def poisson2d(n, shift=0.0, identity_rows=()):
@@ -120,9 +120,9 @@ def test_fused_fine_smoothing_gives_the_same_residual_and_solve():
     u, ui = ip.astype(np.uint32), ii.astype(np.uint32)
     dinv = 1.0 / A.diagonal()
     x1 = np.zeros_like(b)
-    amg._gauss_seidel(u, ui, dd, dinv, b, x1, 0, True)
+    amg_cycle._gauss_seidel(u, ui, dd, dinv, b, x1, 0, True)
     x2, res = np.zeros_like(b), np.zeros_like(b)
-    amg._smooth_from_zero(u, ui, dd, dinv, b, x2, res, 0)
+    amg_cycle._smooth_from_zero(u, ui, dd, dinv, b, x2, res, 0)
     np.testing.assert_array_equal(x2, x1)
     np.testing.assert_allclose(res, b - A @ x1, rtol=0, atol=1e-12 * np.abs(b).max())
     H = amg.Hierarchy(ip, ii, dd, max_coarse=100)
@@ -140,7 +140,7 @@ def test_coarse_factor_solves_like_lapack_and_falls_back_when_singular():
     c, ok = amg.coarse_factor(A)
     assert ok and c.shape == (120, 121)
     b, x = rng.normal(size=130), np.zeros(130)
-    amg._coarse_solve(c, b, x, 10, 120)  # at an offset, as in the stacked level arrays
+    amg_cycle._coarse_solve(c, b, x, 10, 120)  # at an offset, as in the stacked level arrays
     np.testing.assert_allclose(x[10:], np.linalg.solve(A, b[10:]), rtol=1e-12, atol=1e-12)
     assert not amg.coarse_factor(np.array([[1.0, 2.0], [2.0, 4.0]]))[1]
 
@@ -150,7 +150,7 @@ import hashlib, sys
 import numpy as np
 sys.path.insert(0, {root!r})
 from tests.fluid.test_amg import as_arrays, poisson2d
-from fluid_mps import amg
+from fluid_mps import amg, amg_cycle
 ip, ii, dd = as_arrays(poisson2d(40, shift=0.01))
 H = amg.Hierarchy(ip, ii, dd, max_coarse=300)
 b = np.sin(np.arange(ip.size - 1) * 0.37)

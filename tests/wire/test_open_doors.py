@@ -134,7 +134,7 @@ def test_a_tipc_bind_without_curve_needs_insecure(tmp_path, capsys):
 
 # ------------------------------------------------------------------ item 9: the token, both ways
 def test_the_hub_admits_an_hmac_hello_once_and_proves_the_token(closing):
-    from coupler.wire.protocol import hello_auth, welcome_proof
+    from coupler.wire.token import hello_auth, welcome_proof
 
     hub = Hub("tcp://127.0.0.1:*", ["fluid"], token="t0k3n", **FAST)
     closing(hub)
@@ -228,7 +228,7 @@ def test_a_peer_with_the_token_refuses_a_hub_that_does_not_prove_it(tmp_path, cl
 
 def test_the_link_raises_when_the_welcome_lacks_the_proof(closing):
     from coupler.wire.errors import HubNotProven
-    from coupler.wire.protocol import hello_auth
+    from coupler.wire.token import hello_auth
 
     router, ep = _squatter(closing)
     stop, hellos = threading.Event(), []

@@ -30,58 +30,73 @@ def doc_schema() -> dict:
     return json.loads(block)
 
 
+def _check_oneof(schema, value, defs, path):
+    errors = []
+    for alt in schema["oneof"]:
+        try:
+            return check(alt, value, defs, path)
+        except ValueError as exc:
+            errors.append(str(exc))
+    raise ValueError(f"{path}: matches no alternative ({'; '.join(errors)})")
+
+
+def _check_map(schema, value, defs, path):
+    """A map with required keys, optional keys and (only with "extra") others."""
+    if not isinstance(value, dict):
+        raise ValueError(f"{path}: expected a map, got {type(value).__name__}")
+    req, opt = schema["map"], schema.get("optional", {})
+    for k in req:
+        if k not in value:
+            raise ValueError(f"{path}: key {k!r} missing")
+    for k, v in value.items():
+        if k in req:
+            check(req[k], v, defs, f"{path}.{k}")
+        elif k in opt:
+            check(opt[k], v, defs, f"{path}.{k}")
+        elif not schema.get("extra", False):
+            raise ValueError(f"{path}: key {k!r} not allowed")
+
+
+def _check_dict(schema, value, defs, path):
+    if not isinstance(value, dict):
+        raise ValueError(f"{path}: expected a map, got {type(value).__name__}")
+    for k, v in value.items():
+        check(schema["dict"], v, defs, f"{path}.{k}")
+
+
+def _check_list(schema, value, defs, path):
+    if not isinstance(value, list) or ("len" in schema and len(value) != schema["len"]):
+        raise ValueError(f"{path}: expected a list{' of ' + str(schema.get('len')) if 'len' in schema else ''}")
+    for i, v in enumerate(value):
+        check(schema["list"], v, defs, f"{path}[{i}]")
+
+
+def _check_array(schema, value, defs, path):
+    ok = (isinstance(value, np.ndarray) and value.dtype.str in schema["array"]
+          and value.ndim == schema.get("ndim", value.ndim)
+          and ("cols" not in schema or (value.ndim > 1 and value.shape[1] == schema["cols"]))
+          and ("len" not in schema or value.shape[0] == schema["len"]))
+    if not ok:
+        got = f"{value.dtype.str} {value.shape}" if isinstance(value, np.ndarray) else type(value).__name__
+        raise ValueError(f"{path}: expected array {schema}, got {got}")
+
+
+#: the schema's key -> its checker, tried in this order
+_CHECKS = {"oneof": _check_oneof, "map": _check_map, "dict": _check_dict, "list": _check_list,
+           "array": _check_array}
+
+
 def check(schema, value, defs, path="body"):
     """Raise ValueError naming the path where ``value`` breaks ``schema`` (docs/protocol.md 4a)."""
     if isinstance(schema, str):
         if not TYPES[schema](value):
             raise ValueError(f"{path}: expected {schema}, got {type(value).__name__}")
-        return
+        return None
     if "ref" in schema:
         return check(defs[schema["ref"]], value, defs, path)
-    if "oneof" in schema:
-        errors = []
-        for alt in schema["oneof"]:
-            try:
-                return check(alt, value, defs, path)
-            except ValueError as exc:
-                errors.append(str(exc))
-        raise ValueError(f"{path}: matches no alternative ({'; '.join(errors)})")
-    if "map" in schema:
-        if not isinstance(value, dict):
-            raise ValueError(f"{path}: expected a map, got {type(value).__name__}")
-        req, opt = schema["map"], schema.get("optional", {})
-        for k in req:
-            if k not in value:
-                raise ValueError(f"{path}: key {k!r} missing")
-        for k, v in value.items():
-            if k in req:
-                check(req[k], v, defs, f"{path}.{k}")
-            elif k in opt:
-                check(opt[k], v, defs, f"{path}.{k}")
-            elif not schema.get("extra", False):
-                raise ValueError(f"{path}: key {k!r} not allowed")
-        return
-    if "dict" in schema:
-        if not isinstance(value, dict):
-            raise ValueError(f"{path}: expected a map, got {type(value).__name__}")
-        for k, v in value.items():
-            check(schema["dict"], v, defs, f"{path}.{k}")
-        return
-    if "list" in schema:
-        if not isinstance(value, list) or ("len" in schema and len(value) != schema["len"]):
-            raise ValueError(f"{path}: expected a list{' of ' + str(schema.get('len')) if 'len' in schema else ''}")
-        for i, v in enumerate(value):
-            check(schema["list"], v, defs, f"{path}[{i}]")
-        return
-    if "array" in schema:
-        ok = (isinstance(value, np.ndarray) and value.dtype.str in schema["array"]
-              and value.ndim == schema.get("ndim", value.ndim)
-              and ("cols" not in schema or (value.ndim > 1 and value.shape[1] == schema["cols"]))
-              and ("len" not in schema or value.shape[0] == schema["len"]))
-        if not ok:
-            got = f"{value.dtype.str} {value.shape}" if isinstance(value, np.ndarray) else type(value).__name__
-            raise ValueError(f"{path}: expected array {schema}, got {got}")
-        return
+    for key, checker in _CHECKS.items():
+        if key in schema:
+            return checker(schema, value, defs, path)
     raise ValueError(f"bad schema {schema}")
 
 
