@@ -115,7 +115,7 @@ def test_a_closed_pipe_ends_quietly(command):
     r, w = os.pipe()
     os.close(r)
     try:
-        proc = subprocess.run([sys.executable, "-m", "coupler"] + command, stdout=w, stderr=subprocess.PIPE,
+        proc = subprocess.run([sys.executable, "-m", "mpsfem"] + command, stdout=w, stderr=subprocess.PIPE,
                               text=True, timeout=300, cwd=ROOT)
     finally:
         os.close(w)

@@ -60,7 +60,7 @@ def test_a_broken_plug_in_is_named_in_one_line_before_anything_starts(tmp_path, 
     (info / "METADATA").write_text("Metadata-Version: 2.1\nName: broken\nVersion: 1.0\n")
     (info / "entry_points.txt").write_text(f"[{registry.GROUP}]\nstructure.broken = no_such_module_xyz:X\n")
     env = dict(__import__("os").environ, PYTHONPATH=str(tmp_path))
-    r = subprocess.run([sys.executable, "-m", "coupler", "run", "dam_break_plate", "--out", str(tmp_path / "run"),
+    r = subprocess.run([sys.executable, "-m", "mpsfem", "run", "dam_break_plate", "--out", str(tmp_path / "run"),
                         "--set", "structure.adapter=broken", "--set", "scene.t_end=0.01"] + mode,
                        capture_output=True, text=True, timeout=120, cwd=ROOT, env=env)
     assert r.returncode == 2, r.stderr
