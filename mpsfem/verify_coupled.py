@@ -175,6 +175,9 @@ t_end = 1.5
 output_interval = 0.1
 [fluid]
 spacing = 0.02
+# the step these cases were validated at (the former auto rule's C l0 / sqrt(2 g h) of the 0.5 m column;
+# the auto rule now takes the domain's height, docs/method.md "The time step", and gives 0.000804 s)
+dt = 0.00128
 [[fluid.regions]]
 box = [[0.0, 0.0], [0.48, 0.5]]
 [tank]

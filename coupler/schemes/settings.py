@@ -23,7 +23,7 @@ USED_ELSEWHERE = {
     "transport": ("coupler.runs.launch",),
     "heartbeat_timeout": ("coupler.runs.coupled", "coupler.runs.launch"),
     "start_timeout": ("coupler.runs.coupled", "coupler.runs.launch"),
-    "curve_keys": ("mpsfem.cli", "coupler.runs.launch"),
+    "curve_keys": ("mpsfem.cli_run", "coupler.runs.launch"),
     "checkpoint_interval": ("coupler.runs.coupled",),
     "checkpoint_windows": ("coupler.runs.coupled",),
     "checkpoint_keep": ("coupler.runs.coupled",),
