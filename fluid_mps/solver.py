@@ -241,6 +241,20 @@ class MPSSolver:
         _, umax = state_health(self.pos, self.vel, self.kind)
         return auto_dt(self.p.spacing, courant, umax, self.u_ref, self.p.viscosity)
 
+    def _collide(self, pos, vel, nbr, count, dt, switches, replay) -> int:
+        """The collision model's velocity corrections at r* (ops.collision); with ``switches`` the
+        colliding pairs are recorded, or (``replay``) the recorded pairs imposed. Returns the hits."""
+        p = self.p
+        if replay:
+            return ops.collision_of_pairs(pos, vel, nbr, count, self.kind, p.restitution, dt, self.ids,
+                                          switches.pairs, switches.stride)
+        if switches is not None:
+            switches.stride = switches.stride_of(self.ids)
+            switches.pairs = ops.close_pairs(pos, nbr, count, self.kind, p.collision_distance * p.spacing,
+                                             self._near, self.ids, switches.stride)
+        return ops.collision(pos, vel, nbr, count, self.kind, p.collision_distance * p.spacing, p.restitution, dt,
+                             self._near)
+
     def step(self, dt: float, switches: StepSwitches | None = None) -> StepStats:
         """Advance by dt (one prediction / PPE / correction step).
 
@@ -269,17 +283,7 @@ class MPSSolver:
         nbr, count = self._neighbours()
         t2 = clock()
         tm["neighbours"] = t2 - t1
-        hits = 0
-        if p.collision and replay:
-            hits = ops.collision_of_pairs(pos, vel, nbr, count, self.kind, p.restitution, dt, self.ids,
-                                          switches.pairs, switches.stride)
-        elif p.collision:
-            if switches is not None:
-                switches.stride = switches.stride_of(self.ids)
-                switches.pairs = ops.close_pairs(pos, nbr, count, self.kind, p.collision_distance * p.spacing,
-                                                 self._near, self.ids, switches.stride)
-            hits = ops.collision(pos, vel, nbr, count, self.kind, p.collision_distance * p.spacing, p.restitution, dt,
-                                 self._near)
+        hits = self._collide(pos, vel, nbr, count, dt, switches, replay) if p.collision else 0
         # 3. number density and free surface
         nd, fmag, div = ops.density_asymmetry_divergence(pos, vel, nbr, count, p.re, self.n0)
         surface = ops.free_surface(self.kind, nd, fmag, self.n0, self.f0, p.surface_threshold,

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import copy
 import importlib.util
-import math
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -24,7 +23,8 @@ from adapters.spec import Scene, scene_toml
 
 from fluid_mps.timestep import auto_dt, domain_height, reference_speed
 
-from .scene_checks import _check_consistency, _check_plain_name, _check_plate, _check_structure, particle_domain, shown
+from .scene_types import _type_check
+from .scene_checks import _check_plain_name, _check_plate, _check_structure, check_scene, particle_domain, shown
 from .schema import (ARRAYS, BOX_DOC, LOAD_KEYS, OPTIONAL, PLATE_LOAD_KEYS, REQUIRED, REQUIRED_SECTIONS,  # noqa: F401
                      SCHEMA, Key, dim_default, markdown)
 
@@ -119,83 +119,6 @@ def apply_override(raw: dict, assignment: str) -> None:
 
 
 # --------------------------------------------------------------------------- checking
-def _type_check(key: str, spec: Key, value, dim: int):
-    t = spec.type
-    if t == "float":
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise SceneError(key, f"must be a number (got {shown(value)})")
-        value = float(value)
-        if not math.isfinite(value):
-            raise SceneError(key, f"must be finite (got {shown(value)})")
-    elif t == "int":
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise SceneError(key, f"must be an integer (got {shown(value)})")
-    elif t == "bool":
-        if not isinstance(value, bool):
-            raise SceneError(key, f"must be true or false (got {shown(value)})")
-    elif t == "str":
-        if not isinstance(value, str):
-            raise SceneError(key, f"must be a string (got {shown(value)})")
-    elif t == "float_or_auto":
-        if value == "auto":
-            return value
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise SceneError(key, f"must be a number or \"auto\" (got {shown(value)})")
-        value = float(value)
-        if not value > 0:
-            raise SceneError(key, f"must be > 0 (got {shown(value)})")
-    elif t == "strlist":
-        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-            raise SceneError(key, f"must be a list of strings (got {shown(value)})")
-        value = list(value)
-    elif t == "float_or_never":
-        if value == "never":
-            return value
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise SceneError(key, f"must be a number or \"never\" (got {shown(value)})")
-        value = float(value)
-        if value < 0:
-            raise SceneError(key, f"must be >= 0 (got {shown(value)})")
-    elif t == "pair":
-        if not isinstance(value, list) or len(value) != 2 or not all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value):
-            raise SceneError(key, f"must be a list of 2 numbers (got {shown(value)})")
-        value = [float(v) for v in value]
-        if spec.minimum is not None and min(value) < spec.minimum:
-            raise SceneError(key, f"entries must be >= {spec.minimum} (got {shown(value)})")
-    elif t == "vector":
-        if not isinstance(value, list) or len(value) != dim or not all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
-            raise SceneError(key, f"must be a list of {dim} numbers as scene.dim = {dim} (got {shown(value)})")
-        value = [float(v) for v in value]
-        if not all(math.isfinite(v) for v in value):
-            raise SceneError(key, f"must be finite (got {shown(value)})")
-    elif t == "box":
-        ok = (isinstance(value, list) and len(value) == 2 and all(
-            isinstance(c, list) and len(c) == dim
-            and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in c)
-            for c in value))
-        if not ok:
-            form = "[[x0, y0], [x1, y1]]" if dim == 2 else "[[x0, y0, z0], [x1, y1, z1]]"
-            raise SceneError(key, f"must be {form}, {dim} coordinates a corner as scene.dim = {dim} "
-                             f"(got {shown(value)})")
-        value = [[float(v) for v in c] for c in value]
-        if not all(math.isfinite(v) for c in value for v in c):
-            raise SceneError(key, f"corners must be finite (got {shown(value)})")
-        if not all(value[1][d] > value[0][d] for d in range(dim)):
-            raise SceneError(key, f"upper corner must be above and right of the lower corner (got {shown(value)})")
-    if spec.choices and value not in spec.choices:
-        raise SceneError(key, f"must be one of {', '.join(map(repr, spec.choices))} (got {shown(value)})")
-    if isinstance(value, (int, float)) and not isinstance(value, bool) and t in ("float", "int"):
-        if spec.positive and not value > 0:
-            raise SceneError(key, f"must be > 0 (got {shown(value)})")
-        if spec.minimum is not None and value < spec.minimum:
-            raise SceneError(key, f"must be >= {spec.minimum} (got {shown(value)})")
-        if spec.maximum is not None and value > spec.maximum:
-            raise SceneError(key, f"must be <= {spec.maximum} (got {shown(value)})")
-    return value
-
-
 def _fill_table(prefix: str, table: dict, spec: dict[str, Key], dim: int, skip=()) -> dict:
     if not isinstance(table, dict):
         raise SceneError(prefix, "must be a table")
@@ -266,7 +189,9 @@ def resolve(raw: dict) -> dict:
     sc["probes"] = _fill_array("probes", raw.get("probes", []), ARRAYS["probes"], dim)
     _resolve_structures(raw, sc, dim)
     _resolve_coupling(raw, sc, dim)
-    _check_consistency(sc)
+    check_scene(sc)
+    if "fluid" in sc:  # the box the solver keeps its particles in (its height is the auto dt's H)
+        sc["fluid"]["domain"] = list(particle_domain(sc))
     return sc
 
 

@@ -333,37 +333,43 @@ def particle_domain(sc: dict) -> tuple[list, list]:
     return dlo, dhi
 
 
-def _check_consistency(sc: dict) -> None:
-    _check_adapters(sc)
+def _check_in_tank(sc: dict) -> None:
+    """Every structure (a beam's root and free end, a plate's corners) inside the tank interior."""
     dim = sc["scene"]["dim"]
-    if "tank" in sc:
-        tlo, thi = sc["tank"]["interior"]
-        tol = 1e-9 * max(1.0, *(abs(v) for c in sc["tank"]["interior"] for v in c))
-        for i, st in enumerate(sc.get("structures", [])):
-            if st["kind"] == "plate":
-                for x in plate_corners(f"structures.{i}", st):
-                    if not all(tlo[d] - tol <= x[d] <= thi[d] + tol for d in range(dim)):
-                        raise SceneError(f"structures.{i}.origin", f"the corner {[round(v, 12) for v in x]} lies "
-                                         f"outside the tank interior {sc['tank']['interior']} (structure "
-                                         f"\"{st['name']}\")")
-                continue
-            for what, x in (("root", st["root"]), ("free end", structure_tip(st))):
-                if not all(tlo[d] - tol <= x[d] <= thi[d] + tol for d in range(dim)):
-                    raise SceneError(f"structures.{i}.root" if what == "root" else f"structures.{i}.length",
-                                     f"the {what} {[round(v, 12) for v in x]} lies outside the tank interior "
-                                     f"{sc['tank']['interior']} (structure \"{st['name']}\")")
-    if "fluid" not in sc:
-        if not sc.get("structures"):
-            raise SceneError("fluid", "section is required (or at least one [[structures]] for a structure-only scene)")
-        for sec in ("walls", "probes"):
-            if sc[sec]:
-                raise SceneError(sec, "need a [fluid]; this scene has only structures")
-        _check_steps(sc)
-        return
-    fl = sc["fluid"]
-    l0 = fl["spacing"]
     tlo, thi = sc["tank"]["interior"]
-    tol = 1e-9 + 1e-6 * l0
+    tol = 1e-9 * max(1.0, *(abs(v) for c in sc["tank"]["interior"] for v in c))
+
+    def inside(x):
+        return all(tlo[d] - tol <= x[d] <= thi[d] + tol for d in range(dim))
+
+    for i, st in enumerate(sc.get("structures", [])):
+        if st["kind"] == "plate":
+            for x in plate_corners(f"structures.{i}", st):
+                if not inside(x):
+                    raise SceneError(f"structures.{i}.origin", f"the corner {[round(v, 12) for v in x]} lies "
+                                     f"outside the tank interior {sc['tank']['interior']} (structure "
+                                     f"\"{st['name']}\")")
+            continue
+        for what, x in (("root", st["root"]), ("free end", structure_tip(st))):
+            if not inside(x):
+                raise SceneError(f"structures.{i}.root" if what == "root" else f"structures.{i}.length",
+                                 f"the {what} {[round(v, 12) for v in x]} lies outside the tank interior "
+                                 f"{sc['tank']['interior']} (structure \"{st['name']}\")")
+
+
+def _check_structure_only(sc: dict) -> None:
+    """A scene without a [fluid]: structures, and no walls or probes."""
+    if not sc.get("structures"):
+        raise SceneError("fluid", "section is required (or at least one [[structures]] for a structure-only scene)")
+    for sec in ("walls", "probes"):
+        if sc[sec]:
+            raise SceneError(sec, "need a [fluid]; this scene has only structures")
+
+
+def _check_size(sc: dict) -> None:
+    """The particle count under fluid.max_particles and its memory under MEMORY_FRACTION of the machine's."""
+    fl, dim = sc["fluid"], sc["scene"]["dim"]
+    l0 = fl["spacing"]
     n_est = _estimate_particles(sc)
     if n_est > fl["max_particles"]:
         raise SceneError("fluid.spacing", f"{l0:g} m would make about {n_est:.3g} particles, more than "
@@ -375,8 +381,15 @@ def _check_consistency(sc: dict) -> None:
                          f"({_estimate_particles(sc, fluid_only=True):.3g} fluid) needing about {need / 1e9:.3g} GB"
                          f" of memory, more than {MEMORY_FRACTION:.0%} of the {have / 1e9:.3g} GB available on "
                          f"this machine (use a coarser spacing or a smaller tank)")
-    _check_structure_placement(sc)
-    _check_steps(sc)
+
+
+def _check_boxes(sc: dict) -> None:
+    """The tank at least 4 spacings across, each fluid region inside it, regions and walls at least a
+    spacing thick."""
+    fl, dim = sc["fluid"], sc["scene"]["dim"]
+    l0 = fl["spacing"]
+    tlo, thi = sc["tank"]["interior"]
+    tol = 1e-9 + 1e-6 * l0
     if min(thi[d] - tlo[d] for d in range(dim)) < 4 * l0:
         raise SceneError("tank.interior", f"is smaller than 4 particle spacings ({l0} m) across")
     for i, r in enumerate(fl["regions"]):
@@ -390,8 +403,11 @@ def _check_consistency(sc: dict) -> None:
         lo, hi = w["box"]
         if min(hi[d] - lo[d] for d in range(dim)) < l0 - tol:
             raise SceneError(f"walls.{i}.box", f"is thinner than one particle spacing ({l0} m)")
-    _check_fluid_left(sc)
-    _check_structures_dry(sc)
+
+
+def _check_probes(sc: dict) -> None:
+    """Every probe inside the particle domain, and the probe names unique."""
+    dim, tol = sc["scene"]["dim"], 1e-9 + 1e-6 * sc["fluid"]["spacing"]
     dlo, dhi = particle_domain(sc)
     for i, pr in enumerate(sc["probes"]):
         x = pr["position"]
@@ -400,16 +416,43 @@ def _check_consistency(sc: dict) -> None:
     names = [p["name"] for p in sc["probes"]]
     if len(set(names)) != len(names):
         raise SceneError("probes", "probe names must be unique")
+
+
+def _check_fixed_dt(sc: dict) -> None:
+    """A fixed fluid.dt within the Courant limit 0.5 for sqrt(2 g H) of the water column and within
+    the viscous limit 0.2 l0^2 / nu."""
+    fl, tlo = sc["fluid"], sc["tank"]["interior"][0]
+    if fl["dt"] == "auto":
+        return
+    l0 = fl["spacing"]
     g = math.sqrt(sum(v * v for v in fl["gravity"]))
     height = max(r["box"][1][-1] for r in fl["regions"]) - tlo[-1]
     u_ref = math.sqrt(2 * g * height) if g > 0 else 1.0
-    if fl["dt"] != "auto":
-        courant = fl["dt"] * u_ref / l0
-        if courant > 0.5:
-            raise SceneError("fluid.dt", f"{fl['dt']} s is above the stability limit: Courant number "
-                             f"{courant:.2f} > 0.5 for sqrt(2 g H) = {u_ref:.3g} m/s at spacing {l0} m "
-                             f"(use dt <= {0.5 * l0 / u_ref:.3g} s or dt = \"auto\")")
-        if fl["viscosity"] > 0 and fl["dt"] > 0.2 * l0 * l0 / fl["viscosity"]:
-            raise SceneError("fluid.dt", f"{fl['dt']} s is above the viscous limit 0.2 l0^2/nu = "
-                             f"{0.2 * l0 * l0 / fl['viscosity']:.3g} s")
-    fl["domain"] = [dlo, dhi]
+    courant = fl["dt"] * u_ref / l0
+    if courant > 0.5:
+        raise SceneError("fluid.dt", f"{fl['dt']} s is above the stability limit: Courant number "
+                         f"{courant:.2f} > 0.5 for sqrt(2 g H) = {u_ref:.3g} m/s at spacing {l0} m "
+                         f"(use dt <= {0.5 * l0 / u_ref:.3g} s or dt = \"auto\")")
+    if fl["viscosity"] > 0 and fl["dt"] > 0.2 * l0 * l0 / fl["viscosity"]:
+        raise SceneError("fluid.dt", f"{fl['dt']} s is above the viscous limit 0.2 l0^2/nu = "
+                         f"{0.2 * l0 * l0 / fl['viscosity']:.3g} s")
+
+
+def check_scene(sc: dict) -> None:
+    """The checks that span keys, in order, on a resolved scene (SceneError naming the key). Writes
+    nothing: the fluid's domain is set by the parser (mpsfem/scene.py, :func:`particle_domain`)."""
+    _check_adapters(sc)
+    if "tank" in sc:
+        _check_in_tank(sc)
+    if "fluid" not in sc:
+        _check_structure_only(sc)
+        _check_steps(sc)
+        return
+    _check_size(sc)
+    _check_structure_placement(sc)
+    _check_steps(sc)
+    _check_boxes(sc)
+    _check_fluid_left(sc)
+    _check_structures_dry(sc)
+    _check_probes(sc)
+    _check_fixed_dt(sc)

@@ -8,11 +8,7 @@ MAX_LINES = 500
 
 #: modules still above the limit, each with the change that brings it under; remove an entry once
 #: its module is under (the test fails on an entry that is no longer needed)
-ALLOWED = {
-    # (coupler/schemes/coupling.py, 611 lines at the review, came under with issue 24's scheme classes)
-    # until issue 24's scheme refactor lands (the window loop _drive follows the new schemes)
-    "coupler/runs/coupled.py",
-}
+ALLOWED: set = set()  # empty: coupling.py came under with the scheme classes, coupled.py with recorder.py
 
 
 def _line_counts() -> dict[str, int]:
