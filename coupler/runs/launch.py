@@ -326,7 +326,7 @@ def _result_from_file(out, status, wall, codes, own=None) -> RunResult:
     import h5py
 
     path = Path(out) / "results.h5"
-    message, steps, t = "", 0, 0.0
+    message, steps, t, written = "", 0, 0.0, True
     try:
         with h5py.File(path, "r") as f:
             st = str(f.attrs.get("status", "interrupted"))
@@ -335,10 +335,9 @@ def _result_from_file(out, status, wall, codes, own=None) -> RunResult:
             times = f.get("coupling/windows/t")
             t = float(times[-1]) if times is not None and len(times) else 0.0
     except OSError:
-        st = "failed" if status is None else "interrupted"
+        st, written = ("failed" if status is None else "interrupted"), False
         message = f"the coupler wrote no results (exit statuses {codes})"
-    if own is not None and (st == "running" or message.startswith("the coupler wrote no results")
-                            or own["status"] != "completed"):
+    if own is not None and (not written or st == "running" or own["status"] != "completed"):
         st, message = own["status"], own["message"] or message  # the coupler's own word, when it has one
     if st == "running":
         st, message = "failed", f"the coupler stopped before the end (exit statuses {codes})"
