@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 import zmq
 
+from crafted import many_maps  # tests/wire/crafted.py
 from coupler.wire.errors import RemoteError
 from coupler.wire.hub import Hub
 from coupler.wire.link import PeerLink
@@ -337,15 +338,7 @@ def test_a_squatted_port_stops_the_run_with_the_reason(tmp_path, closing, monkey
 # ------------------------------------------------------------------ item 5: decoding in pieces
 def _crafted(nmaps: int, n: int, seq: int) -> bytes:
     """A restore from the coupler whose body holds nmaps maps of n entries (msgpack within the caps)."""
-    digits = np.char.zfill(np.arange(n).astype("U7"), 7).astype("S7")
-    e = np.empty((n, 9), "u1")
-    e[:, 0], e[:, 8] = 0xA7, 0
-    e[:, 1:8] = np.frombuffer(digits.tobytes(), "u1").reshape(n, 7)
-    inner = b"\xdf" + n.to_bytes(4, "big") + e.tobytes()
-    body = b"\xde" + nmaps.to_bytes(2, "big") + b"".join(msgpack.packb(f"k{i}") + inner for i in range(nmaps))
-    head = msgpack.packb({"version": 1, "sender": "coupler", "kind": "restore", "window": 0, "time": 0.0,
-                          "seq": seq})
-    return b"\x87" + head[1:] + msgpack.packb("body") + body
+    return many_maps("coupler", "restore", seq, nmaps, n)
 
 
 def test_a_peer_keeps_heartbeating_while_it_decodes_a_big_message(closing):

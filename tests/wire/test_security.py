@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 import zmq
 
+from crafted import many_maps  # tests/wire/crafted.py
 from adapters import create
 from adapters.base import AdapterError
 from adapters.statecodec import StateError, check_like, dumps, loads
@@ -217,15 +218,7 @@ def test_a_huge_message_from_a_stranger_changes_nothing(tmp_path, closing):
 
 def _many_maps(seq, nmaps=60, n=60000) -> bytes:
     """A structure result whose body holds nmaps maps of n tiny entries each (within the caps)."""
-    digits = np.char.zfill(np.arange(n).astype("U7"), 7).astype("S7")
-    e = np.empty((n, 9), "u1")
-    e[:, 0], e[:, 8] = 0xA7, 0x00
-    e[:, 1:8] = np.frombuffer(digits.tobytes(), "u1").reshape(n, 7)
-    inner = b"\xdf" + n.to_bytes(4, "big") + e.tobytes()
-    body = b"\xde" + nmaps.to_bytes(2, "big") + b"".join(msgpack.packb(f"k{i}") + inner for i in range(nmaps))
-    head = msgpack.packb({"version": 1, "sender": "structure", "kind": "result", "window": 0, "time": 0.0,
-                          "seq": seq})
-    return b"\x87" + head[1:] + msgpack.packb("body") + body
+    return many_maps("structure", "result", seq, nmaps, n)
 
 
 def test_decoding_a_huge_message_of_a_peer_does_not_stall_heartbeats(tmp_path, closing):
