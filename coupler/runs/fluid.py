@@ -119,11 +119,7 @@ class FluidRun:
         else:
             _set_aside_checkpoints(self.out, quiet)
         self.run_id = (checkpoint.run_id(ckpt) if ckpt else "") or checkpoint.new_run_id()
-        self.writer = ResultsWriter(self.out, scene.to_toml(), info.dim, [p.name for p in self.probes],
-                                    write_xdmf=output.xdmf and output.frames,
-                                    extra_attrs={"n_particles": len(solver.pos), "n_fluid": solver.n_fluid,
-                                                 "run": "fluid", "run_id": self.run_id},
-                                    defer_swap=restart is not None)
+        self.writer = self._open_writer(solver, defer_swap=restart is not None)
         log.info("scene %s: %d particles (%d fluid), spacing %g m, re/l0 %g, n0 %.4f, lambda/l0^2 %.4f, |F|0 %.4f",
                  info.name, len(solver.pos), solver.n_fluid, fl.spacing, fl.re_ratio,
                  solver.n0, solver.lam / fl.spacing ** 2, solver.f0)
@@ -140,6 +136,16 @@ class FluidRun:
         except WriteError as exc:  # not even the first frame fits: close the file as failed
             self.writer.close("failed", message=f"cannot write the results: {exc.strerror or exc}", t_final=0.0)
             raise
+
+    def _open_writer(self, solver, defer_swap: bool) -> ResultsWriter:
+        """A new results.h5 of this run (``defer_swap``: under a temporary name until :meth:`_commit`);
+        ``solver`` gives the particle counts of its attributes."""
+        sc = self.scene
+        return ResultsWriter(self.out, sc.to_toml(), sc.dim, [p.name for p in self.probes],
+                             write_xdmf=sc.output.xdmf and sc.output.frames,
+                             extra_attrs={"n_particles": len(solver.pos), "n_fluid": solver.n_fluid,
+                                          "run": "fluid", "run_id": self.run_id},
+                             defer_swap=defer_swap)
 
     def _import(self, data: bytes) -> None:
         """Load a checkpoint's fluid state into the solver just built from the scene, after checking
@@ -191,12 +197,7 @@ class FluidRun:
                     replay_fluid(self.writer, f, t, [p.name for p in self.probes])
             except (OSError, RuntimeError, ValueError, KeyError, IndexError) as exc:
                 self.writer.close("failed")  # our partial copy: removed (the earlier file stays)
-                self.writer = ResultsWriter(self.out, self.scene.to_toml(), self.scene.dim,
-                                            [p.name for p in self.probes],
-                                            write_xdmf=self.scene.output.xdmf and self.frames_on,
-                                            extra_attrs={"n_particles": len(self.solver.pos),
-                                                         "n_fluid": self.solver.n_fluid, "run": "fluid",
-                                                         "run_id": self.run_id}, defer_swap=True)
+                self.writer = self._open_writer(self.solver, defer_swap=True)
                 self.aside = damaged_results(previous, exc, t, quiet)
         self.writer.flush()
         log.info("restarted from %s at step %d, t = %.6g s", restart, self.solver.steps, t)
